@@ -13,11 +13,14 @@ tables; a test keeps the page in step).
 from __future__ import annotations
 
 import math
+import re
 import sys
+import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import msgpack
+import msgspec
 import numpy as np
 
 from common.errors import InvalidInput
@@ -150,6 +153,7 @@ SCHEMAS: dict[str, tuple[str, list[Field]]] = {
 
 
 _LITTLE = sys.byteorder == "little"
+_ENCODER = msgspec.msgpack.Encoder()
 
 
 def _array(a: np.ndarray, dtype: str) -> dict[str, Any]:
@@ -158,114 +162,185 @@ def _array(a: np.ndarray, dtype: str) -> dict[str, Any]:
     return {"dtype": dtype, "shape": list(a.shape), "data": a.tobytes()}
 
 
+def _floats(v: Any) -> list[float]:
+    return [float(x) for x in v]
+
+
+def _converter(f: Field) -> Any:
+    """What turns a caller's value into the wire's (None: sent as given)."""
+    if f.kind == "array":
+        dtype = f.dtype
+        return lambda v: _array(np.asarray(v, dtype=dtype), dtype)
+    return {"floats": _floats, "float": float, "int": int, "bool": bool}.get(f.kind)
+
+
+def _compile_encoder(kind: str, fields: list[Field]) -> Any:
+    """A straight-line encoder for one schema, generated once (as dataclasses generates its
+    methods): the generic loop over fields cost ~4 us of an observation's 6 us."""
+    lines = [f"def encode_{kind}(values):", "    get = values.get",
+             f"    out = {{'v': {VERSION}, 'type': {kind!r}}}"]
+    env: dict[str, Any] = {}
+    for i, f in enumerate(fields):
+        conv = _converter(f)
+        expr = "v"
+        if conv is not None:
+            env[f"c{i}"] = conv
+            expr = f"c{i}(v)"
+        lines.append(f"    v = get({f.name!r})")
+        if f.optional:
+            lines.append(f"    if v is not None: out[{f.name!r}] = {expr}")
+        else:
+            lines += ["    if v is None:",
+                      f"        raise ValueError({f'{kind}.{f.name} is required'!r})",
+                      f"    out[{f.name!r}] = {expr}"]
+    lines.append("    return out")
+    exec("\n".join(lines), env)  # noqa: S102 - source built above from the schema table only
+    return env[f"encode_{kind}"]
+
+
+_ENCODE = {kind: _compile_encoder(kind, fields) for kind, (_, fields) in SCHEMAS.items()}
+
+
 def encode(kind: str, **values: Any) -> bytes:
-    """Pack one message of ``kind``; arrays may be numpy arrays."""
-    fields = SCHEMAS[kind][1]
-    out: dict[str, Any] = {"v": VERSION, "type": kind}
-    for f in fields:
-        if f.name not in values or values[f.name] is None:
-            if not f.optional:
-                raise ValueError(f"{kind}.{f.name} is required")
-            continue
-        v = values[f.name]
-        if f.kind == "array":
-            v = _array(np.asarray(v, dtype=f.dtype), f.dtype)
-        elif f.kind == "floats":
-            v = [float(x) for x in v]
-        elif f.kind == "float":
-            v = float(v)
-        elif f.kind == "int":
-            v = int(v)
-        elif f.kind == "bool":
-            v = bool(v)
-        out[f.name] = v
-    return msgpack.packb(out, use_bin_type=True)
+    """Pack one message of ``kind``; arrays may be numpy arrays, numbers numpy scalars."""
+    return _ENCODER.encode(_ENCODE[kind](values))
 
 
-def _checker(kind: str, f: Field):
-    """A validator for one field, with its constants bound once (decode runs per message)."""
-    where = f"{kind}.{f.name}"
-    lo, hi, n = f.lo, f.hi, f.max_len
-    isfinite = math.isfinite
+_FMAX = 1.7976931348623157e308      # a float bound rejects NaN and +-inf as well
 
+
+class _Array(msgspec.Struct, forbid_unknown_fields=True):
+    """``{dtype, shape, data}`` as it travels; the dtype, rank and length are checked after."""
+
+    dtype: Annotated[str, msgspec.Meta(max_length=16)]
+    shape: list[Annotated[int, msgspec.Meta(ge=0, le=MAX_DIM)]]
+    data: bytes
+
+
+def _bounded(kind: type, lo: float, hi: float) -> Any:
+    meta = {}
+    if kind is float:                   # finite: NaN fails every comparison, inf the bound
+        meta = {"ge": max(lo, -_FMAX), "le": min(hi, _FMAX)}
+    else:
+        if math.isfinite(lo):
+            meta["ge"] = int(lo)
+        if math.isfinite(hi):
+            meta["le"] = int(hi)
+    return Annotated[kind, msgspec.Meta(**meta)] if meta else kind
+
+
+def _field_type(f: Field) -> Any:
+    """The msgspec type that checks one field's kind, bounds and sizes while decoding."""
+    n = {"max_length": f.max_len} if f.max_len else {}
     if f.kind == "int":
-        def check(v: Any) -> Any:
-            if type(v) is not int or not lo <= v <= hi:       # type() excludes bool
-                raise WireError("bad_field", f"{where} must be an integer in [{lo}, {hi}]")
-            return v
+        t: Any = _bounded(int, f.lo, f.hi)
     elif f.kind == "float":
-        def check(v: Any) -> Any:
-            t = type(v)
-            if (t is not float and t is not int) or not isfinite(v) or not lo <= v <= hi:
-                raise WireError("bad_number", f"{where} must be a finite number")
-            return float(v)
+        t = _bounded(float, f.lo, f.hi)
     elif f.kind == "bool":
-        def check(v: Any) -> Any:
-            if type(v) is not bool:
-                raise WireError("bad_field", f"{where} must be a boolean")
-            return v
+        t = bool
     elif f.kind == "str":
-        def check(v: Any) -> Any:
-            if type(v) is not str or (n and len(v) > n):
-                raise WireError("bad_field", f"{where} must be a string of <= {n} chars")
-            return v
+        t = Annotated[str, msgspec.Meta(**n)] if n else str
     elif f.kind == "bytes":
-        def check(v: Any) -> Any:
-            if not isinstance(v, (bytes, bytearray)) or (n and len(v) > n):
-                raise WireError("bad_field", f"{where} must be bytes of <= {n}")
-            return bytes(v)
+        t = Annotated[bytes, msgspec.Meta(**n)] if n else bytes
     elif f.kind == "floats":
-        def check(v: Any) -> Any:
-            if type(v) is not list or (n and len(v) != n):
-                raise WireError("bad_number", f"{where} must be {n} finite numbers")
-            out = []
-            for x in v:
-                t = type(x)
-                if (t is not float and t is not int) or not isfinite(x):
-                    raise WireError("bad_number", f"{where} must be {n} finite numbers")
-                out.append(float(x))
-            return out
+        exact = {"min_length": f.max_len, "max_length": f.max_len} if f.max_len else {}
+        t = Annotated[list[_bounded(float, -math.inf, math.inf)], msgspec.Meta(**exact)] \
+            if exact else list[_bounded(float, -math.inf, math.inf)]
     elif f.kind == "map":
-        def check(v: Any) -> Any:
-            if type(v) is not dict or len(v) > 256:
-                raise WireError("bad_field", f"{where} must map names to finite numbers")
-            out = {}
-            for k, x in v.items():
-                t = type(x)
-                if type(k) is not str or (t is not float and t is not int) or not isfinite(x):
-                    raise WireError("bad_field", f"{where} must map names to finite numbers")
-                out[k] = float(x)
-            return out
+        t = Annotated[dict[str, _bounded(float, -math.inf, math.inf)],
+                      msgspec.Meta(max_length=256)]
     elif f.kind == "array":
-        dt, rank, name, floating = _DTYPES[f.dtype], f.rank, f.dtype, f.dtype == "float32"
-
-        def check(v: Any) -> Any:
-            if type(v) is not dict or len(v) != 3:
-                raise WireError("bad_array", f"{where} must be {{dtype, shape, data}}")
-            try:
-                d, shape, data = v["dtype"], v["shape"], v["data"]
-            except KeyError:
-                raise WireError("bad_array", f"{where} must be {{dtype, shape, data}}") from None
-            if d != name:
-                raise WireError("bad_array", f"{where} must have dtype {name}, got {d!r}")
-            if type(shape) is not list or len(shape) != rank or not all(
-                    type(k) is int and 0 <= k <= MAX_DIM for k in shape):
-                raise WireError("bad_array", f"{where} must have rank {rank}")
-            if type(data) is not bytes or len(data) != math.prod(shape) * dt.itemsize:
-                raise WireError("bad_array", f"{where} data length does not match its shape")
-            a = np.frombuffer(data, dtype=dt).reshape(shape)
-            if not _LITTLE:  # pragma: no cover - big-endian hosts
-                a = a.astype(name)
-            if floating and not np.isfinite(a).all():
-                raise WireError("bad_number", f"{where} holds NaN or inf")
-            return a
+        t = _Array
     else:  # pragma: no cover - schema typo
         raise AssertionError(f.kind)
-    return check
+    return t | None if f.optional else t
 
 
-_COMPILED = {kind: [(f.name, f.optional, _checker(kind, f)) for f in fields]
-             for kind, (_, fields) in SCHEMAS.items()}
+# the reason a failed field is counted under, by its kind
+_REASONS = {"int": "bad_field", "bool": "bad_field", "str": "bad_field", "bytes": "bad_field",
+            "map": "bad_field", "float": "bad_number", "floats": "bad_number",
+            "array": "bad_array"}
+
+
+@dataclass(frozen=True)
+class _Compiled:
+    """One schema compiled once: a msgspec decoder (types, bounds, sizes, finite scalars, in C)
+    and what is left to check in Python (arrays: dtype, rank, length, finite values)."""
+
+    decoder: msgspec.msgpack.Decoder
+    names: tuple[str, ...]
+    arrays: tuple[tuple[str, str, int, bool], ...]
+    kinds: dict[str, str]
+
+
+def _compile(kind: str, fields: list[Field]) -> _Compiled:
+    spec = [("v", int), ("type", str)]
+    for f in fields:
+        spec.append((f.name, _field_type(f), None) if f.optional else (f.name, _field_type(f)))
+    struct = msgspec.defstruct(f"Wire_{kind}", spec, kw_only=True)
+    return _Compiled(msgspec.msgpack.Decoder(struct), tuple(f.name for f in fields),
+                     tuple((f.name, f.dtype, f.rank, f.dtype == "float32")
+                           for f in fields if f.kind == "array"),
+                     {f.name: f.kind for f in fields})
+
+
+_COMPILED = {kind: _compile(kind, fields) for kind, (_, fields) in SCHEMAS.items()}
+
+
+def _why(kind: str, c: _Compiled, payload: bytes, exc: Exception) -> WireError:
+    """Classify a message msgspec refused (the slow path: only bad messages take it)."""
+    try:
+        raw = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception as e:  # msgpack raises several kinds on garbage
+        return WireError("malformed", f"not MessagePack ({type(e).__name__})")
+    if not isinstance(raw, dict):
+        return WireError("malformed", "message is not a map")
+    if raw.get("v") != VERSION:
+        return WireError("bad_version", f"schema version {raw.get('v')!r}, expected {VERSION}")
+    if raw.get("type") != kind:
+        return WireError("bad_type", f"type {raw.get('type')!r}, expected {kind!r}")
+    text = str(exc)
+    missing = re.search(r"missing required field `([^`]+)`", text)
+    if missing:
+        return WireError("missing_field", f"{kind}.{missing.group(1)} is missing")
+    at = re.search(r"at `\$\.([A-Za-z_0-9]+)", text)
+    name = at.group(1) if at else ""
+    return WireError(_REASONS.get(c.kinds.get(name, ""), "bad_field"), f"{kind}: {text}")
+
+
+def _array_value(where: str, v: _Array, name: str, rank: int, floating: bool) -> np.ndarray:
+    if v.dtype != name:
+        raise WireError("bad_array", f"{where} must have dtype {name}, got {v.dtype!r}")
+    if len(v.shape) != rank:
+        raise WireError("bad_array", f"{where} must have rank {rank}")
+    dt = _DTYPES[name]
+    if len(v.data) != math.prod(v.shape) * dt.itemsize:
+        raise WireError("bad_array", f"{where} data length does not match its shape")
+    a = np.frombuffer(v.data, dtype=dt)
+    if floating and not math.isfinite(a.dot(_zeros(a.size))):
+        raise WireError("bad_number", f"{where} holds NaN or inf")
+    if rank != 1:
+        a = a.reshape(v.shape)
+    if not _LITTLE:  # pragma: no cover - big-endian hosts
+        a = a.astype(name)
+    return a
+
+
+_ZEROS: dict[int, np.ndarray] = {}
+# a NaN in the dot below is the refusal it tests for, not a fault to warn about
+warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWarning,
+                        module=__name__)
+
+
+def _zeros(n: int) -> np.ndarray:
+    """Zeros to dot an array with: the product is NaN iff some value is NaN or inf (0 * inf is
+    NaN), else exactly 0 -- a finiteness test without a temporary (2.5x isfinite().all())."""
+    z = _ZEROS.get(n)
+    if z is None:
+        if len(_ZEROS) >= 64:
+            _ZEROS.clear()
+        z = _ZEROS[n] = np.zeros(n, np.float32)
+    return z
 
 
 def _cross_checks(kind: str, m: dict[str, Any]) -> None:
@@ -288,27 +363,26 @@ def _cross_checks(kind: str, m: dict[str, Any]) -> None:
 
 def decode(kind: str, payload: bytes | bytearray | memoryview, max_bytes: int = 16 << 20
            ) -> dict[str, Any]:
-    """Unpack and validate one message of ``kind``; :class:`WireError` otherwise."""
+    """Unpack and validate one message of ``kind``; :class:`WireError` otherwise.
+
+    msgspec checks types, bounds, sizes and finite scalars while it parses (in C, ~1 us for an
+    observation; the Python checks it replaced took ~10 us); arrays are checked here."""
     if len(payload) > max_bytes:
         raise WireError("oversized", f"{len(payload)} bytes > limit {max_bytes}")
+    c = _COMPILED[kind]
     try:
-        raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
-    except Exception as exc:  # msgpack raises several kinds on garbage
-        raise WireError("malformed", f"not MessagePack ({type(exc).__name__})") from None
-    if not isinstance(raw, dict):
-        raise WireError("malformed", "message is not a map")
-    if raw.get("v") != VERSION:
-        raise WireError("bad_version", f"schema version {raw.get('v')!r}, expected {VERSION}")
-    if raw.get("type") != kind:
-        raise WireError("bad_type", f"type {raw.get('type')!r}, expected {kind!r}")
-    out: dict[str, Any] = {}
-    for name, optional, check in _COMPILED[kind]:
-        if name not in raw:
-            if optional:
-                out[name] = None
-                continue
-            raise WireError("missing_field", f"{kind}.{name} is missing")
-        out[name] = check(raw[name])
+        s = c.decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise _why(kind, c, bytes(payload), exc) from None
+    if s.v != VERSION:
+        raise WireError("bad_version", f"schema version {s.v!r}, expected {VERSION}")
+    if s.type != kind:
+        raise WireError("bad_type", f"type {s.type!r}, expected {kind!r}")
+    out = msgspec.structs.asdict(s)
+    for name, dtype, rank, floating in c.arrays:
+        v = out[name]
+        if v is not None:
+            out[name] = _array_value(f"{kind}.{name}", v, dtype, rank, floating)
     _cross_checks(kind, out)
     return out
 

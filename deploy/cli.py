@@ -559,7 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     bt = bench_sub.add_parser("transport", help="wire msgs/s vs bare Zenoh; weight broadcast")
     bt.add_argument("--messages", type=int, default=3000)
-    bt.add_argument("--rounds", type=int, default=5, help="broadcasts per actor count")
+    bt.add_argument("--rounds", type=int, default=5,
+                    help="throughput rounds (each way) and broadcasts per actor count")
     bt.add_argument("--json", action="store_true")
     _add_config_args(bt)
     bt.set_defaults(func=cmd_bench_transport)

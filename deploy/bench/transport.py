@@ -1,9 +1,10 @@
 """``dgmem bench transport``: the wire's cost on top of bare Zenoh, and weight broadcast.
 
-1. Observation throughput: an actor-shaped publisher (``obs`` messages with a 64x64 JPEG,
-   feature and GRU state, encoded by ``common.wire``, reliable + BLOCK) into a bounded FIFO
-   subscriber drained and validated the way the memory service's ingest loop does, against a
-   bare zenoh-python put/subscribe of the same bytes through the same router, in the same run.
+1. Observation throughput: an actor-shaped publisher process (``obs`` messages with a 64x64
+   JPEG, feature and GRU state, each encoded by ``common.wire``, reliable + BLOCK) into a
+   bounded FIFO subscriber in another process, drained and validated the way the memory
+   service's ingest loop does, against a bare zenoh-python put/subscribe of the same bytes
+   through the same router, in the same run (rounds alternate; medians reported).
 2. Weight broadcast: the learner announces a version and publishes its chunks once; each
    actor process reassembles them (the actor service's own code), checks and applies them to
    its PolicyNet, then acknowledges. Latency = announce -> last acknowledgement, for 1, 4
@@ -15,8 +16,9 @@ from __future__ import annotations
 import hashlib
 import subprocess
 import sys
-import threading
+import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -46,37 +48,73 @@ def _obs_payload(rng: np.random.Generator, seq: int, jpeg: bytes, dim: int, hidd
                        hidden=h, feature=feature)
 
 
-def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, payload: bytes,
-                jpeg: bytes, dim: int, hidden: int) -> float:
+PUBLISHER = r'''
+import sys, time, numpy as np, zenoh
+from common.config import load_config
+from common.transport import client_config, reliable_publisher
+from deploy.bench.transport import _obs_payload
+endpoint, n, mode, jpeg_path, dim, hidden = sys.argv[1:7]
+n, dim, hidden = int(n), int(dim), int(hidden)
+jpeg = open(jpeg_path, "rb").read()
+cfg = load_config()
+rng = np.random.default_rng(0)
+with zenoh.open(client_config(cfg.transport, endpoint)) as s:
+    key = "dgmem/bench/obs/a0"
+    if mode == "wire":          # the actor service's own publisher
+        pub = reliable_publisher(s, key)
+    else:                       # bare zenoh-python, same reliability and congestion control
+        pub = s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                  reliability=zenoh.Reliability.RELIABLE)
+        payload = _obs_payload(rng, 0, jpeg, dim, hidden)
+    print("ready", flush=True)
+    sys.stdin.readline()
+    for i in range(n):
+        pub.put(_obs_payload(rng, i, jpeg, dim, hidden) if mode == "wire" else payload)
+    sys.stdin.readline()        # stay connected until everything is counted
+'''
+
+
+def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str, dim: int,
+                hidden: int) -> float:
+    """Messages/s from a publisher process into a bounded FIFO drained here: with ``encode``
+    each step's message is encoded by ``common.wire`` on the publisher and validated by
+    ``wire.decode`` here, as the actor and the memory service's ingest loop do; without, the
+    same bytes are put and received bare. Separate processes, as actor and memory are."""
     tcfg = cfg.transport
-    with zenoh.open(client_config(tcfg, endpoint)) as pub_s, \
-            zenoh.open(client_config(tcfg, endpoint)) as sub_s:
-        key = f"dgmem/{NS}/obs/a0"
-        sub = channel_subscriber(sub_s, f"dgmem/{NS}/obs/*", tcfg.queue_size)
-        pub = reliable_publisher(pub_s, key) if encode else pub_s.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.BLOCK,
-            reliability=zenoh.Reliability.RELIABLE)
-        time.sleep(0.3)
-        rng = np.random.default_rng(0)
-
-        def produce() -> None:
-            for i in range(n):
-                pub.put(_obs_payload(rng, i, jpeg, dim, hidden) if encode else payload)
-
-        t0 = time.perf_counter()
-        th = threading.Thread(target=produce)
-        th.start()
-        got = 0
-        while got < n:
-            s = sub.recv()
-            if encode:
-                wire.decode("obs", s.payload.to_bytes(), tcfg.max_message_bytes)
-            else:
-                s.payload.to_bytes()
-            got += 1
-        dt = time.perf_counter() - t0
-        th.join()
-        return n / dt
+    proc = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, str(n),
+                             "wire" if encode else "raw", jpeg_path, str(dim), str(hidden)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        with zenoh.open(client_config(tcfg, endpoint)) as sub_s:
+            sub = channel_subscriber(sub_s, f"dgmem/{NS}/obs/*", tcfg.queue_size)
+            assert proc.stdout is not None and proc.stdin is not None
+            if proc.stdout.readline().strip() != "ready":
+                raise RuntimeError("bench publisher did not start")
+            time.sleep(0.5)                       # the publisher's route to us is declared
+            t0 = time.perf_counter()
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+            got = 0
+            limit = max_bytes = tcfg.max_message_bytes
+            while got < n:
+                s = sub.recv()
+                if encode:
+                    wire.decode("obs", s.payload.to_bytes(), max_bytes)
+                else:
+                    b = s.payload.to_bytes()
+                    if len(b) > limit:            # the one check a bare receiver would make
+                        raise RuntimeError("oversized")
+                got += 1
+            dt = time.perf_counter() - t0
+            proc.stdin.write("done\n")
+            proc.stdin.flush()
+    finally:
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return n / dt
 
 
 ACTOR = r'''
@@ -171,14 +209,16 @@ def run(cfg: Config, n: int, rounds: int) -> dict[str, object]:
     dim = make_encoder(cfg.memory).dim
     hidden = cfg.learner.gru_size
     payload = _obs_payload(np.random.default_rng(0), 0, jpeg, dim, hidden)
-    with zenoh.open(router_config(cfg.transport, endpoint)):
+    with tempfile.TemporaryDirectory() as tmp, zenoh.open(router_config(cfg.transport, endpoint)):
+        jpeg_path = str(Path(tmp) / "view.jpg")
+        Path(jpeg_path).write_bytes(jpeg)
         time.sleep(0.3)
-        wire_rate = raw_rate = 0.0
-        for _ in range(2):               # alternate so machine noise hits both
-            raw_rate += _throughput(cfg, endpoint, n, False, payload, jpeg, dim, hidden)
-            wire_rate += _throughput(cfg, endpoint, n, True, payload, jpeg, dim, hidden)
-        wire_rate /= 2
-        raw_rate /= 2
+        wire_rates, raw_rates = [], []
+        for _ in range(rounds):          # alternate so machine noise hits both
+            raw_rates.append(_throughput(cfg, endpoint, n, False, jpeg_path, dim, hidden))
+            wire_rates.append(_throughput(cfg, endpoint, n, True, jpeg_path, dim, hidden))
+        wire_rate = float(np.median(wire_rates))
+        raw_rate = float(np.median(raw_rates))
         broadcast = {str(k): round(_broadcast(cfg, endpoint, k, dim, rounds), 1)
                      for k in (1, 4, 8)}
     mb = len(payload) / 1e6

@@ -95,3 +95,35 @@ def test_keys_live_under_one_namespace_and_names_are_checked():
 def test_protocol_doc_holds_the_generated_tables():
     doc = (ROOT / "docs" / "protocol.md").read_text()
     assert wire.protocol_markdown().strip() in doc, "run `dgmem protocol` into docs/protocol.md"
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("shape", [(1,), (7,), (3, 5), (2, 3, 4)])
+def test_non_finite_values_anywhere_in_an_array_are_refused(bad, shape):
+    a = np.zeros(shape, np.float32)
+    a.flat[a.size // 2] = bad
+    T, D = (shape[0], int(np.prod(shape[1:]))) if len(shape) > 1 else (1, shape[0])
+    obs = a.reshape(T, D)
+    seg = dict(actor="a1", obs=obs, goal=np.zeros((T, D)), actions=np.zeros(T, int),
+               logp=np.zeros(T), values=np.zeros(T), rewards=np.zeros(T),
+               starts=np.zeros(T, bool), dones=np.zeros(T, bool), truncs=np.zeros(T, bool),
+               versions=np.zeros(T, int), h0=np.zeros(4), bootstrap=0.0)
+    with pytest.raises(WireError) as e:
+        decode("rollout", encode("rollout", **seg))
+    assert e.value.reason == "bad_number"
+    # large finite values are not mistaken for overflow
+    ok = np.full((T, D), 3e38, np.float32)
+    assert np.array_equal(decode("rollout", encode("rollout", **{**seg, "obs": ok}))["obs"], ok)
+
+
+def test_scalar_bounds_refuse_nan_and_inf_with_their_reason():
+    for bad in (float("nan"), float("inf"), float("-inf")):
+        raw = msgpack.unpackb(encode("obs", **_obs()))
+        raw["t"] = bad
+        with pytest.raises(WireError) as e:
+            decode("obs", msgpack.packb(raw, use_bin_type=True))
+        assert e.value.reason == "bad_number"
+    raw = msgpack.unpackb(encode("obs", **_obs()))
+    raw["logp"] = 0.5                                  # a log-probability above 0
+    with pytest.raises(WireError):
+        decode("obs", msgpack.packb(raw, use_bin_type=True))
