@@ -47,6 +47,10 @@ class PolicyNet(nn.Module):
         """
         x = self.fusion(torch.cat([obs, goal], dim=-1))
         B, T, _ = x.shape
+        if T == 1:      # acting: one step, no search for reset stretches (~0.1 ms of 0.4)
+            h = h0 if starts is None else h0 * (~starts[:, 0]).to(x.dtype).unsqueeze(-1)
+            y, hn = self.gru(x, h.unsqueeze(0).contiguous())
+            return self.pi(y), self.v(y).squeeze(-1), hn[0]
         if starts is None:
             starts = torch.zeros(B, T, dtype=torch.bool, device=x.device)
         # Run cuDNN/MKL GRU over the stretches between resets: resets are rare (goal changes),
@@ -63,7 +67,7 @@ class PolicyNet(nn.Module):
         y = torch.cat(outs, dim=1)
         return self.pi(y), self.v(y).squeeze(-1), h
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs: torch.Tensor, goal: torch.Tensor, h: torch.Tensor,
             start: torch.Tensor | None = None, greedy: bool = False,
             generator: torch.Generator | None = None

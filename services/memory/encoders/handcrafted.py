@@ -35,10 +35,23 @@ COLOUR_LEVELS = (1, 2, 4)
 COLOUR_WEIGHT = 2.0
 
 
-def _cells(a: np.ndarray, n: int) -> np.ndarray:
-    """Sum ``a`` (H, W, C) over an n x n grid of cells -> (n, n, C)."""
-    h, w, c = a.shape
-    return a.reshape(n, h // n, n, w // n, c).sum(axis=(1, 3))
+FINE = 4           # the finest pyramid level: LEVELS and COLOUR_LEVELS divide it
+_CELL = (np.arange(WORK)[:, None] // (WORK // FINE) * FINE
+         + np.arange(WORK)[None, :] // (WORK // FINE)).ravel()   # pixel -> fine cell
+
+
+def _fine_cells(bins_of: np.ndarray, bins: int, weight: np.ndarray) -> np.ndarray:
+    """Histogram of ``bins_of`` (per pixel, or per vote over repeated pixels) weighted by
+    ``weight`` in each FINE x FINE cell: one bincount instead of a one-hot image per bin."""
+    cell = np.tile(_CELL, len(bins_of) // _CELL.size)
+    h = np.bincount(cell * bins + bins_of, weights=weight, minlength=FINE * FINE * bins)
+    return h.reshape(FINE, FINE, bins).astype(np.float32)
+
+
+def _pool(fine: np.ndarray, n: int) -> np.ndarray:
+    """Sum FINE x FINE cells into n x n cells."""
+    k = FINE // n
+    return fine.reshape(n, k, n, k, fine.shape[-1]).sum(axis=(1, 3))
 
 
 def _centre(block: np.ndarray) -> np.ndarray:
@@ -50,22 +63,6 @@ def _centre(block: np.ndarray) -> np.ndarray:
     block = np.sqrt(block / (block.sum(axis=-1, keepdims=True) + 1e-6))
     block = block - block.mean(axis=-1, keepdims=True)
     return block / (np.linalg.norm(block) + 1e-6)
-
-
-def _soft_onehot(value: np.ndarray, bins: int, weight: np.ndarray | float = 1.0,
-                 circular: bool = True) -> np.ndarray:
-    """(H, W, bins) histogram contributions of ``value`` in [0, bins), linearly interpolated."""
-    lo = np.floor(value).astype(np.int64)
-    frac = (value - lo).astype(np.float32)
-    hi = lo + 1
-    if circular:
-        lo, hi = lo % bins, hi % bins
-    else:
-        lo, hi = np.clip(lo, 0, bins - 1), np.clip(hi, 0, bins - 1)
-    out = np.zeros(value.shape + (bins,), np.float32)
-    for b in range(bins):
-        out[..., b] = ((lo == b) * (1 - frac) + (hi == b) * frac) * weight
-    return out
 
 
 class GradPyrEncoder:
@@ -84,17 +81,25 @@ class GradPyrEncoder:
         gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
         gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
         mag = np.sqrt(gx * gx + gy * gy)
-        ang = (np.arctan2(gy, gx) % np.pi) / np.pi * ORIENT_BINS
-        hist = _soft_onehot(ang, ORIENT_BINS, mag)
-        blocks = [_centre(_cells(hist, n)).ravel() / len(LEVELS) ** 0.5 for n in LEVELS]
-        hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV_FULL).astype(np.float32) / 256.0
-        h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-        hue = np.zeros((WORK, WORK, HUE_BINS), np.float32)   # hue, weighted by saturation
-        np.put_along_axis(hue, (h * HUE_BINS).astype(np.int64)[..., None], s[..., None], -1)
-        val = np.full((WORK, WORK, VAL_BINS), 1e-3, np.float32)
-        np.put_along_axis(val, (v * VAL_BINS).astype(np.int64)[..., None], 1.0, -1)
+        ang = (np.arctan2(gy, gx) % np.pi) / np.pi * ORIENT_BINS   # unsigned, in [0, 9)
+        lo = np.floor(ang)
+        frac = ang - lo
+        lo = lo.astype(np.int64) % ORIENT_BINS
+        hi = (lo + 1) % ORIENT_BINS
+        # Each pixel votes (linearly interpolated) into the cell of the finest pyramid level
+        # it lies in; coarser levels are sums of those cells (the same as pooling the pixels).
+        orient = _fine_cells(np.concatenate([lo.ravel(), hi.ravel()]), ORIENT_BINS,
+                             np.concatenate([(mag * (1 - frac)).ravel(), (mag * frac).ravel()]))
+        blocks = [_centre(_pool(orient, n)).ravel() / len(LEVELS) ** 0.5 for n in LEVELS]
+        hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV_FULL)
+        hue = _fine_cells((hsv[..., 0].astype(np.int64) * HUE_BINS // 256).ravel(), HUE_BINS,
+                          hsv[..., 1].astype(np.float32).ravel() / 256.0)  # weighted by sat.
+        count = _fine_cells((hsv[..., 2].astype(np.int64) * VAL_BINS // 256).ravel(), VAL_BINS,
+                            np.ones(WORK * WORK, np.float32))
+        per_cell = (WORK // FINE) ** 2               # each pixel also puts 1e-3 in every bin
+        val = count * (1.0 - 1e-3) + 1e-3 * per_cell
         colour = np.concatenate([hue, val], axis=-1)
-        blocks += [self.colour_weight * _centre(_cells(colour, n)).ravel()
+        blocks += [self.colour_weight * _centre(_pool(colour, n)).ravel()
                    / len(COLOUR_LEVELS) ** 0.5 for n in COLOUR_LEVELS]
         return np.concatenate(blocks)
 

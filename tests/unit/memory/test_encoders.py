@@ -129,3 +129,57 @@ def test_encoder_bench_reports_every_candidate_and_picks_the_best(cfg):
     assert r["winner"] == best
     # the default was chosen by this bench: it must beat the tiny-image baseline
     assert r["candidates"]["gradpyr"]["recall_at_1"] > r["candidates"]["tiny"]["recall_at_1"]
+
+
+def _reference_gradpyr(image: np.ndarray) -> np.ndarray:
+    """gradpyr as first written (one-hot images per bin, pooled per level): the bincount
+    implementation must give the same feature."""
+    import cv2
+
+    from services.memory.encoders import handcrafted as hc
+
+    def cells(a, n):
+        h, w, c = a.shape
+        return a.reshape(n, h // n, n, w // n, c).sum(axis=(1, 3))
+
+    def soft_onehot(value, bins, weight):
+        lo = np.floor(value).astype(np.int64)
+        frac = (value - lo).astype(np.float32)
+        lo, hi = lo % bins, (lo + 1) % bins
+        out = np.zeros(value.shape + (bins,), np.float32)
+        for b in range(bins):
+            out[..., b] = ((lo == b) * (1 - frac) + (hi == b) * frac) * weight
+        return out
+
+    W = hc.WORK
+    img = cv2.resize(image, (W, W), interpolation=cv2.INTER_AREA)
+    grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.sqrt(gx * gx + gy * gy)
+    ang = (np.arctan2(gy, gx) % np.pi) / np.pi * hc.ORIENT_BINS
+    hist = soft_onehot(ang, hc.ORIENT_BINS, mag)
+    blocks = [hc._centre(cells(hist, n)).ravel() / len(hc.LEVELS) ** 0.5 for n in hc.LEVELS]
+    hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV_FULL).astype(np.float32) / 256.0
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    hue = np.zeros((W, W, hc.HUE_BINS), np.float32)
+    np.put_along_axis(hue, (h * hc.HUE_BINS).astype(np.int64)[..., None], s[..., None], -1)
+    val = np.full((W, W, hc.VAL_BINS), 1e-3, np.float32)
+    np.put_along_axis(val, (v * hc.VAL_BINS).astype(np.int64)[..., None], 1.0, -1)
+    colour = np.concatenate([hue, val], axis=-1)
+    blocks += [hc.COLOUR_WEIGHT * hc._centre(cells(colour, n)).ravel()
+               / len(hc.COLOUR_LEVELS) ** 0.5 for n in hc.COLOUR_LEVELS]
+    f = np.concatenate(blocks)
+    return f / np.linalg.norm(f)
+
+
+@pytest.mark.parametrize("side", [64, 96, 37])
+def test_gradpyr_matches_its_reference_implementation(side):
+    from services.memory.encoders.handcrafted import GradPyrEncoder
+    rng = np.random.default_rng(side)
+    images = [rng.integers(0, 256, (side, side, 3), np.uint8),
+              np.zeros((side, side, 3), np.uint8),                  # blank: no gradients
+              np.full((side, side, 3), 255, np.uint8)]
+    got = GradPyrEncoder().encode(images)
+    for im, f in zip(images, got):
+        assert np.allclose(f, _reference_gradpyr(im), atol=2e-5)
