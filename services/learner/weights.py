@@ -24,8 +24,18 @@ class WeightsError(InvalidInput):
     """Weights that are malformed, of another format, or do not fit the network."""
 
 
-def encode_weights(net: torch.nn.Module, version: int, **meta: int) -> bytes:
+HALF_MAX = 65504.0          # the largest finite float16
+
+
+def encode_weights(net: torch.nn.Module, version: int, half: bool = False, **meta: int) -> bytes:
+    """``net``'s tensors and ``meta``; ``half`` sends each float32 tensor as float16 (half the
+    bytes; relative rounding error <= 2**-11) unless a value lies beyond float16's range,
+    in which case that tensor stays float32. The receiver casts back to its own dtype."""
     state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
+    if half:
+        state = {k: v.half() if v.dtype == torch.float32 and
+                 (v.numel() == 0 or float(v.abs().max()) <= HALF_MAX) else v
+                 for k, v in state.items()}
     md = {"format": FORMAT, "version": str(int(version))}
     md.update({k: str(v) for k, v in meta.items()})
     return st_save(state, metadata=md)
@@ -71,15 +81,21 @@ def decode_weights(data: bytes, net: torch.nn.Module) -> tuple[dict[str, torch.T
         if tuple(got.shape) != tuple(ref.shape):
             raise WeightsError(f"weights {k} has shape {tuple(got.shape)}, "
                                f"the network expects {tuple(ref.shape)}")
-        if got.dtype != ref.dtype:
+        if got.dtype != ref.dtype and not (got.dtype == torch.float16 and
+                                           ref.dtype == torch.float32):
             raise WeightsError(f"weights {k} has dtype {got.dtype}, expected {ref.dtype}")
-        if got.is_floating_point() and not torch.isfinite(got).all():
+        # a NaN or inf anywhere makes the sum NaN or inf; only a finite sum that overflowed
+        # needs the element-wise check (the sum is ~15x cheaper than isfinite on a 5 MB blob)
+        if got.is_floating_point() and \
+                not torch.isfinite(got.sum(dtype=torch.float64 if got.dtype == torch.float64
+                                           else torch.float32)) \
+                and not torch.isfinite(got).all():
             raise WeightsError(f"weights {k} holds NaN or inf")
     return state, version
 
 
 def apply_weights(data: bytes, net: torch.nn.Module) -> int:
-    """Load checked weights into ``net``; return their version."""
+    """Load checked weights into ``net`` (float16 ones cast to its float32); return their version."""
     state, version = decode_weights(data, net)
-    net.load_state_dict(state)
+    net.load_state_dict(state)          # copies into the existing tensors, casting the dtype
     return version

@@ -46,6 +46,41 @@ def test_nan_weights_are_refused():
         decode_weights(encode_weights(net, 1), PolicyNet(16, 3, (32,), 8))
 
 
+def test_half_weights_are_cast_back_and_checked():
+    a, b = PolicyNet(16, 3, (32,), 8), PolicyNet(16, 3, (32,), 8)
+    a.v.bias.data[:] = 1e6                      # beyond float16: this tensor stays float32
+    blob = encode_weights(a, 4, half=True)
+    assert len(blob) < 0.6 * len(encode_weights(a, 4))
+    assert apply_weights(blob, b) == 4
+    for k, v in a.state_dict().items():
+        got = b.state_dict()[k]
+        assert got.dtype == torch.float32
+        assert torch.allclose(got, v, rtol=2 ** -11, atol=1e-7), k
+    assert torch.equal(b.v.bias, a.v.bias)
+    a.v.bias.data[:] = float("nan")
+    with pytest.raises(WeightsError, match="NaN"):
+        decode_weights(encode_weights(a, 5, half=True), b)
+    a.v.bias.data[:] = 0.0
+    a.pi.weight.data[0, 0] = float("inf")
+    with pytest.raises(WeightsError, match="pi.weight holds NaN or inf"):
+        decode_weights(encode_weights(a, 6, half=True), b)
+
+
+def test_finite_weights_whose_sum_overflows_are_accepted():
+    a, b = PolicyNet(16, 3, (32,), 8), PolicyNet(16, 3, (32,), 8)
+    a.pi.weight.data[:] = 3e38                  # every value finite, the float32 sum is not
+    assert apply_weights(encode_weights(a, 1), b) == 1
+
+
+def test_other_dtypes_are_refused():
+    from safetensors.torch import save
+    net = PolicyNet(16, 3, (32,), 8)
+    state = {k: v.to(torch.bfloat16) for k, v in net.state_dict().items()}
+    blob = save(state, metadata={"format": "dgmem-policy-1", "version": "1"})
+    with pytest.raises(WeightsError, match="dtype torch.bfloat16"):
+        decode_weights(blob, net)
+
+
 def test_checkpoint_is_atomic_and_refuses_pickled_objects(tmp_path, cfg):
     learner = Learner(cfg.learner, 16, 3, 0.1)
     path = tmp_path / "ckpt.pt"
