@@ -158,6 +158,8 @@ class TransportConfig:
     multicast_scouting: bool = doc("Zenoh multicast scouting; off so nothing leaves the machine")
     max_message_bytes: int = doc("largest accepted message; bigger ones are dropped and counted")
     chunk_bytes: int = doc("weights travel in chunks of at most this size")
+    weights_dtype: str = doc("dtype of broadcast weights: float16 (half the bytes; the actor "
+                             "casts back to float32) or float32 (bit-exact)")
     queue_size: int = doc("bounded receive queue per subscriber; the service loop drains it")
 # -- end transport ---------------------------------------------------------------------------
 
@@ -381,6 +383,9 @@ def validate(cfg: Config) -> list[str]:
         errs.append(f"gridworld.spawn must be [row, col] inside the grid, got {g.spawn}")
     errs += _validate_memory(cfg.memory)
     errs += _validate_robot(cfg.robot)
+    if cfg.transport.weights_dtype not in ("float16", "float32"):
+        errs.append(f"transport.weights_dtype must be 'float16' or 'float32', "
+                    f"got {cfg.transport.weights_dtype!r}")
     return errs
 
 

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import subprocess
 import sys
 import tempfile
@@ -118,7 +117,7 @@ def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str
 
 
 ACTOR = r'''
-import sys, time, zenoh
+import sys, time, torch, zenoh
 from common import wire
 from common.config import load_config
 from common.transport import client_config
@@ -128,6 +127,7 @@ from services.actor.weights_rx import WeightsReceiver
 from services.learner.policy import PolicyNet
 endpoint, ident, dim = sys.argv[1], sys.argv[2], int(sys.argv[3])
 cfg = load_config()
+torch.set_num_threads(1)          # as services/actor/service.py does: 8 processes share the cores
 class Enc:
     name, dim = "bench", dim
 core = ActorCore(Enc(), PolicyNet(dim, 3, cfg.learner.fc_sizes, cfg.learner.gru_size))
@@ -148,8 +148,7 @@ with zenoh.open(client_config(cfg.transport, endpoint)) as s:
 
 def _broadcast(cfg: Config, endpoint: str, n_actors: int, dim: int, rounds: int) -> float:
     from services.learner.policy import PolicyNet
-    from services.learner.service import chunk
-    from services.learner.weights import encode_weights
+    from services.learner.service import Broadcast
     tcfg = cfg.transport
     net = PolicyNet(dim, 3, cfg.learner.fc_sizes, cfg.learner.gru_size)
     procs = [subprocess.Popen([sys.executable, "-c", ACTOR, endpoint, f"b{i}", str(dim)],
@@ -165,23 +164,14 @@ def _broadcast(cfg: Config, endpoint: str, n_actors: int, dim: int, rounds: int)
             chunk_pub = reliable_publisher(s, "dgmem/bench/weights/chunk")
             time.sleep(0.5)
             for version in range(1, rounds + 1):
-                blob = encode_weights(net, version)
-                parts = chunk(blob, tcfg.chunk_bytes)
+                b = Broadcast(net, version, tcfg)   # the learner service's own broadcast
                 t0 = time.perf_counter()
-                announce.put(wire.encode("weights", version=version, size=len(blob),
-                                         chunks=len(parts),
-                                         sha256=hashlib.sha256(blob).hexdigest()))
-                for i, c in enumerate(parts):       # the learner service's own broadcast
-                    chunk_pub.put(wire.encode("weights_chunk", version=version, index=i,
-                                              chunks=len(parts), data=c))
+                b.publish(announce, chunk_pub)
                 done = 0
                 while done < n_actors:
                     q = fetch.try_recv()
                     while q is not None:
-                        for i, c in enumerate(parts):
-                            q.reply(q.key_expr, wire.encode("weights_chunk", version=version,
-                                                            index=i, chunks=len(parts), data=c))
-                        q.drop()
+                        b.reply(q)
                         q = fetch.try_recv()
                     a = acks.try_recv()
                     while a is not None:

@@ -4,9 +4,11 @@ Cadence: one PPO update as soon as a segment from every actor is waiting (``trai
 segments; fewer after ``WAIT_S`` seconds, so a vanished actor never stalls learning), with
 the imitation batches received since the last update; each update is a new policy version,
 announced at once on ``weights/announce`` and published once in chunks on ``weights/chunk``
-(the router fans them out; never one unbounded message). The ``weights/fetch`` queryable
-serves the latest version's chunks to late joiners and to actors that missed a chunk. A checkpoint is written every
-``train.checkpoint_every`` updates and on exit; on start the learner resumes from it.
+(the router fans them out; never one unbounded message), float16 on the wire by default
+(``transport.weights_dtype``; the learner and ``policy.safetensors`` keep float32). The
+``weights/fetch`` queryable serves the latest version's chunks to late joiners and to actors
+that missed a chunk. A checkpoint is written every ``train.checkpoint_every`` updates and on
+exit; on start the learner resumes from it.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import torch
 import zenoh
 
 from common import keys, wire
-from common.config import Config
+from common.config import Config, TransportConfig
 from common.rollout import ImitationBatch, Segment
 from common.service import BadInput, Every, StopFlag
 from common.transport import channel_subscriber, open_client, reliable_publisher
@@ -34,6 +36,36 @@ WAIT_S = 20.0
 
 def chunk(blob: bytes, size: int) -> list[bytes]:
     return [blob[i:i + size] for i in range(0, len(blob), size)] or [b""]
+
+
+class Broadcast:
+    """One policy version as it goes on the wire: the blob (float16 tensors when
+    ``transport.weights_dtype = "float16"``; the learner itself keeps float32), its chunks,
+    and the announcement, encoded once per version rather than once per (re)announce."""
+
+    def __init__(self, net: torch.nn.Module, version: int, tcfg: TransportConfig,
+                 **meta: int) -> None:
+        self.version = version
+        self.blob = encode_weights(net, version, half=tcfg.weights_dtype == "float16", **meta)
+        parts = chunk(self.blob, tcfg.chunk_bytes)
+        self.chunks = [wire.encode("weights_chunk", version=version, index=i, chunks=len(parts),
+                                   data=c) for i, c in enumerate(parts)]
+        self.announcement = wire.encode("weights", version=version, size=len(self.blob),
+                                        chunks=len(parts),
+                                        sha256=hashlib.sha256(self.blob).hexdigest())
+
+    def publish(self, announce: zenoh.Publisher, chunk_pub: zenoh.Publisher | None) -> None:
+        """Announce; with ``chunk_pub``, publish every chunk once (the router fans them out)."""
+        announce.put(self.announcement)
+        if chunk_pub is not None:
+            for c in self.chunks:
+                chunk_pub.put(c)
+
+    def reply(self, query: zenoh.Query) -> None:
+        """Serve every chunk to a ``weights/fetch`` query (a late joiner, a missed chunk)."""
+        for c in self.chunks:
+            query.reply(query.key_expr, c)
+        query.drop()
 
 
 def run(cfg: Config, run_dir: Path, connect: str | None, ident: str = "main",
@@ -51,11 +83,11 @@ def run(cfg: Config, run_dir: Path, connect: str | None, ident: str = "main",
         log.info("resumed from %s at version %d", ckpt, learner.c.version)
     bad = BadInput()
 
-    def publish_blob() -> tuple[bytes, list[bytes]]:
-        blob = encode_weights(learner.net, learner.c.version, feature_dim=feature_dim,
-                              n_actions=3, gru_size=learner.net.gru_size)
-        atomic_write(run_dir / "policy.safetensors", blob)
-        return blob, chunk(blob, cfg.transport.chunk_bytes)
+    def publish_blob() -> Broadcast:
+        meta = {"feature_dim": feature_dim, "n_actions": 3, "gru_size": learner.net.gru_size}
+        atomic_write(run_dir / "policy.safetensors",      # on disk: full float32
+                     encode_weights(learner.net, learner.c.version, **meta))
+        return Broadcast(learner.net, learner.c.version, cfg.transport, **meta)
 
     with open_client(cfg.transport, connect) as session:
         token = session.liveliness().declare_token(keys.alive(ns, "learner", ident))
@@ -65,17 +97,8 @@ def run(cfg: Config, run_dir: Path, connect: str | None, ident: str = "main",
         announce = reliable_publisher(session, keys.weights_announce(ns))
         chunk_pub = reliable_publisher(session, keys.weights_chunks(ns))
         metrics_pub = session.declare_publisher(keys.metrics(ns, "learner", ident))
-        blob, chunks = publish_blob()
-
-        def announce_now(with_chunks: bool = True) -> None:
-            announce.put(wire.encode("weights", version=learner.c.version, size=len(blob),
-                                     chunks=len(chunks), sha256=hashlib.sha256(blob).hexdigest()))
-            if with_chunks:       # once; the router fans them out to every actor
-                for i, c in enumerate(chunks):
-                    chunk_pub.put(wire.encode("weights_chunk", version=learner.c.version,
-                                              index=i, chunks=len(chunks), data=c))
-
-        announce_now()
+        current = publish_blob()
+        current.publish(announce, chunk_pub)
         segments: list[Segment] = []
         imitation: list[ImitationBatch] = []
         first_wait = None
@@ -114,8 +137,8 @@ def run(cfg: Config, run_dir: Path, connect: str | None, ident: str = "main",
                 if ready:
                     stats = learner.update(segments, imitation)
                     segments, imitation, first_wait = [], [], None
-                    blob, chunks = publish_blob()
-                    announce_now()
+                    current = publish_blob()
+                    current.publish(announce, chunk_pub)
                     log.info("version %d: %s", learner.c.version,
                              {k: round(v, 4) for k, v in stats.items()})
                     if learner.c.updates % max(1, cfg.train.checkpoint_every) == 0:
@@ -123,13 +146,10 @@ def run(cfg: Config, run_dir: Path, connect: str | None, ident: str = "main",
                 q = fetch.try_recv()
                 while q is not None:
                     busy = True
-                    for i, c in enumerate(chunks):
-                        q.reply(q.key_expr, wire.encode("weights_chunk", version=learner.c.version,
-                                                        index=i, chunks=len(chunks), data=c))
-                    q.drop()
+                    current.reply(q)
                     q = fetch.try_recv()
                 if reannounce():
-                    announce_now(with_chunks=False)   # late joiners then fetch
+                    current.publish(announce, None)   # late joiners then fetch
                 if tick():
                     metrics_pub.put(wire.encode("metrics", role="learner", id=ident, t=time.time(),
                                                 values={"version": learner.c.version,
