@@ -51,6 +51,10 @@ def test_range_checks():
         load_config(overrides=["sim.width=2"])
     with pytest.raises(ConfigError, match="odom_noise_tau"):
         load_config(overrides=["sim.odom_noise_tau=-1"])
+    with pytest.raises(ConfigError, match="transport.weights_dtype must be"):
+        load_config(overrides=["transport.weights_dtype=bfloat16"])
+    assert load_config(overrides=["transport.weights_dtype=float32"]).transport.weights_dtype \
+        == "float32"
 
 
 def test_bad_override_syntax():

@@ -121,3 +121,26 @@ def test_metrics_by_hand():
     assert s["spl"] <= s["success"]
     assert all(r.final_distance < 1.0 for r in (win, exact))  # DTS of a success < 1 m
     assert math.isnan(summarize([])["dts"])
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32"])
+def test_broadcast_reassembles_on_an_actor(cfg, dtype):
+    import dataclasses
+
+    from common import wire
+    from services.actor.weights_rx import WeightsReceiver
+    from services.learner.service import Broadcast
+    tcfg = dataclasses.replace(cfg.transport, chunk_bytes=1024, weights_dtype=dtype)
+    a, b = PolicyNet(16, 3, (32,), 8), PolicyNet(16, 3, (32,), 8)
+    cast = Broadcast(a, 3, tcfg, feature_dim=16)
+    assert len(cast.chunks) > 2
+    rx = WeightsReceiver()
+    rx.announce(wire.decode("weights", cast.announcement))
+    for c in reversed(cast.chunks):
+        assert rx.ready() is None
+        rx.chunk(wire.decode("weights_chunk", c))
+    assert apply_weights(rx.ready(), b) == 3
+    exact = dtype == "float32"
+    for k, v in a.state_dict().items():
+        assert torch.equal(b.state_dict()[k], v) if exact else \
+            torch.allclose(b.state_dict()[k], v, rtol=2 ** -11, atol=1e-7)
