@@ -23,6 +23,11 @@
    robot is lost and re-plans from it.
 7. A move that leaves the view unchanged (a wall) is not repeated: the next action is the
    policy's best among those not yet tried from that view.
+8. Planning from a node whose view the robot does not see (cosine below ``reach_cos``: it
+   stands beside or short of the node), the subgoal is that node first, reached only on its
+   view, and then the next node: the edge demonstrations start from a node's own view, and
+   from elsewhere the policy often heads the wrong way (GridWorld check: success 0.32 ->
+   see docs/learning.md). A lost robot (subgoal budget spent) re-plans without anchoring.
 
 Observation localization is visual only: at evaluation time the robot starts anywhere, so its
 odometry frame says nothing about the graph's frame (paper §III-A, testing stage).
@@ -42,6 +47,7 @@ from services.learner.policy import PolicyNet
 
 LOCAL_HOPS = 2          # localization prefers nodes this many edges from the last one
 LOCAL_MARGIN = 0.1      # ... when they look nearly as alike as the best match (cosine)
+ANCHOR = True           # rule 8
 
 
 @dataclass
@@ -53,6 +59,8 @@ class NavState:
     replans: int = 0
     stopped: bool = False
     last_leg: bool = False       # past the goal node: heading for the goal image
+    anchor: bool = False         # heading for the node localized at, to see its view (rule 8)
+    sampling: bool = False       # lost on this subgoal before: sample actions (rule 9)
 
 
 class Navigator:
@@ -77,6 +85,8 @@ class Navigator:
         self._hops: dict[tuple[int, int], int] = {}
         self._last_obs: np.ndarray | None = None
         self._tried: set[int] = set()
+        self._rng = np.random.default_rng(0)
+        self._episodes = 0
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -125,13 +135,20 @@ class Navigator:
         return int(self.ids[near[0]]) if near else here
 
     # -- planning ---------------------------------------------------------------------
-    def _plan(self, here: int) -> None:
+    def _plan(self, here: int, obs: np.ndarray | None = None) -> None:
         s = self.state
         path = self.graph.path(here, s.goal_node) if here != s.goal_node else [here]
         nxt = path[1] if path and len(path) > 1 else -1
         s.last_leg = here == s.goal_node
+        # Rule 8: localized at a node without seeing its view (beside it, or short of it), go
+        # to that node first: the demonstrations teach the edge from the node's own view.
+        s.anchor = (ANCHOR and obs is not None and nxt >= 0 and here != s.goal_node
+                    and self._cos(obs, here) < self.p.reach_cos)
+        if s.anchor:
+            nxt = here
         if nxt != s.subgoal:
             self._start = True           # new subgoal: fresh GRU state
+            s.sampling = False
         s.subgoal = nxt
         s.steps_on_subgoal = 0
 
@@ -141,6 +158,8 @@ class Navigator:
         self.h = self.policy.initial_state(1, self.device)
         self._start = True
         self._last_obs, self._tried = None, set()
+        self._rng = np.random.default_rng(self._episodes)
+        self._episodes += 1
 
     def _cos(self, obs: np.ndarray, node: int) -> float:
         return float(self.feats[self._index[node]] @ obs)
@@ -155,18 +174,20 @@ class Navigator:
         if (here == s.goal_node or s.last_leg) and float(self.goal @ obs) >= self.p.stop_cos:
             s.stopped = True
             return None
+        at_subgoal = s.subgoal >= 0 and self._cos(obs, s.subgoal) >= self.p.reach_cos
         if first:
-            self._plan(here)
-        elif s.subgoal >= 0 and (here == s.subgoal or self._cos(obs, s.subgoal) >= self.p.reach_cos):
-            self._plan(here if here != s.subgoal else s.subgoal)
+            self._plan(here, obs)
+        elif at_subgoal or (s.subgoal >= 0 and here == s.subgoal and not s.anchor):
+            self._plan(here if here != s.subgoal else s.subgoal, None if at_subgoal else obs)
         elif s.steps_on_subgoal >= self.p.subgoal_budget:
             s.replans += 1                                   # lost: re-plan from here
             self._plan(here)
+            s.sampling = True                                # rule 9: and try other moves
         elif s.subgoal >= 0 and here != s.subgoal:
             path = self.graph.path(here, s.goal_node) or []
             if s.subgoal not in path[:3]:                    # off the path: re-plan
                 s.replans += 1
-                self._plan(here)
+                self._plan(here, obs)
         target = self.goal if s.subgoal < 0 else self.feats[self._index[s.subgoal]]
         start = torch.tensor([self._start], device=self.device)
         self._start = False
@@ -181,7 +202,11 @@ class Navigator:
                 logits[list(self._tried)] = -np.inf
         else:
             self._tried = set()
-        a = int(np.argmax(logits))
+        if s.sampling and np.isfinite(logits).sum() > 1:
+            p = np.exp(logits - logits[np.isfinite(logits)].max())
+            a = int(self._rng.choice(len(p), p=p / p.sum()))
+        else:
+            a = int(np.argmax(logits))
         self._tried.add(a)
         self._last_obs = obs
         s.steps_on_subgoal += 1

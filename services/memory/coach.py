@@ -34,12 +34,16 @@ import numpy as np
 
 from common.rollout import ImitationBatch, Segment
 from common.records import GoalUpdate, StepRecord
+from services.memory import exploration
 from services.memory.dgmem import DGMem, ObserveResult
 from services.memory.images import as_rgb
 
 
-STEP_DEMOS = 4096      # one-step demonstrations kept (a ring buffer)
+STEP_DEMOS = 4096      # short-horizon demonstrations kept (a ring buffer)
+HINDSIGHT_K = 3        # ... reaching the view up to this many moves later
 STEP_SHARE = 0.5       # share of each imitation batch drawn from them
+BETWEENNESS_SOURCES = 64   # sampled BFS sources for the demonstrations' weights
+BETWEENNESS_EVERY = 16     # imitation batches between recomputations at most
 
 
 @dataclass
@@ -64,6 +68,7 @@ class _ActorTrack:
     demo_ok: bool = False           # the buffer starts at a localization, unbroken
     link: tuple[int, int] | None = None         # the directed edge just arrived by
     link_steps: list[tuple[np.ndarray, int]] = field(default_factory=list)
+    recent: deque = field(default_factory=lambda: deque(maxlen=HINDSIGHT_K))  # (feature, action)
 
 
 @dataclass
@@ -92,6 +97,9 @@ class Coach:
         self.demos: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple]] = {}
         # one-step demonstrations (f_t, a_t, f_{t+1}) of moves that changed the view
         self.steps: deque[tuple[np.ndarray, int, np.ndarray]] = deque(maxlen=STEP_DEMOS)
+        # edge betweenness for the demonstrations' weights: ((graph version, n), values)
+        self._bw: tuple[tuple[int, int], dict[tuple[int, int], float]] | None = None
+        self._bw_calls = 0
 
     # -- goals --------------------------------------------------------------------------
     def _feature(self, node: int) -> np.ndarray:
@@ -168,10 +176,24 @@ class Coach:
         demonstration, j -> k, starts). Kept per directed edge: the walk ending closest to j
         (combined distance D), then the shortest."""
         contiguous = rec.seq == tr.last_seq + 1
-        if contiguous and tr.demo and not rec.collided:
-            prev_f, prev_a = tr.demo[-1]
-            if float(prev_f @ res.feature) < 0.999:             # the move changed the view
-                self.steps.append((prev_f, prev_a, np.asarray(res.feature, np.float32)))
+        f_new = np.asarray(res.feature, np.float32)
+        if not contiguous or rec.collided or not tr.demo:
+            tr.recent.clear()
+        elif float(tr.demo[-1][0] @ f_new) < 0.999:              # the move changed the view
+            tr.recent.append(tr.demo[-1])
+            # hindsight demonstrations (GCSL, Ghosh et al. 2019): from each of the last
+            # HINDSIGHT_K views, its action toward the view reached now, when the walk since
+            # never came back to a view it had seen (a simple path, so the action is progress)
+            walk = list(tr.recent)
+            for k in range(len(walk)):
+                f0, a0 = walk[-1 - k]
+                later = [w[0] for w in walk[len(walk) - k:]] + [f_new]
+                if any(float(f0 @ x) >= 0.999 for x in later[1:]) or any(
+                        float(x @ y) >= 0.999 for i, x in enumerate(later) for y in later[i + 1:]):
+                    break
+                self.steps.append((f0, a0, f_new))
+        else:
+            tr.recent.clear()
         if not contiguous:
             tr.demo, tr.demo_ok, tr.demo_best, tr.link = [], False, float("inf"), None
         f = np.asarray(res.feature, np.float32)
@@ -235,7 +257,8 @@ class Coach:
             b = self.mem.sample_imitation_batch(self.rng, batch_size)
             return None if b is None else b.to_rollout()
         n_steps = int(round(STEP_SHARE * batch_size)) if self.steps else 0
-        chosen = [keys[int(i)] for i in self.rng.integers(len(keys), size=batch_size - n_steps)]
+        chosen = [keys[int(i)] for i in self.rng.choice(len(keys), size=batch_size - n_steps,
+                                                         p=self._demo_weights(keys))]
         rows = [self.demos[k][:2] + (self._feature(k[1]),) for k in chosen]
         for i in self.rng.integers(len(self.steps), size=n_steps):
             f0, a0, f1 = self.steps[int(i)]
@@ -248,6 +271,30 @@ class Coach:
         for b, (f, a, _) in enumerate(rows):
             obs[b, :len(a)], actions[b, :len(a)], mask[b, :len(a)] = f, a, True
         return ImitationBatch(obs, goal, actions, mask)
+
+    def _demo_weights(self, keys: list[tuple[int, int]]) -> np.ndarray:
+        """Sampling probabilities of the directed demonstrations: half uniform, half in
+        proportion to the edge's betweenness (how many of the graph's shortest paths use it,
+        from up to ``BETWEENNESS_SOURCES`` sampled sources, recomputed when the graph has
+        changed, at most every ``BETWEENNESS_EVERY`` batches). The navigator drives shortest
+        paths, and the edges most of them share -- doorways between rooms -- are walked
+        rarely while exploring: uniformly they were 1 demonstration in ~400 and the policy
+        failed most of them (GridWorld check, docs/learning.md)."""
+        g = self.mem.graph
+        self._bw_calls += 1
+        if self._bw is None or (self._bw[0] != (g.version, g.n)
+                                and self._bw_calls >= BETWEENNESS_EVERY):
+            k = min(g.n, BETWEENNESS_SOURCES)
+            src = self.rng.choice(g.n, size=k, replace=False)
+            self._bw = ((g.version, g.n), exploration.edge_betweenness(g, src))
+            self._bw_calls = 0
+        bw = np.array([self._bw[1].get(k, 0.0) for k in keys], np.float64)
+        p = np.full(len(keys), 0.5 / len(keys))
+        if bw.sum() > 0:
+            p += 0.5 * bw / bw.sum()
+        else:
+            p *= 2.0
+        return p / p.sum()
 
     def success_rate(self) -> float:
         return float(np.mean(self.recent_success)) if self.recent_success else 0.0

@@ -67,3 +67,38 @@ def shortest_path(graph: Graph, a: int, b: int) -> list[int] | None:
                     return path[::-1]
                 q.append(v)
     return None
+
+
+def edge_betweenness(graph: Graph, sources: list[int] | np.ndarray) -> dict[tuple[int, int], float]:
+    """Directed edge betweenness from ``sources`` (Brandes 2001, unweighted): for each directed
+    edge u -> v, the share of the fewest-edges paths from the sources to every node that run
+    through it. With sampled sources it is the usual unbiased estimate (Brandes & Pich 2007).
+    Edges between rooms (doorways) carry most paths: the coach weighs imitation by it."""
+    adj = graph.adj
+    out: dict[tuple[int, int], float] = {}
+    for s in sources:
+        s = int(s)
+        sigma = {s: 1.0}
+        dist = {s: 0}
+        preds: dict[int, list[int]] = {s: []}
+        order = []
+        q = deque([s])
+        while q:
+            u = q.popleft()
+            order.append(u)
+            for v in adj[u]:
+                if v not in dist:
+                    dist[v] = dist[u] + 1
+                    sigma[v] = 0.0
+                    preds[v] = []
+                    q.append(v)
+                if dist[v] == dist[u] + 1:
+                    sigma[v] += sigma[u]
+                    preds[v].append(u)
+        delta = dict.fromkeys(order, 0.0)
+        for w in reversed(order):
+            for u in preds[w]:
+                c = sigma[u] / sigma[w] * (1.0 + delta[w])
+                out[(u, w)] = out.get((u, w), 0.0) + c
+                delta[u] += c
+    return out

@@ -22,7 +22,7 @@ from common.robot import Observation, Pose, StepResult, check_action
 UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
 GRID_ACTIONS = ("up", "down", "left", "right")
 _DELTA = {UP: (-1, 0), DOWN: (1, 0), LEFT: (0, -1), RIGHT: (0, 1)}
-VIEW = 7                    # the image shows the VIEW x VIEW cells around the agent
+VIEW = 9                    # the image shows the VIEW x VIEW cells around the agent
 ROOM_COLOURS = np.array([[200, 80, 80], [80, 170, 80], [80, 110, 200], [210, 180, 60]], np.uint8)
 # Every floor cell has its own fixed shade, up to +-FLOOR_SHADE grey levels around its room's
 # colour (a deterministic "floor texture", drawn once from FLOOR_SEED). With flat room colours
@@ -66,8 +66,26 @@ class FourRooms:
         shade = np.random.default_rng(FLOOR_SEED).integers(-FLOOR_SHADE, FLOOR_SHADE + 1,
                                                            size=(size, size))
         rooms = np.array([[self.room_of(r, c) for c in range(size)] for r in range(size)])
+        self._rooms = rooms
         self._floor = np.clip(ROOM_COLOURS[rooms].astype(np.int64) + shade[..., None],
                               0, 255).astype(np.uint8)          # (size, size, 3)
+        # A cell beside a doorway sees through it into the room beyond: a cone three cells
+        # wide at the doorway, one cell wider on each side per cell further (a 90-degree view
+        # through the opening); elsewhere the walls hide the other rooms. The cells either
+        # side of a doorway then share part of their view (cosine 0.57-0.75 under `pyrtiny`)
+        # without looking alike (docs/learning.md, "GridWorld check").
+        self._through_door: dict[int, np.ndarray] = {}
+        rows, cols = np.mgrid[0:size, 0:size]
+        for r in door_rows:
+            self._through_door[r * size + half - 1] = \
+                (rooms == self.room_of(r, half)) & (np.abs(rows - r) <= cols - half + 1)
+            self._through_door[r * size + half] = \
+                (rooms == self.room_of(r, half - 1)) & (np.abs(rows - r) <= half - cols)
+        for c in door_cols:
+            self._through_door[(half - 1) * size + c] = \
+                (rooms == self.room_of(half, c)) & (np.abs(cols - c) <= rows - half + 1)
+            self._through_door[half * size + c] = \
+                (rooms == self.room_of(half - 1, c)) & (np.abs(cols - c) <= half - rows)
         self._last_collided = False
         self.steps = 0
 
@@ -112,14 +130,22 @@ class FourRooms:
         return self.row * self.size + self.col
 
     def image_of(self, state: int) -> np.ndarray:
-        """VIEW x VIEW x 3 uint8 top-down view centred on ``state``: each cell its room's
-        colour with its own floor shade, outside the grid black, the agent white."""
+        """VIEW x VIEW x 3 uint8 top-down view centred on ``state``: each cell of the agent's
+        room its room's colour with its own floor shade; other rooms (behind the walls) and
+        outside the grid black; the agent white."""
         r0, c0 = divmod(state, self.size)
         img = np.zeros((VIEW, VIEW, 3), np.uint8)
         k = VIEW // 2
         rs, cs = max(0, r0 - k), max(0, c0 - k)
         re, ce = min(self.size, r0 + k + 1), min(self.size, c0 + k + 1)
-        img[rs - r0 + k:re - r0 + k, cs - c0 + k:ce - c0 + k] = self._floor[rs:re, cs:ce]
+        crop = self._floor[rs:re, cs:ce].copy()
+        # walls hide the other rooms, except what a doorway beside the agent shows
+        hidden = self._rooms[rs:re, cs:ce] != self._rooms[r0, c0]
+        cone = self._through_door.get(state)
+        if cone is not None:
+            hidden &= ~cone[rs:re, cs:ce]
+        crop[hidden] = 0
+        img[rs - r0 + k:re - r0 + k, cs - c0 + k:ce - c0 + k] = crop
         img[k, k] = (255, 255, 255)
         return img
 

@@ -12,7 +12,8 @@ from collections.abc import Callable
 from common.config import MemoryConfig
 from common.errors import ConfigError
 from services.memory.encoders.base import Encoder, l2_normalise
-from services.memory.encoders.handcrafted import GradPyrEncoder, TinyImageEncoder
+from services.memory.encoders.handcrafted import GradPyrEncoder, PyramidTinyEncoder, \
+    TinyImageEncoder
 from services.memory.encoders.randconv import RandomConvEncoder
 from services.memory.encoders.resnet import ResNet18, ResNet18Encoder, load_torchvision_weights
 
@@ -20,6 +21,7 @@ from services.memory.encoders.resnet import ResNet18, ResNet18Encoder, load_torc
 OFFLINE: dict[str, Callable[[], Encoder]] = {
     "gradpyr": GradPyrEncoder,
     "tiny": TinyImageEncoder,
+    "pyrtiny": PyramidTinyEncoder,
     "randconv": RandomConvEncoder,
     "resnet18_random": lambda: ResNet18Encoder(None),
 }
@@ -40,6 +42,7 @@ __all__ = [
     "OFFLINE",
     "Encoder",
     "GradPyrEncoder",
+    "PyramidTinyEncoder",
     "RandomConvEncoder",
     "ResNet18",
     "ResNet18Encoder",

@@ -128,3 +128,29 @@ class TinyImageEncoder:
             lab -= lab.reshape(-1, 3).mean(axis=0)
             out.append(lab.ravel())
         return l2_normalise(np.stack(out))
+
+
+class PyramidTinyEncoder:
+    """``gradpyr`` and ``tiny`` side by side, their squared weights summing to 1 (unit rows).
+
+    The two fail in opposite ways on small top-down views (the GridWorld check): ``tiny``'s
+    per-channel mean removes a room's colour, so its best match for 77 % of the GridWorld's
+    views lies in another room, while ``gradpyr``'s pooled histograms change so little between
+    neighbouring cells (mean cosine 0.97) that the local policy learns its moves slowly. With
+    weight 0.3 on gradpyr every view's best match is within two cells, 85 % of one-cell
+    neighbours pass the admission similarity (cos > 0.85) and 1 % of two-cell ones do, so
+    nodes sit about two cells apart (docs/learning.md, "GridWorld check").
+    """
+
+    name = "pyrtiny"
+
+    def __init__(self, pyramid_weight: float = 0.3) -> None:
+        self.parts = (GradPyrEncoder(), TinyImageEncoder())
+        self.scales = (pyramid_weight ** 0.5, (1.0 - pyramid_weight) ** 0.5)
+        self.dim = sum(p.dim for p in self.parts)
+
+    def encode(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        if len(images) == 0:
+            return np.zeros((0, self.dim), np.float32)
+        return l2_normalise(np.concatenate([s * p.encode(images)
+                                            for p, s in zip(self.parts, self.scales)], axis=1))

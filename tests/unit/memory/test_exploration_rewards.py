@@ -119,3 +119,58 @@ def test_no_imitation_batch_without_trajectories(cfg):
     mem = feature_mem(cfg)
     mem.bulk_load(orthogonal_features(2, 16), np.zeros((2, 4)))
     assert mem.sample_imitation_batch(np.random.default_rng(0), 4) is None
+
+
+def test_edge_betweenness_counts_shortest_paths_through_a_bridge():
+    """Two triangles joined by one edge: every path between them uses the bridge."""
+    from services.memory.exploration import edge_betweenness
+    from services.memory.graph import Edge, Graph
+    g = Graph(dim=2, grid_cell=1.0)
+    for _ in range(6):
+        g.add_node(np.array([1.0, 0.0], np.float32), np.zeros(4), None)
+    for a, b in [(0, 1), (1, 2), (0, 2), (2, 3), (3, 4), (4, 5), (3, 5)]:
+        g.add_edge(Edge(a, b))
+    bw = edge_betweenness(g, range(6))
+    # from each of 0, 1, 2 to each of 3, 4, 5: 9 paths cross 2 -> 3, and 9 cross back
+    assert bw[(2, 3)] == pytest.approx(9.0) and bw[(3, 2)] == pytest.approx(9.0)
+    assert max(v for k, v in bw.items() if k not in ((2, 3), (3, 2))) < 9.0
+    assert bw[(0, 1)] == pytest.approx(1.0)          # only 0 -> 1 itself
+
+
+def test_imitation_favours_the_edges_shortest_paths_share(cfg):
+    """The coach draws the bridge's demonstration more often than a leaf edge's."""
+    from services.memory.coach import Coach
+    from services.memory.graph import Edge
+    mem = feature_mem(cfg)
+    for i in range(6):
+        mem.graph.add_node(np.eye(mem.encoder.dim, dtype=np.float32)[i], np.zeros(4), None)
+    for a, b in [(0, 1), (1, 2), (0, 2), (2, 3), (3, 4), (4, 5), (3, 5)]:
+        mem.graph.add_edge(Edge(a, b))
+    coach = Coach(mem, 8, 50, 4, seed=0)
+    D = mem.encoder.dim
+    for k in [(a, b) for a, b in mem.graph.edges] + [(b, a) for a, b in mem.graph.edges]:
+        coach.demos[k] = (np.zeros((1, D), np.float32), np.array([k[0] % 3]), (0.0, 1))
+    p = coach._demo_weights(list(coach.demos))
+    keys = list(coach.demos)
+    assert p[keys.index((2, 3))] > 2 * p[keys.index((0, 1))]
+    assert p.sum() == pytest.approx(1.0) and (p > 0).all()   # every edge keeps a share
+
+
+def test_hindsight_demonstrations_follow_simple_walks_only(cfg):
+    """From each of the last few views, its action toward the view reached now -- unless the
+    walk since came back to a view it had seen (then the action was not progress)."""
+    from common.records import StepRecord
+    from services.memory.coach import Coach
+    mem = feature_mem(cfg)
+    F = orthogonal_features(4, 16)
+    coach = Coach(mem, 64, 50, 4, seed=0)
+    walk = [(0, 0), (1, 1), (2, 2), (1, 0)]      # views A, B, C, B with the action taken at each
+    for seq, (view, action) in enumerate(walk):
+        coach.ingest(StepRecord("a0", seq, (0.3 * seq, 0.0, 0.0, 0.0), -1 if seq == 0 else
+                                walk[seq - 1][1], False, action, -1.0, 0.0, 0, 0, -1,
+                                seq == 0, np.zeros(4, np.float32), F[view]))
+    got = {(int(np.argmax(F @ f0)), a, int(np.argmax(F @ f1))) for f0, a, f1 in coach.steps}
+    assert {(0, 0, 1), (1, 1, 2), (0, 0, 2), (2, 2, 1)} <= got       # A->B, B->C, A..C, C->B
+    assert (1, 1, 1) not in got                                       # B..B is a loop
+    assert sum(1 for x in got if x[0] == 0 and x[2] == 1) == 1        # A..B only once: A->B
+    assert len(coach.steps) == 4

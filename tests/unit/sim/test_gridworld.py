@@ -65,3 +65,19 @@ def test_every_state_has_its_own_view_and_rooms_keep_their_colour():
         assert np.abs(cell - ROOM_COLOURS[g.room_of(r, c + 1)]).max() <= FLOOR_SHADE
     # deterministic: another instance renders the same views
     assert np.array_equal(FourRooms().image_of(37), g.image_of(37))
+
+
+def test_walls_hide_other_rooms_except_through_a_doorway():
+    from services.actor.sim.gridworld import VIEW
+    g = FourRooms()
+    k = VIEW // 2
+    # (2, 7) is beside the vertical wall, no door: the right room is hidden (black)
+    img = g.image_of(2 * 16 + 7)
+    assert (img[:, k + 1:] == 0).all() and (img[:, :k] > 0).any()
+    # (4, 7) is beside the doorway at row 4: the room beyond it shows
+    img = g.image_of(4 * 16 + 7)
+    assert (img[:, k + 1:] > 0).any()
+    # cells either side of a wall without a door no longer look alike (they did, through it)
+    from services.memory.encoders.handcrafted import TinyImageEncoder
+    f = TinyImageEncoder().encode([g.image_of(2 * 16 + 7), g.image_of(2 * 16 + 8)])
+    assert float(f[0] @ f[1]) < 0.5
