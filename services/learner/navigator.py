@@ -25,9 +25,14 @@
    policy's best among those not yet tried from that view.
 8. Planning from a node whose view the robot does not see (cosine below ``reach_cos``: it
    stands beside or short of the node), the subgoal is that node first, reached only on its
-   view, and then the next node: the edge demonstrations start from a node's own view, and
-   from elsewhere the policy often heads the wrong way (GridWorld check: success 0.32 ->
-   see docs/learning.md). A lost robot (subgoal budget spent) re-plans without anchoring.
+   view, and then the next node: the edge demonstrations start from a node's own view
+   (GridWorld check, 600 pairs of one trained run: success 0.455 with the rule, 0.402
+   without).
+9. Lost -- the subgoal budget spent, or localized at the same node toward the same subgoal
+   more than ``LOOP_VISITS`` times in the episode (a loop) -- the navigator samples actions
+   from the policy instead of taking the most likely one, until the next subgoal: a greedy
+   policy's mistake would otherwise repeat for the rest of the episode (GridWorld check,
+   600 pairs: 0.87 -> 0.915 and 0.823 -> 0.867 on two trained runs).
 
 Observation localization is visual only: at evaluation time the robot starts anywhere, so its
 odometry frame says nothing about the graph's frame (paper §III-A, testing stage).
@@ -48,6 +53,7 @@ from services.learner.policy import PolicyNet
 LOCAL_HOPS = 2          # localization prefers nodes this many edges from the last one
 LOCAL_MARGIN = 0.1      # ... when they look nearly as alike as the best match (cosine)
 ANCHOR = True           # rule 8
+LOOP_VISITS = 3         # rule 9: steps localized at one node toward one subgoal, per episode
 
 
 @dataclass
@@ -87,6 +93,7 @@ class Navigator:
         self._tried: set[int] = set()
         self._rng = np.random.default_rng(0)
         self._episodes = 0
+        self._seen = {}
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -158,6 +165,7 @@ class Navigator:
         self.h = self.policy.initial_state(1, self.device)
         self._start = True
         self._last_obs, self._tried = None, set()
+        self._seen: dict[tuple[int, int], int] = {}
         self._rng = np.random.default_rng(self._episodes)
         self._episodes += 1
 
@@ -188,6 +196,10 @@ class Navigator:
             if s.subgoal not in path[:3]:                    # off the path: re-plan
                 s.replans += 1
                 self._plan(here, obs)
+        key = (here, s.subgoal)                              # rule 9: a loop means lost
+        self._seen[key] = self._seen.get(key, 0) + 1
+        if self._seen[key] > LOOP_VISITS:
+            s.sampling = True
         target = self.goal if s.subgoal < 0 else self.feats[self._index[s.subgoal]]
         start = torch.tensor([self._start], device=self.device)
         self._start = False

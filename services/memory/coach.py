@@ -40,7 +40,7 @@ from services.memory.images import as_rgb
 
 
 STEP_DEMOS = 4096      # short-horizon demonstrations kept (a ring buffer)
-HINDSIGHT_K = 3        # ... reaching the view up to this many moves later
+HINDSIGHT_K = 5        # ... reaching the view up to this many moves later
 STEP_SHARE = 0.5       # share of each imitation batch drawn from them
 BETWEENNESS_SOURCES = 64   # sampled BFS sources for the demonstrations' weights
 BETWEENNESS_EVERY = 16     # imitation batches between recomputations at most

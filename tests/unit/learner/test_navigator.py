@@ -154,3 +154,50 @@ def test_localization_keeps_to_the_graph_neighbourhood(local_policy, cfg):
     view = (onehot(1) * 0.70 + onehot(5) * 0.71)
     view /= np.linalg.norm(view)
     assert nav._keep_local(view, 5) == 1
+
+
+class _LeftLeaning(torch.nn.Module):
+    """A 'policy' that prefers moving left (action 1) everywhere, 0.6 against 0.4 for right:
+    greedy, it never gets past node 1 toward a goal on the right."""
+
+    gru_size = 4
+
+    def initial_state(self, batch=1, device="cpu"):
+        return torch.zeros(batch, 4)
+
+    def forward(self, obs, goal, h0, starts=None):
+        B, T, _ = obs.shape
+        logits = torch.log(torch.tensor([0.4, 0.6, 1e-6])).expand(B, T, 3)
+        return logits, torch.zeros(B, T), h0
+
+
+def test_a_loop_makes_the_navigator_sample_instead_of_repeating_itself(cfg, monkeypatch):
+    """Rule 9: greedy, the left-leaning policy bounces between nodes 0 and 1 for ever
+    (rule 7 turns it round at the wall); once a (node, subgoal) pair repeats, the navigator
+    samples and gets through."""
+    import services.learner.navigator as navmod
+    ec = dataclasses.replace(cfg.eval, subgoal_budget=1000)
+    reached = {}
+    for loops in (3, 10 ** 9):
+        monkeypatch.setattr(navmod, "LOOP_VISITS", loops)
+        nav = Navigator(LineGraph(), _LeftLeaning(), ec)
+        nav.reset(onehot(3))
+        pos = 0
+        for _ in range(300):
+            a = nav.step(onehot(pos))
+            if a is None:
+                break
+            pos = int(np.clip(pos + (1 if a == 0 else -1 if a == 1 else 0), 0, N - 1))
+        reached[loops] = pos == 3 and nav.state.stopped
+    assert reached == {3: True, 10 ** 9: False}
+
+
+def test_beside_a_node_the_first_subgoal_is_the_node_itself(local_policy, cfg):
+    """Rule 8: the view lies between nodes 1 and 2 (nearer 1): go to node 1's view first."""
+    nav = Navigator(LineGraph(), local_policy, cfg.eval)
+    nav.reset(onehot(5))
+    beside = onehot(1) * 0.8 + onehot(2) * 0.6          # cosine 0.8 with node 1 (< reach_cos)
+    nav.step(beside / np.linalg.norm(beside))
+    assert nav.state.current == 1 and nav.state.subgoal == 1 and nav.state.anchor
+    nav.step(onehot(1))                                  # on node 1's view: on to node 2
+    assert nav.state.subgoal == 2 and not nav.state.anchor
