@@ -5,8 +5,10 @@ horizontal wall that run *between* cells (every cell is a state, hence 256) with
 in each of the four wall halves. Four actions move one cell; a move into a wall or the border
 leaves the agent in place and reports a collision. It implements the same
 :class:`common.robot.Robot` interface as the simulated houses: the image is a small top-down
-rendering of the agent's neighbourhood, the pose is the cell offset from the spawn
-(x = column, y = row) times ``cell_size`` metres, exact (no odometry noise).
+rendering of the agent's neighbourhood in which walls hide the other rooms (a doorway beside
+the agent shows a cone of the room beyond, as a camera in a doorway would), the pose is the
+cell offset from the spawn (x = column, y = row) times ``cell_size`` metres, exact (no
+odometry noise). docs/learning.md ("GridWorld check") has why the view is drawn this way.
 """
 
 from __future__ import annotations
