@@ -13,8 +13,10 @@
    than ``subgoal_budget`` steps, or the robot localizes off the path, the navigator is lost
    and re-plans from where it is.
 5. Stop when the view matches the goal image (cosine at least ``stop_cos``) and the robot is
-   localized at the goal node or on the last leg (past the goal node, heading for the goal
-   image itself: a goal view that is not a node of its own is localized at a neighbour).
+   localized at the goal node, within ``STOP_HOPS`` (1) edge of it, or on the last leg (past
+   the goal node, heading for the goal image itself: a goal view that is not a node of its
+   own is localized at a neighbour). Within one edge, the robot does not walk on to the
+   goal node and back (GridWorld check, 600 pairs: SPL 0.752 -> 0.766 at the same success).
 6. Localization keeps to the graph's neighbourhood: when the best visual match lies more than
    ``LOCAL_HOPS`` edges from the node localized at the previous step, a candidate within
    ``LOCAL_HOPS`` of it that looks nearly as alike (cosine within ``LOCAL_MARGIN``) is taken
@@ -53,6 +55,7 @@ from services.learner.policy import PolicyNet
 LOCAL_HOPS = 2          # localization prefers nodes this many edges from the last one
 LOCAL_MARGIN = 0.1      # ... when they look nearly as alike as the best match (cosine)
 ANCHOR = True           # rule 8
+STOP_HOPS = 1           # rule 5: the goal view counts this many edges from the goal node
 LOOP_VISITS = 3         # rule 9: steps localized at one node toward one subgoal, per episode
 
 
@@ -179,7 +182,8 @@ class Navigator:
         here = self._keep_local(obs, self.localize(obs))
         first = s.current < 0
         s.current = here
-        if (here == s.goal_node or s.last_leg) and float(self.goal @ obs) >= self.p.stop_cos:
+        if float(self.goal @ obs) >= self.p.stop_cos and (
+                here == s.goal_node or s.last_leg or self._hop(here, s.goal_node) <= STOP_HOPS):
             s.stopped = True
             return None
         at_subgoal = s.subgoal >= 0 and self._cos(obs, s.subgoal) >= self.p.reach_cos

@@ -201,3 +201,16 @@ def test_beside_a_node_the_first_subgoal_is_the_node_itself(local_policy, cfg):
     assert nav.state.current == 1 and nav.state.subgoal == 1 and nav.state.anchor
     nav.step(onehot(1))                                  # on node 1's view: on to node 2
     assert nav.state.subgoal == 2 and not nav.state.anchor
+
+
+def test_the_goal_view_stops_the_robot_one_edge_from_the_goal_node(local_policy, cfg):
+    """Rule 5: a goal view localized at a neighbouring node is recognised on the way there
+    (the robot does not walk to the neighbour and back)."""
+    nav = Navigator(LineGraph(), local_policy, cfg.eval)
+    nav.reset(onehot(4))
+    nav.state.goal_node = 3                  # as if the goal image had localized at node 3
+    assert nav.step(onehot(5)) is not None   # not the goal view
+    assert nav.step(onehot(4)) is None and nav.state.stopped
+    nav.reset(onehot(4))
+    nav.state.goal_node = 1                  # two edges away: the view alone is not enough
+    assert nav.step(onehot(4)) is not None
