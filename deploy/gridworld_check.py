@@ -12,7 +12,7 @@
 
 The check trains with the ``dgmem train`` loop and its config, except the values in
 ``DIDACTIC_LEARNING`` (those still at their defaults; ``--set`` wins): the paper trains 1M
-steps, this check a budget of 20,000, so imitation gets more of each update (docs/learning.md,
+steps, this check a budget of 40,000, so imitation gets more of each update (docs/learning.md,
 "GridWorld check", has the measurements behind each value).
 """
 
@@ -36,7 +36,7 @@ from services.learner.rnd import RND
 
 
 # Learning values for the didactic budget (docs/learning.md, "GridWorld check"). With the
-# defaults (one imitation batch every second update, lr 1e-4) the 20,000-step run makes ~25
+# defaults (one imitation batch every second update, lr 1e-4) a 20,000-step run makes ~25
 # imitation gradient steps and the local policy replays few of its own demonstrations;
 # 8 batches x 4 epochs after every update at lr 3e-4 fit them (accuracy ~1.0) while PPO keeps
 # exploring (coverage 0.95). 16 x 8 or lr 5e-4 collapsed the policy's entropy (0.003 / 0.2)
