@@ -28,7 +28,7 @@ VIEW = 9                    # the image shows the VIEW x VIEW cells around the a
 ROOM_COLOURS = np.array([[200, 80, 80], [80, 170, 80], [80, 110, 200], [210, 180, 60]], np.uint8)
 # Every floor cell has its own fixed shade, up to +-FLOOR_SHADE grey levels around its room's
 # colour (a deterministic "floor texture", drawn once from FLOOR_SEED). With flat room colours
-# the 7 x 7 crops of 112 of the 256 states had an exact twin (cosine 1 under the tiny encoder),
+# the (then 7 x 7) crops of 112 of the 256 states had an exact twin (cosine 1 under `tiny`),
 # so neither the graph nor the local policy could tell those states apart. With +-20 no two
 # states look alike above cosine 0.997, while one-cell moves change the view about as much as
 # before (mean neighbour cosine 0.78 vs 0.81), so node admission (d_s) behaves as it did:
