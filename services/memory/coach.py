@@ -180,17 +180,17 @@ class Coach:
         if not contiguous or rec.collided or not tr.demo:
             tr.recent.clear()
         elif float(tr.demo[-1][0] @ f_new) < 0.999:              # the move changed the view
-            tr.recent.append(tr.demo[-1])
             # hindsight demonstrations (GCSL, Ghosh et al. 2019): from each of the last
-            # HINDSIGHT_K views, its action toward the view reached now, when the walk since
-            # never came back to a view it had seen (a simple path, so the action is progress)
+            # HINDSIGHT_K views, its action toward the view reached now. ``recent`` is kept a
+            # simple path: a view seen again cuts the walk before it (those actions looped, so
+            # they were not progress), so each step costs one cosine per kept view.
+            tr.recent.append(tr.demo[-1])
             walk = list(tr.recent)
-            for k in range(len(walk)):
-                f0, a0 = walk[-1 - k]
-                later = [w[0] for w in walk[len(walk) - k:]] + [f_new]
-                if any(float(f0 @ x) >= 0.999 for x in later[1:]) or any(
-                        float(x @ y) >= 0.999 for i, x in enumerate(later) for y in later[i + 1:]):
+            for i in range(len(walk) - 1, -1, -1):
+                if float(walk[i][0] @ f_new) >= 0.999:
+                    tr.recent = deque(walk[i + 1:], maxlen=HINDSIGHT_K)
                     break
+            for f0, a0 in tr.recent:
                 self.steps.append((f0, a0, f_new))
         else:
             tr.recent.clear()
