@@ -268,7 +268,6 @@ class _Compiled:
     and what is left to check in Python (arrays: dtype, rank, length, finite values)."""
 
     decoder: msgspec.msgpack.Decoder
-    names: tuple[str, ...]
     arrays: tuple[tuple[str, str, int, bool], ...]
     kinds: dict[str, str]
 
@@ -278,7 +277,7 @@ def _compile(kind: str, fields: list[Field]) -> _Compiled:
     for f in fields:
         spec.append((f.name, _field_type(f), None) if f.optional else (f.name, _field_type(f)))
     struct = msgspec.defstruct(f"Wire_{kind}", spec, kw_only=True)
-    return _Compiled(msgspec.msgpack.Decoder(struct), tuple(f.name for f in fields),
+    return _Compiled(msgspec.msgpack.Decoder(struct),
                      tuple((f.name, f.dtype, f.rank, f.dtype == "float32")
                            for f in fields if f.kind == "array"),
                      {f.name: f.kind for f in fields})

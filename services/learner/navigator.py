@@ -54,7 +54,6 @@ from services.learner.policy import PolicyNet
 
 LOCAL_HOPS = 2          # localization prefers nodes this many edges from the last one
 LOCAL_MARGIN = 0.1      # ... when they look nearly as alike as the best match (cosine)
-ANCHOR = True           # rule 8
 STOP_HOPS = 1           # rule 5: the goal view counts this many edges from the goal node
 LOOP_VISITS = 3         # rule 9: steps localized at one node toward one subgoal, per episode
 
@@ -96,7 +95,7 @@ class Navigator:
         self._tried: set[int] = set()
         self._rng = np.random.default_rng(0)
         self._episodes = 0
-        self._seen = {}
+        self._seen: dict[tuple[int, int], int] = {}   # rule 9, per episode
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -152,7 +151,7 @@ class Navigator:
         s.last_leg = here == s.goal_node
         # Rule 8: localized at a node without seeing its view (beside it, or short of it), go
         # to that node first: the demonstrations teach the edge from the node's own view.
-        s.anchor = (ANCHOR and obs is not None and nxt >= 0 and here != s.goal_node
+        s.anchor = (obs is not None and nxt >= 0 and here != s.goal_node
                     and self._cos(obs, here) < self.p.reach_cos)
         if s.anchor:
             nxt = here
@@ -168,7 +167,7 @@ class Navigator:
         self.h = self.policy.initial_state(1, self.device)
         self._start = True
         self._last_obs, self._tried = None, set()
-        self._seen: dict[tuple[int, int], int] = {}
+        self._seen = {}
         self._rng = np.random.default_rng(self._episodes)
         self._episodes += 1
 
@@ -190,7 +189,7 @@ class Navigator:
         if first:
             self._plan(here, obs)
         elif at_subgoal or (s.subgoal >= 0 and here == s.subgoal and not s.anchor):
-            self._plan(here if here != s.subgoal else s.subgoal, None if at_subgoal else obs)
+            self._plan(here, None if at_subgoal else obs)
         elif s.steps_on_subgoal >= self.p.subgoal_budget:
             s.replans += 1                                   # lost: re-plan from here
             self._plan(here)
