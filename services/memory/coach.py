@@ -190,7 +190,7 @@ class Coach:
                 if float(walk[i][0] @ f_new) >= 0.999:
                     tr.recent = deque(walk[i + 1:], maxlen=HINDSIGHT_K)
                     break
-            for f0, a0 in tr.recent:
+            for f0, a0 in reversed(tr.recent):                 # newest start first
                 self.steps.append((f0, a0, f_new))
         else:
             tr.recent.clear()
