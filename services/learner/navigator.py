@@ -25,16 +25,27 @@
    robot is lost and re-plans from it.
 7. A move that leaves the view unchanged (a wall) is not repeated: the next action is the
    policy's best among those not yet tried from that view.
-8. Planning from a node whose view the robot does not see (cosine below ``reach_cos``: it
-   stands beside or short of the node), the subgoal is that node first, reached only on its
-   view, and then the next node: the edge demonstrations start from a node's own view
-   (GridWorld check, 600 pairs of one trained run: success 0.455 with the rule, 0.402
-   without).
+8. Planning starts from the node the robot is localized at, whether or not it sees that node's
+   own view: the subgoal is the next node on the path. (An earlier rule sent the robot to the
+   localized node's view first, because the edge demonstrations start there; since the
+   hindsight demonstrations teach the policy from every view of a walk, that detour only cost
+   path length. GridWorld check, 400 pairs on each of three trained runs: SPL 0.763 -> 0.826,
+   0.699 -> 0.798, 0.759 -> 0.825 without it, success unchanged at 1.00 / 0.98 / 0.98.)
 9. Lost -- the subgoal budget spent, or localized at the same node toward the same subgoal
    more than ``LOOP_VISITS`` times in the episode (a loop) -- the navigator samples actions
    from the policy instead of taking the most likely one, until the next subgoal: a greedy
    policy's mistake would otherwise repeat for the rest of the episode (GridWorld check,
    600 pairs: 0.87 -> 0.915 and 0.823 -> 0.867 on two trained runs).
+
+10. Plans take shortcuts (``shortcut_radius``, ``shortcut_cos``): BFS runs over the edges plus
+   the pairs of nodes two edges apart that lie within ``shortcut_radius`` metres in pose and
+   look alike (``services.memory.exploration.planning_path``), since DGMem records the walk
+   between two nearby nodes through whichever third node the robot localized at in between,
+   and fewest-edges paths zigzag through those nodes. Once the episode loops (rule 9) the
+   navigator plans over the edges alone until the next episode: a shortcut the local policy
+   cannot walk is the likeliest cause. GridWorld check, 3,000 pairs on two trained runs, rule 8
+   in both: success 0.999 -> 1.000 and 0.977 -> 0.975, SPL 0.829 -> 0.871 and 0.813 -> 0.861;
+   without the fallback success fell to 0.988 on the first run.
 
 Observation localization is visual only: at evaluation time the robot starts anywhere, so its
 odometry frame says nothing about the graph's frame (paper §III-A, testing stage).
@@ -67,7 +78,6 @@ class NavState:
     replans: int = 0
     stopped: bool = False
     last_leg: bool = False       # past the goal node: heading for the goal image
-    anchor: bool = False         # heading for the node localized at, to see its view (rule 8)
     sampling: bool = False       # lost on this subgoal before: sample actions (rule 9)
 
 
@@ -96,6 +106,7 @@ class Navigator:
         self._rng = np.random.default_rng(0)
         self._episodes = 0
         self._seen: dict[tuple[int, int], int] = {}   # rule 9, per episode
+        self._radius = params.shortcut_radius         # rule 10, per episode
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -122,12 +133,16 @@ class Navigator:
         v = self._values(np.repeat(obs[None], len(cand), 0), self.feats[cand])
         return int(self.ids[cand[int(np.argmax(v))]])
 
+    def _path(self, a: int, b: int) -> list[int] | None:
+        """The plan a -> b: with shortcuts until a loop in this episode (rule 10)."""
+        return self.graph.path(a, b, self._radius, self.p.shortcut_cos)
+
     def _hop(self, a: int, b: int) -> int:
         if a == b:
             return 0
         key = (a, b) if a < b else (b, a)
         if key not in self._hops:
-            path = self.graph.path(a, b)
+            path = self._path(a, b)
             self._hops[key] = len(path) - 1 if path else 1 << 30
         return self._hops[key]
 
@@ -144,17 +159,11 @@ class Navigator:
         return int(self.ids[near[0]]) if near else here
 
     # -- planning ---------------------------------------------------------------------
-    def _plan(self, here: int, obs: np.ndarray | None = None) -> None:
+    def _plan(self, here: int) -> None:
         s = self.state
-        path = self.graph.path(here, s.goal_node) if here != s.goal_node else [here]
+        path = self._path(here, s.goal_node) if here != s.goal_node else [here]
         nxt = path[1] if path and len(path) > 1 else -1
         s.last_leg = here == s.goal_node
-        # Rule 8: localized at a node without seeing its view (beside it, or short of it), go
-        # to that node first: the demonstrations teach the edge from the node's own view.
-        s.anchor = (obs is not None and nxt >= 0 and here != s.goal_node
-                    and self._cos(obs, here) < self.p.reach_cos)
-        if s.anchor:
-            nxt = here
         if nxt != s.subgoal:
             self._start = True           # new subgoal: fresh GRU state
             s.sampling = False
@@ -168,6 +177,8 @@ class Navigator:
         self._start = True
         self._last_obs, self._tried = None, set()
         self._seen = {}
+        if self._radius != self.p.shortcut_radius:
+            self._radius, self._hops = self.p.shortcut_radius, {}
         self._rng = np.random.default_rng(self._episodes)
         self._episodes += 1
 
@@ -186,22 +197,23 @@ class Navigator:
             s.stopped = True
             return None
         at_subgoal = s.subgoal >= 0 and self._cos(obs, s.subgoal) >= self.p.reach_cos
-        if first:
-            self._plan(here, obs)
-        elif at_subgoal or (s.subgoal >= 0 and here == s.subgoal and not s.anchor):
-            self._plan(here, None if at_subgoal else obs)
+        if first or at_subgoal or (s.subgoal >= 0 and here == s.subgoal):
+            self._plan(here)
         elif s.steps_on_subgoal >= self.p.subgoal_budget:
             s.replans += 1                                   # lost: re-plan from here
             self._plan(here)
             s.sampling = True                                # rule 9: and try other moves
         elif s.subgoal >= 0 and here != s.subgoal:
-            path = self.graph.path(here, s.goal_node) or []
+            path = self._path(here, s.goal_node) or []
             if s.subgoal not in path[:3]:                    # off the path: re-plan
                 s.replans += 1
-                self._plan(here, obs)
+                self._plan(here)
         key = (here, s.subgoal)                              # rule 9: a loop means lost
         self._seen[key] = self._seen.get(key, 0) + 1
         if self._seen[key] > LOOP_VISITS:
+            if self._radius > 0:                             # rule 10: plan on the edges
+                self._radius, self._hops = 0.0, {}
+                self._plan(here)
             s.sampling = True
         target = self.goal if s.subgoal < 0 else self.feats[self._index[s.subgoal]]
         start = torch.tensor([self._start], device=self.device)

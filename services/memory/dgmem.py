@@ -267,6 +267,12 @@ class DGMem:
         """A fewest-edges path a -> b (BFS), or None when b is not reachable from a."""
         return exploration.shortest_path(self.graph, self._check_node(a), self._check_node(b))
 
+    def plan(self, a: int, b: int, radius: float, min_cos: float) -> list[int] | None:
+        """The navigator's path a -> b: BFS over the edges plus two-edge shortcuts between
+        nodes within ``radius`` m and cosine ``min_cos`` (``exploration.planning_path``)."""
+        return exploration.planning_path(self.graph, self._check_node(a), self._check_node(b),
+                                         radius, min_cos)
+
     def distances_to(self, goal: int) -> np.ndarray:
         """Hop counts from every node to ``goal`` (-1: no path); cached per edge-set version."""
         goal = self._check_node(goal)

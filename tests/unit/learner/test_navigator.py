@@ -22,7 +22,7 @@ class LineGraph:
     def node_features(self):
         return np.arange(N, dtype=np.int64), np.stack([onehot(i) for i in range(N)])
 
-    def path(self, a, b):
+    def path(self, a, b, radius=0.0, min_cos=1.0):
         prev = {a: None}
         q = deque([a])
         while q:
@@ -192,15 +192,14 @@ def test_a_loop_makes_the_navigator_sample_instead_of_repeating_itself(cfg, monk
     assert reached == {3: True, 10 ** 9: False}
 
 
-def test_beside_a_node_the_first_subgoal_is_the_node_itself(local_policy, cfg):
-    """Rule 8: the view lies between nodes 1 and 2 (nearer 1): go to node 1's view first."""
+def test_beside_a_node_the_subgoal_is_the_next_node(local_policy, cfg):
+    """Rule 8: the view lies between nodes 1 and 2 (nearer 1): localized at node 1, the robot
+    heads for node 2 at once instead of first walking back to node 1's own view."""
     nav = Navigator(LineGraph(), local_policy, cfg.eval)
     nav.reset(onehot(5))
     beside = onehot(1) * 0.8 + onehot(2) * 0.6          # cosine 0.8 with node 1 (< reach_cos)
     nav.step(beside / np.linalg.norm(beside))
-    assert nav.state.current == 1 and nav.state.subgoal == 1 and nav.state.anchor
-    nav.step(onehot(1))                                  # on node 1's view: on to node 2
-    assert nav.state.subgoal == 2 and not nav.state.anchor
+    assert nav.state.current == 1 and nav.state.subgoal == 2
 
 
 def test_the_goal_view_stops_the_robot_one_edge_from_the_goal_node(local_policy, cfg):
@@ -214,3 +213,29 @@ def test_the_goal_view_stops_the_robot_one_edge_from_the_goal_node(local_policy,
     nav.reset(onehot(4))
     nav.state.goal_node = 1                  # two edges away: the view alone is not enough
     assert nav.step(onehot(4)) is not None
+
+
+def test_a_loop_falls_back_to_plans_over_the_edges(local_policy, cfg, monkeypatch):
+    """Rule 10: shortcuts are planned until the episode loops; then plain BFS for the rest of
+    the episode, and shortcuts again from the next one."""
+    import services.learner.navigator as navmod
+    monkeypatch.setattr(navmod, "LOOP_VISITS", 2)
+    radii = []
+
+    class Recording(LineGraph):
+        def path(self, a, b, radius=0.0, min_cos=1.0):
+            radii.append(radius)
+            return super().path(a, b)
+
+    ec = dataclasses.replace(cfg.eval, shortcut_radius=1.0, shortcut_cos=0.5)
+    nav = Navigator(Recording(), local_policy, ec)
+    nav.reset(onehot(5))
+    nav.step(onehot(0))
+    assert radii and set(radii) == {1.0}
+    for _ in range(3):                      # the robot does not move: a loop at node 0
+        nav.step(onehot(0))
+    assert radii[-1] == 0.0 and nav.state.sampling
+    radii.clear()
+    nav.reset(onehot(5))
+    nav.step(onehot(0))
+    assert radii and radii[-1] == 1.0

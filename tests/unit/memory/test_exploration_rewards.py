@@ -174,3 +174,35 @@ def test_hindsight_demonstrations_follow_simple_walks_only(cfg):
     assert (1, 1, 1) not in got                                       # B..B is a loop
     assert sum(1 for x in got if x[0] == 0 and x[2] == 1) == 1        # A..B only once: A->B
     assert len(coach.steps) == 4
+
+
+def _zigzag(cos_02: float):
+    """Nodes 0 (0, 0), 1 (0.4, 0.6), 2 (0.8, 0), 3 (1.6, 0); edges 0-1, 1-2, 2-3: the walk from
+    0 to 2 was localized through 1, beside the straight line. ``cos_02``: how alike 0 and 2 look."""
+    from services.memory.graph import Edge, Graph
+    g = Graph(dim=3, grid_cell=1.0)
+    f0 = np.array([1.0, 0.0, 0.0])
+    f2 = np.array([cos_02, np.sqrt(1 - cos_02 ** 2), 0.0])
+    for f, xy in ((f0, (0, 0)), (np.array([0.0, 0.0, 1.0]), (0.4, 0.6)), (f2, (0.8, 0)),
+                  (f2, (1.6, 0))):
+        g.add_node(f.astype(np.float32), np.array([xy[0], xy[1], 0.0, 0.0]), None)
+    for a, b in ((0, 1), (1, 2), (2, 3)):
+        g.add_edge(Edge(a, b))
+    return g
+
+
+def test_plans_take_a_shortcut_only_between_near_alike_nodes():
+    """exploration.planning_path: BFS over the edges plus two-edge shortcuts within the pose
+    radius whose views agree; radius 0 is the paper's plain BFS."""
+    from services.memory.exploration import planning_path, shortcut_neighbours, shortest_path
+    g = _zigzag(0.8)
+    assert shortest_path(g, 0, 3) == [0, 1, 2, 3]
+    assert planning_path(g, 0, 3, 0.0, 0.5) == [0, 1, 2, 3]          # radius 0: plain BFS
+    assert planning_path(g, 0, 3, 1.0, 0.5) == [0, 2, 3]             # 0 -> 2 directly
+    assert shortcut_neighbours(g, 0, 1.0, 0.5) == [2]                # not 1 (an edge), not 3
+    assert planning_path(g, 0, 3, 0.5, 0.5) == [0, 1, 2, 3]          # 0.8 m > radius
+    assert planning_path(g, 0, 3, 1.0, 0.9) == [0, 1, 2, 3]          # views disagree
+    assert planning_path(g, 3, 0, 1.0, 0.5) == [3, 2, 0]             # either direction
+    wall = _zigzag(0.1)      # 0 and 2 close in pose, unlike in view: two sides of a wall
+    assert planning_path(wall, 0, 3, 1.0, 0.5) == [0, 1, 2, 3]
+    assert planning_path(g, 0, 0, 1.0, 0.5) == [0]
