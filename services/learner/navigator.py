@@ -29,23 +29,22 @@
    own view: the subgoal is the next node on the path. (An earlier rule sent the robot to the
    localized node's view first, because the edge demonstrations start there; since the
    hindsight demonstrations teach the policy from every view of a walk, that detour only cost
-   path length. GridWorld check, 400 pairs on each of three trained runs: SPL 0.763 -> 0.826,
-   0.699 -> 0.798, 0.759 -> 0.825 without it, success unchanged at 1.00 / 0.98 / 0.98.)
+   path length. GridWorld check, 3,000 pairs on each of three trained runs: SPL 0.764 -> 0.829,
+   0.719 -> 0.803, 0.776 -> 0.838 without it, success unchanged: 0.998 / 0.973 / 0.984.)
 9. Lost -- the subgoal budget spent, or localized at the same node toward the same subgoal
    more than ``LOOP_VISITS`` times in the episode (a loop) -- the navigator samples actions
    from the policy instead of taking the most likely one, until the next subgoal: a greedy
    policy's mistake would otherwise repeat for the rest of the episode (GridWorld check,
    600 pairs: 0.87 -> 0.915 and 0.823 -> 0.867 on two trained runs).
-
 10. Plans take shortcuts (``shortcut_radius``, ``shortcut_cos``): BFS runs over the edges plus
    the pairs of nodes two edges apart that lie within ``shortcut_radius`` metres in pose and
    look alike (``services.memory.exploration.planning_path``), since DGMem records the walk
    between two nearby nodes through whichever third node the robot localized at in between,
    and fewest-edges paths zigzag through those nodes. Once the episode loops (rule 9) the
    navigator plans over the edges alone until the next episode: a shortcut the local policy
-   cannot walk is the likeliest cause. GridWorld check, 3,000 pairs on two trained runs, rule 8
-   in both: success 0.999 -> 1.000 and 0.977 -> 0.975, SPL 0.829 -> 0.871 and 0.813 -> 0.861;
-   without the fallback success fell to 0.988 on the first run.
+   cannot walk is the likeliest cause. GridWorld check, 3,000 pairs on three trained runs:
+   SPL 0.829 -> 0.871, 0.803 -> 0.861, 0.838 -> 0.920 at the same success (0.999 / 0.974 /
+   0.984); without the fallback, success fell to 0.988 on the first run.
 
 Observation localization is visual only: at evaluation time the robot starts anywhere, so its
 odometry frame says nothing about the graph's frame (paper §III-A, testing stage).
