@@ -153,56 +153,84 @@ SCHEMAS: dict[str, tuple[str, list[Field]]] = {
 
 
 _LITTLE = sys.byteorder == "little"
-_ENCODER = msgspec.msgpack.Encoder()
+_NP = {name: np.dtype(name) for name in _DTYPES}
 
 
-def _array(a: np.ndarray, dtype: str) -> dict[str, Any]:
-    if not _LITTLE:  # pragma: no cover - big-endian hosts
-        a = a.astype(np.dtype(dtype).newbyteorder("<"))
-    return {"dtype": dtype, "shape": list(a.shape), "data": a.tobytes()}
+def _scalar(o: Any) -> Any:
+    """msgspec's hook for what it cannot encode itself: numpy scalars become Python numbers."""
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"cannot encode {type(o).__name__} on the wire")
+
+
+_ENCODER = msgspec.msgpack.Encoder(enc_hook=_scalar)
+
+
+def _array_of(dtype: str) -> Any:
+    want = _NP[dtype]
+
+    def convert(v: Any) -> dict[str, Any]:
+        a = v if v.__class__ is np.ndarray and v.dtype is want else np.asarray(v, dtype=want)
+        if not _LITTLE:  # pragma: no cover - big-endian hosts
+            a = a.astype(want.newbyteorder("<"))
+        return {"dtype": dtype, "shape": list(a.shape), "data": a.tobytes()}
+    return convert
 
 
 def _floats(v: Any) -> list[float]:
     return [float(x) for x in v]
 
 
-def _converter(f: Field) -> Any:
-    """What turns a caller's value into the wire's (None: sent as given)."""
-    if f.kind == "array":
-        dtype = f.dtype
-        return lambda v: _array(np.asarray(v, dtype=dtype), dtype)
-    return {"floats": _floats, "float": float, "int": int, "bool": bool}.get(f.kind)
-
-
 def _compile_encoder(kind: str, fields: list[Field]) -> Any:
     """A straight-line encoder for one schema, generated once (as dataclasses generates its
-    methods): the generic loop over fields cost ~4 us of an observation's 6 us."""
-    lines = [f"def encode_{kind}(values):", "    get = values.get",
-             f"    out = {{'v': {VERSION}, 'type': {kind!r}}}"]
-    env: dict[str, Any] = {}
+    methods). It fills in the caller's keyword dict (a fresh one per call) rather than copying
+    it: names are checked as sets, arrays and float lists converted, other values sent as given
+    (numpy scalars through :func:`_scalar`); the receiver validates every type (``decode``)."""
+    names = {f.name for f in fields}
+    required = {f.name for f in fields if not f.optional}
+    env: dict[str, Any] = {"NAMES": frozenset(names), "REQUIRED": frozenset(required),
+                           "KIND": kind}
+    lines = [f"def encode_{kind}(values):",
+             "    keys = values.keys()",
+             "    if not REQUIRED <= keys or not keys <= NAMES:",
+             "        _bad_names(KIND, values, REQUIRED, NAMES)"]
     for i, f in enumerate(fields):
-        conv = _converter(f)
-        expr = "v"
-        if conv is not None:
-            env[f"c{i}"] = conv
-            expr = f"c{i}(v)"
-        lines.append(f"    v = get({f.name!r})")
+        if f.kind == "array":
+            env[f"c{i}"] = _array_of(f.dtype)
+        elif f.kind == "floats":
+            env[f"c{i}"] = _floats
+        else:
+            if not f.optional:
+                lines += [f"    if values[{f.name!r}] is None:",
+                          f"        raise ValueError({f'{kind}.{f.name} is required'!r})"]
+            continue
+        lines.append(f"    v = values.get({f.name!r})")
         if f.optional:
-            lines.append(f"    if v is not None: out[{f.name!r}] = {expr}")
+            lines.append(f"    if v is not None: values[{f.name!r}] = c{i}(v)")
         else:
             lines += ["    if v is None:",
                       f"        raise ValueError({f'{kind}.{f.name} is required'!r})",
-                      f"    out[{f.name!r}] = {expr}"]
-    lines.append("    return out")
+                      f"    values[{f.name!r}] = c{i}(v)"]
+    lines += [f"    values['v'] = {VERSION}", f"    values['type'] = {kind!r}", "    return values"]
+    env["_bad_names"] = _bad_names
     exec("\n".join(lines), env)  # noqa: S102 - source built above from the schema table only
     return env[f"encode_{kind}"]
+
+
+def _bad_names(kind: str, values: dict[str, Any], required: frozenset[str],
+               names: frozenset[str]) -> None:
+    missing = sorted(required - values.keys())
+    if missing:
+        raise ValueError(f"{kind}.{missing[0]} is required")
+    raise ValueError(f"{kind} has no field {sorted(values.keys() - names)[0]!r}")
 
 
 _ENCODE = {kind: _compile_encoder(kind, fields) for kind, (_, fields) in SCHEMAS.items()}
 
 
 def encode(kind: str, **values: Any) -> bytes:
-    """Pack one message of ``kind``; arrays may be numpy arrays, numbers numpy scalars."""
+    """Pack one message of ``kind``; arrays may be numpy arrays or sequences, numbers numpy
+    scalars. A missing required field or an unknown one is a ValueError here."""
     return _ENCODER.encode(_ENCODE[kind](values))
 
 

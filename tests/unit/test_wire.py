@@ -127,3 +127,24 @@ def test_scalar_bounds_refuse_nan_and_inf_with_their_reason():
     raw["logp"] = 0.5                                  # a log-probability above 0
     with pytest.raises(WireError):
         decode("obs", msgpack.packb(raw, use_bin_type=True))
+
+
+def test_the_encoder_names_a_missing_or_unknown_field_and_takes_numpy_values():
+    """encode() fills in the caller's values without copying them field by field: names are
+    checked up front, numpy scalars and sequences become wire values, arrays get the schema's
+    dtype."""
+    with pytest.raises(ValueError, match=r"obs\.seq is required"):
+        encode("obs", **{k: v for k, v in _obs().items() if k != "seq"})
+    with pytest.raises(ValueError, match="no field 'bogus'"):
+        encode("obs", **_obs(), bogus=1)
+    with pytest.raises(ValueError, match=r"obs\.actor is required"):
+        encode("obs", **_obs(actor=None))
+    m = decode("obs", encode("obs", **_obs(seq=np.int64(7), logp=np.float32(-0.5),
+                                            collided=np.bool_(True), pose=np.arange(4.0),
+                                            feature=[1.0, 2.0, 3.0], hidden=None)))
+    assert m["seq"] == 7 and type(m["seq"]) is int and m["logp"] == -0.5
+    assert m["collided"] is True and m["pose"] == [0.0, 1.0, 2.0, 3.0]
+    assert m["feature"].dtype == np.float32 and list(m["feature"]) == [1.0, 2.0, 3.0]
+    assert m["hidden"] is None
+    with pytest.raises(TypeError, match="cannot encode"):
+        encode("obs", **_obs(t=object()))
