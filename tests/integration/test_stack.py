@@ -127,8 +127,10 @@ def test_a_killed_memory_service_restarts_and_reopens_its_graph(tmp_path):
     sets = ["--set", f"transport.router=tcp/127.0.0.1:{port}", "--set", "learner.nsteps=128",
             "--set", f"transport.namespace=k{port}"]
     run_dir = tmp_path / "run"
+    # a budget that outlasts the polling below on a loaded machine: the kill must land while
+    # the run is still stepping (with 1,500 steps it once finished first: no restart to see)
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
-                             "--steps", "1500", "--run-dir", str(run_dir), *sets],
+                             "--steps", "5000", "--run-dir", str(run_dir), *sets],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
@@ -145,7 +147,7 @@ def test_a_killed_memory_service_restarts_and_reopens_its_graph(tmp_path):
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err[-2000:]
         summary = json.loads(out.strip().splitlines()[-1])
-        assert summary["restarts"] >= 1 and summary["env_steps"] >= 1500
+        assert summary["restarts"] >= 1 and summary["env_steps"] >= 5000
         log = (run_dir / "logs" / "memory.log").read_text()
         assert log.count("--- start") >= 2
         reloaded = int(log.rsplit("memory service up: ", 1)[1].split()[0])
