@@ -1,8 +1,9 @@
 """What a navigator needs from a graph memory, whichever process holds it.
 
-In ``dgmem train``, ``dgmem eval`` and tests the in-process DGMem implements it; on an actor of
-the running stack a small client of the memory service's queryables does (the stack issue). The
-navigator's code is the same in both (docs/architecture.md, "One interface, two sides").
+``dgmem eval``, ``dgmem gridworld`` and the tests navigate over an in-process DGMem
+(``deploy.evaluate.DGMemView``). The navigator needs only these two calls, so a process without
+the graph can implement them over the memory service's queryables (``nodes``, ``path``:
+docs/protocol.md) and run the same navigator code.
 """
 
 from __future__ import annotations
