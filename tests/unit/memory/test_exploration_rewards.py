@@ -206,3 +206,24 @@ def test_plans_take_a_shortcut_only_between_near_alike_nodes():
     wall = _zigzag(0.1)      # 0 and 2 close in pose, unlike in view: two sides of a wall
     assert planning_path(wall, 0, 3, 1.0, 0.5) == [0, 1, 2, 3]
     assert planning_path(g, 0, 0, 1.0, 0.5) == [0]
+
+
+def test_the_path_query_answers_the_plain_and_the_shortcut_plan(cfg):
+    """services.memory.service.QueryHandler: ``path`` is BFS over the edges unless the query
+    names a radius (the navigator's plan, DGMem.plan)."""
+    from services.memory.graph import Edge
+    from services.memory.service import QueryHandler
+    mem = feature_mem(cfg)
+    zig = _zigzag(0.8)
+    D = mem.encoder.dim
+    for i in range(zig.n):
+        f = np.zeros(D, np.float32)
+        f[:3] = zig.features[i]
+        mem.graph.add_node(f, zig.poses[i], None)
+    for a, b in zig.edges:
+        mem.graph.add_edge(Edge(a, b))
+    q = QueryHandler(mem)
+    assert q.answer("path", {"a": 0, "b": 3}) == {"path": [0, 1, 2, 3]}
+    assert q.answer("path", {"a": 0, "b": 3, "radius": 1.0, "min_cos": 0.5}) == {"path": [0, 2, 3]}
+    with pytest.raises(UnknownNode):
+        q.answer("path", {"a": 0, "b": 99, "radius": 1.0})
