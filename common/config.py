@@ -140,9 +140,10 @@ class EvalConfig:
     reach_cos: float = doc("a subgoal counts as reached at this cosine to its image")
     stop_cos: float = doc("stop at the goal node when the view matches the goal at this cosine")
     subgoal_budget: int = doc("steps allowed per subgoal before the navigator re-plans (lost)")
-    shortcut_radius: float = doc("plans may skip a node between two nodes this close in pose, "
+    shortcut_radius: float = doc("plans may skip the nodes between two nodes this close in pose, "
                                  "metres (0: BFS over the edges only)")
     shortcut_cos: float = doc("... when the two nodes' views agree at least at this cosine")
+    shortcut_hops: int = doc("... and a walk of at most this many edges joins them")
     max_steps: int = doc("episode step limit (paper: 500)")
     success_distance: float = doc("success: geodesic distance to the goal below this, metres")
     distance_bins: list[float] = doc("geodesic start-goal ranges in metres, cycled by episode")

@@ -19,9 +19,9 @@ class GraphView(Protocol):
         """(node ids [N] int64, L2-normalised features [N, D] float32)."""
         ...
 
-    def path(self, a: int, b: int, radius: float = 0.0, min_cos: float = 1.0
+    def path(self, a: int, b: int, radius: float = 0.0, min_cos: float = 1.0, hops: int = 2
              ) -> list[int] | None:
-        """A fewest-steps node path a -> b, or None when unconnected: BFS over the edges, plus
-        (``radius`` > 0) shortcuts between nodes two edges apart within ``radius`` m in pose and
-        ``min_cos`` in view (``services.memory.exploration.planning_path``)."""
+        """A fewest-steps node path a -> b, or None when unconnected: BFS over the edges, or
+        (``radius`` > 0) over the edges plus shortcuts to nodes within ``hops`` edges, ``radius``
+        m in pose and ``min_cos`` in view (``services.memory.exploration.planning_path``)."""
         ...

@@ -41,9 +41,9 @@ class DGMemView:
         ids = np.arange(g.n, dtype=np.int64)
         return ids, np.asarray(g.features[:g.n], np.float32)
 
-    def path(self, a: int, b: int, radius: float = 0.0, min_cos: float = 1.0
+    def path(self, a: int, b: int, radius: float = 0.0, min_cos: float = 1.0, hops: int = 2
              ) -> list[int] | None:
-        return self.mem.plan(a, b, radius, min_cos)
+        return self.mem.plan(a, b, radius, min_cos, hops)
 
 
 def load_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()

@@ -134,7 +134,7 @@ class Navigator:
 
     def _path(self, a: int, b: int) -> list[int] | None:
         """The plan a -> b: with shortcuts until a loop in this episode (rule 10)."""
-        return self.graph.path(a, b, self._radius, self.p.shortcut_cos)
+        return self.graph.path(a, b, self._radius, self.p.shortcut_cos, self.p.shortcut_hops)
 
     def _hop(self, a: int, b: int) -> int:
         if a == b:

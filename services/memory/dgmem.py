@@ -267,11 +267,13 @@ class DGMem:
         """A fewest-edges path a -> b (BFS), or None when b is not reachable from a."""
         return exploration.shortest_path(self.graph, self._check_node(a), self._check_node(b))
 
-    def plan(self, a: int, b: int, radius: float, min_cos: float) -> list[int] | None:
-        """The navigator's path a -> b: BFS over the edges plus two-edge shortcuts between
-        nodes within ``radius`` m and cosine ``min_cos`` (``exploration.planning_path``)."""
+    def plan(self, a: int, b: int, radius: float, min_cos: float, hops: int = 2
+             ) -> list[int] | None:
+        """The navigator's path a -> b: fewest steps over the edges plus shortcuts to nodes
+        within ``hops`` edges, ``radius`` m and cosine ``min_cos`` (``exploration.planning_path``;
+        ``radius <= 0``: BFS over the edges, as :meth:`path`)."""
         return exploration.planning_path(self.graph, self._check_node(a), self._check_node(b),
-                                         radius, min_cos)
+                                         radius, min_cos, hops)
 
     def distances_to(self, goal: int) -> np.ndarray:
         """Hop counts from every node to ``goal`` (-1: no path); cached per edge-set version."""

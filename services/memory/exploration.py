@@ -3,12 +3,14 @@
 Goals: p_i = exp(-gamma c_i) / sum_j exp(-gamma c_j) (Eq. 2) over node visit counts c_i, so
 rarely visited nodes are chosen more often. Paths: breadth-first search over the undirected
 edges (§III-E uses BFS for the same purpose); path length |l(a, b)| is a number of edges.
-The navigator's plan (:func:`planning_path`) is BFS over the edges plus local two-edge
+The navigator's plan (:func:`planning_path`) is a shortest path over the edges plus local
 shortcuts; training (subgoals, the r^d reward) keeps plain BFS over the edges.
 """
 
 from __future__ import annotations
 
+import heapq
+import math
 from collections import deque
 
 import numpy as np
@@ -71,53 +73,88 @@ def shortest_path(graph: Graph, a: int, b: int) -> list[int] | None:
     return None
 
 
-def shortcut_neighbours(graph: Graph, u: int, radius: float, min_cos: float) -> list[int]:
-    """The nodes two edges from ``u`` (through a common neighbour) that lie within ``radius``
-    metres of it in pose and look alike (cosine >= ``min_cos``): places the robot passes
-    between directly, though its localization happened to step through a third node.
+# Plan step cost: 1 + PLAN_LENGTH_COST x (pose distance in metres): fewest steps first, and
+# among as few steps the path shorter in pose (a shortcut spans at most ``radius``, so with
+# radius 1 m the length term never outweighs one step). GridWorld check, 1,000 pairs on three
+# trained runs, with 4-edge shortcuts: SPL 0.886 -> 0.919, 0.869 -> 0.893, 0.931 -> 0.939.
+PLAN_LENGTH_COST = 0.2
 
-    Why: DGMem's edges join *consecutively localized* nodes, so between two nodes a cell or
-    two apart the robot's walk is usually recorded through a third node beside the straight
-    line, and a fewest-edges path zigzags from node to node (GridWorld check: paths through
-    the nodes' cells 1.33x the geodesic). The pose bound keeps a shortcut local; the view
-    bound keeps it on one side of a wall (two rooms close in pose but apart in view, the
-    paper's "adjacent bedrooms", §III-B: without it, success fell from 1.00 to 0.74)."""
-    adj, poses, feats = graph.adj, graph.poses, graph.features
-    pu, fu = poses[u, :3], feats[u]
-    out = []
-    for c in adj[u]:
-        for w in adj[c]:
-            if w != u and w not in adj[u] and w not in out \
-                    and float(np.linalg.norm(poses[w, :3] - pu)) <= radius \
-                    and float(feats[w] @ fu) >= min_cos:
-                out.append(w)
+
+def shortcut_neighbours(graph: Graph, u: int, radius: float, min_cos: float, hops: int
+                        ) -> list[int]:
+    """The nodes within ``hops`` edges of ``u`` (two or more: neighbours are edges already)
+    that lie within ``radius`` metres of it in pose and look alike (cosine >= ``min_cos``):
+    places the robot passes between directly, though its localization stepped through other
+    nodes on the way.
+
+    Why: DGMem's edges join *consecutively localized* nodes, so the walk between two nodes a
+    cell or two apart is usually recorded through a third node beside the straight line, and
+    a fewest-edges path zigzags from node to node (GridWorld check: paths through the nodes'
+    cells 1.33x the geodesic). The pose bound keeps a shortcut local, the hop bound says a
+    short walk joins the two, and the view bound keeps it on one side of a wall (two rooms
+    close in pose but apart in view, the paper's "adjacent bedrooms", §III-B: without it,
+    success fell from 1.00 to 0.74). Candidates come from the pose grid, so a radius beyond
+    the graph's grid cell (its search radius, >= d_e) finds only some of them."""
+    poses, feats, adj = graph.poses, graph.features, graph.adj
+    pu = poses[u, :3]
+    cand = graph.grid.near(float(pu[0]), float(pu[1]))
+    if len(cand) == 0:
+        return []
+    e = np.linalg.norm(poses[cand, :3] - pu, axis=1)
+    cos = feats[cand] @ feats[u]
+    near_u = adj[u]
+    want = {int(w) for w, ew, cw in zip(cand.tolist(), e, cos)
+            if w != u and w not in near_u and ew <= radius and cw >= min_cos}
+    out: list[int] = []
+    seen = {u}
+    frontier = [u]
+    for _ in range(hops):
+        if not want:
+            break
+        nxt = []
+        for x in frontier:
+            for w in adj[x]:
+                if w not in seen:
+                    seen.add(w)
+                    nxt.append(w)
+                    if w in want:
+                        want.discard(w)
+                        out.append(w)
+        frontier = nxt
     return out
 
 
-def planning_path(graph: Graph, a: int, b: int, radius: float, min_cos: float
+def planning_path(graph: Graph, a: int, b: int, radius: float, min_cos: float, hops: int
                   ) -> list[int] | None:
-    """The navigator's plan (paper §III-E: BFS from the localized node to the goal node), over
-    the edges plus :func:`shortcut_neighbours`; ``radius <= 0`` is plain BFS over the edges.
-    The shortcuts are computed as BFS reaches each node, so a plan costs O(visited x degree^2)
-    and nothing is cached across edge changes."""
+    """The navigator's plan (paper §III-E: a shortest path from the localized node to the goal
+    node), over the edges plus :func:`shortcut_neighbours`, each step costing
+    1 + PLAN_LENGTH_COST x its pose length; ``radius <= 0`` is plain BFS over the edges (the
+    paper's). Shortcuts are found as the search reaches each node; nothing is cached across
+    edge changes."""
     if radius <= 0:
         return shortest_path(graph, a, b)
     if a == b:
         return [a]
+    poses = graph.poses
+    dist = {a: 0.0}
     prev = {a: a}
-    q = deque([a])
-    adj = graph.adj
-    while q:
-        u = q.popleft()
-        for v in list(adj[u]) + shortcut_neighbours(graph, u, radius, min_cos):
-            if v not in prev:
+    heap = [(0.0, a)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u == b:
+            path = [b]
+            while path[-1] != a:
+                path.append(prev[path[-1]])
+            return path[::-1]
+        if d > dist[u]:
+            continue
+        pu = poses[u, :3]
+        for v in list(graph.adj[u]) + shortcut_neighbours(graph, u, radius, min_cos, hops):
+            nd = d + 1.0 + PLAN_LENGTH_COST * float(np.linalg.norm(poses[v, :3] - pu))
+            if nd < dist.get(v, math.inf):
+                dist[v] = nd
                 prev[v] = u
-                if v == b:
-                    path = [b]
-                    while path[-1] != a:
-                        path.append(prev[path[-1]])
-                    return path[::-1]
-                q.append(v)
+                heapq.heappush(heap, (nd, v))
     return None
 
 

@@ -66,9 +66,10 @@ class QueryHandler:
                     "visits": int(g.visits[node]),
                     "jpeg": b"" if img is None else encode_jpeg(img, 95)}
         if name == "path":
-            # optional radius / min_cos: the navigator's plan with shortcuts (DGMem.plan)
+            # optional radius / min_cos / hops: the navigator's plan with shortcuts (DGMem.plan)
             p = mem.plan(int(params.get("a", -1)), int(params.get("b", -1)),
-                         float(params.get("radius", 0.0)), float(params.get("min_cos", 1.0)))
+                         float(params.get("radius", 0.0)), float(params.get("min_cos", 1.0)),
+                         int(params.get("hops", 2)))
             return {"path": p}
         if name == "localize":
             loc = mem.localize_image(bytes(params.get("image", b"")))

@@ -22,7 +22,7 @@ class LineGraph:
     def node_features(self):
         return np.arange(N, dtype=np.int64), np.stack([onehot(i) for i in range(N)])
 
-    def path(self, a, b, radius=0.0, min_cos=1.0):
+    def path(self, a, b, radius=0.0, min_cos=1.0, hops=2):
         prev = {a: None}
         q = deque([a])
         while q:
@@ -223,7 +223,7 @@ def test_a_loop_falls_back_to_plans_over_the_edges(local_policy, cfg, monkeypatc
     radii = []
 
     class Recording(LineGraph):
-        def path(self, a, b, radius=0.0, min_cos=1.0):
+        def path(self, a, b, radius=0.0, min_cos=1.0, hops=2):
             radii.append(radius)
             return super().path(a, b)
 

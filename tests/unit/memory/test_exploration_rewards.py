@@ -192,20 +192,44 @@ def _zigzag(cos_02: float):
 
 
 def test_plans_take_a_shortcut_only_between_near_alike_nodes():
-    """exploration.planning_path: BFS over the edges plus two-edge shortcuts within the pose
-    radius whose views agree; radius 0 is the paper's plain BFS."""
+    """exploration.planning_path: fewest steps over the edges plus shortcuts within the pose
+    radius, the hop bound and the view bound; radius 0 is the paper's plain BFS."""
     from services.memory.exploration import planning_path, shortcut_neighbours, shortest_path
     g = _zigzag(0.8)
     assert shortest_path(g, 0, 3) == [0, 1, 2, 3]
-    assert planning_path(g, 0, 3, 0.0, 0.5) == [0, 1, 2, 3]          # radius 0: plain BFS
-    assert planning_path(g, 0, 3, 1.0, 0.5) == [0, 2, 3]             # 0 -> 2 directly
-    assert shortcut_neighbours(g, 0, 1.0, 0.5) == [2]                # not 1 (an edge), not 3
-    assert planning_path(g, 0, 3, 0.5, 0.5) == [0, 1, 2, 3]          # 0.8 m > radius
-    assert planning_path(g, 0, 3, 1.0, 0.9) == [0, 1, 2, 3]          # views disagree
-    assert planning_path(g, 3, 0, 1.0, 0.5) == [3, 2, 0]             # either direction
+    assert planning_path(g, 0, 3, 0.0, 0.5, 4) == [0, 1, 2, 3]       # radius 0: plain BFS
+    assert planning_path(g, 0, 3, 1.0, 0.5, 2) == [0, 2, 3]          # 0 -> 2 directly
+    assert shortcut_neighbours(g, 0, 1.0, 0.5, 4) == [2]             # not 1 (an edge), not 3
+    assert planning_path(g, 0, 3, 0.5, 0.5, 2) == [0, 1, 2, 3]       # 0.8 m > radius
+    assert planning_path(g, 0, 3, 1.0, 0.9, 2) == [0, 1, 2, 3]       # views disagree
+    assert planning_path(g, 3, 0, 1.0, 0.5, 2) == [3, 2, 0]          # either direction
     wall = _zigzag(0.1)      # 0 and 2 close in pose, unlike in view: two sides of a wall
-    assert planning_path(wall, 0, 3, 1.0, 0.5) == [0, 1, 2, 3]
-    assert planning_path(g, 0, 0, 1.0, 0.5) == [0]
+    assert planning_path(wall, 0, 3, 1.0, 0.5, 2) == [0, 1, 2, 3]
+    assert planning_path(g, 0, 0, 1.0, 0.5, 2) == [0]
+
+
+def test_shortcuts_need_a_short_walk_and_ties_go_to_the_shorter_path():
+    """A node near in pose but only joined by a long walk (around a wall) is no shortcut
+    within the hop bound; between plans of as many steps, the one shorter in pose wins."""
+    from services.memory.exploration import planning_path, shortcut_neighbours
+    from services.memory.graph import Edge, Graph
+    g = Graph(dim=2, grid_cell=2.0)
+    f = np.array([1.0, 0.0], np.float32)
+    # 0 (0, 0) - 1 (0, 1) - 2 (1, 1) - 3 (1, 0): a U; 3 is 1 m from 0 but 3 edges away
+    for xy in ((0, 0), (0, 1), (1, 1), (1, 0)):
+        g.add_node(f, np.array([xy[0], xy[1], 0.0, 0.0]), None)
+    for a, b in ((0, 1), (1, 2), (2, 3)):
+        g.add_edge(Edge(a, b))
+    assert 3 not in shortcut_neighbours(g, 0, 1.0, 0.5, 2)
+    assert 3 in shortcut_neighbours(g, 0, 1.0, 0.5, 3)
+    assert planning_path(g, 0, 3, 1.0, 0.5, 3) == [0, 3]
+    # two 2-step plans 0 -> 2: through 1 (1.58 m + 0.71 m) or through 3 (1 m + 1 m): take 3
+    h = Graph(dim=2, grid_cell=0.1)         # a tiny grid cell: no shortcut candidates
+    for xy in ((0, 0), (1.5, 0.5), (2, 0), (1, 0)):
+        h.add_node(f, np.array([xy[0], xy[1], 0.0, 0.0]), None)
+    for a, b in ((0, 1), (1, 2), (0, 3), (3, 2)):
+        h.add_edge(Edge(a, b))
+    assert planning_path(h, 0, 2, 1.0, 0.5, 2) == [0, 3, 2]
 
 
 def test_the_path_query_answers_the_plain_and_the_shortcut_plan(cfg):
