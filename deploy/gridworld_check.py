@@ -7,8 +7,12 @@
    relative to uniform, with a heatmap PNG each.
 2. Navigation: the hierarchical navigator (§III-E) with DGMem's graph and the trained policy,
    over start/goal pairs of reachable states. The GridWorld's views are exact, so a subgoal is
-   reached, and the goal recognised, on an exact view match (cosine >= 0.999); success means
-   ending on the goal state; SPL uses cells moved against the BFS shortest path.
+   reached, and the goal recognised, on an exact view match (cosine >= 0.999), and the best
+   visual match localizes (``eval.sim_margin`` 0: the value's choice between look-alikes is for
+   houses; here it sent 4-7 of the 256 goal views to nodes in other rooms: 3,000 pairs on three
+   trained runs, success 1.000 / 0.976 / 0.984 -> 0.995 / 0.999 / 0.995, SPL 0.920 / 0.908 /
+   0.940 -> 0.922 / 0.939 / 0.960 without it); success means ending on the goal state; SPL
+   uses cells moved against the BFS shortest path.
 
 The check trains with the ``dgmem train`` loop and its config, except the values in
 ``DIDACTIC_LEARNING`` (those still at their defaults; ``--set`` wins): the paper trains 1M
@@ -143,7 +147,7 @@ def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int) -> dict[
         g = rcfg.gridworld
         env = FourRooms(g.size, tuple(g.spawn), g.cell_size)
         feats = mem.encoder.encode([env.image_of(s) for s in range(env.n_states)])
-        ec = dataclasses.replace(rcfg.eval, reach_cos=0.999, stop_cos=0.999,
+        ec = dataclasses.replace(rcfg.eval, reach_cos=0.999, stop_cos=0.999, sim_margin=0.0,
                                  max_steps=4 * g.size,
                                  subgoal_budget=min(rcfg.eval.subgoal_budget, SUBGOAL_BUDGET))
         nav = Navigator(DGMemView(mem), policy, ec)
