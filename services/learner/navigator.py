@@ -36,15 +36,17 @@
    from the policy instead of taking the most likely one, until the next subgoal: a greedy
    policy's mistake would otherwise repeat for the rest of the episode (GridWorld check,
    600 pairs: 0.87 -> 0.915 and 0.823 -> 0.867 on two trained runs).
-10. Plans take shortcuts (``shortcut_radius``, ``shortcut_cos``): BFS runs over the edges plus
-   the pairs of nodes two edges apart that lie within ``shortcut_radius`` metres in pose and
-   look alike (``services.memory.exploration.planning_path``), since DGMem records the walk
-   between two nearby nodes through whichever third node the robot localized at in between,
-   and fewest-edges paths zigzag through those nodes. Once the episode loops (rule 9) the
-   navigator plans over the edges alone until the next episode: a shortcut the local policy
-   cannot walk is the likeliest cause. GridWorld check, 3,000 pairs on three trained runs:
-   SPL 0.829 -> 0.871, 0.803 -> 0.861, 0.838 -> 0.920 at the same success (0.999 / 0.974 /
-   0.984); without the fallback, success fell to 0.988 on the first run.
+10. Plans take shortcuts (``shortcut_radius``, ``shortcut_cos``, ``shortcut_hops``): the plan is
+   a fewest-steps path over the edges plus, from each node, the nodes within
+   ``shortcut_hops`` edges that lie within ``shortcut_radius`` metres in pose and look alike,
+   each step costing 1 + 0.2 per metre so that ties go to the shorter path
+   (``services.memory.exploration.planning_path``): DGMem records the walk between two nearby
+   nodes through whichever nodes the robot localized at in between, and fewest-edges paths
+   zigzag through them. Once the episode loops (rule 9) the navigator plans over the edges
+   alone until the next episode: a shortcut the local policy cannot walk is the likeliest
+   cause. GridWorld check, 3,000 pairs on three trained runs: SPL 0.829 -> 0.920, 0.803 ->
+   0.908, 0.838 -> 0.940 at the same success (1.000 / 0.976 / 0.984); without the fallback,
+   success fell to 0.988 on the first run.
 
 Observation localization is visual only: at evaluation time the robot starts anywhere, so its
 odometry frame says nothing about the graph's frame (paper §III-A, testing stage).
