@@ -108,6 +108,7 @@ class Navigator:
         self._episodes = 0
         self._seen: dict[tuple[int, int], int] = {}   # rule 9, per episode
         self._radius = params.shortcut_radius         # rule 10, per episode
+        self._plans: dict[tuple[int, int], list[int] | None] = {}
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -135,8 +136,13 @@ class Navigator:
         return int(self.ids[cand[int(np.argmax(v))]])
 
     def _path(self, a: int, b: int) -> list[int] | None:
-        """The plan a -> b: with shortcuts until a loop in this episode (rule 10)."""
-        return self.graph.path(a, b, self._radius, self.p.shortcut_cos, self.p.shortcut_hops)
+        """The plan a -> b: with shortcuts until a loop in this episode (rule 10). Plans are
+        kept for the episode (the robot asks for the same ones at every step)."""
+        key = (a, b)
+        if key not in self._plans:
+            self._plans[key] = self.graph.path(a, b, self._radius, self.p.shortcut_cos,
+                                               self.p.shortcut_hops)
+        return self._plans[key]
 
     def _hop(self, a: int, b: int) -> int:
         if a == b:
@@ -178,8 +184,7 @@ class Navigator:
         self._start = True
         self._last_obs, self._tried = None, set()
         self._seen = {}
-        if self._radius != self.p.shortcut_radius:
-            self._radius, self._hops = self.p.shortcut_radius, {}
+        self._radius, self._hops, self._plans = self.p.shortcut_radius, {}, {}
         self._rng = np.random.default_rng(self._episodes)
         self._episodes += 1
 
@@ -213,7 +218,7 @@ class Navigator:
         self._seen[key] = self._seen.get(key, 0) + 1
         if self._seen[key] > LOOP_VISITS:
             if self._radius > 0:                             # rule 10: plan on the edges
-                self._radius, self._hops = 0.0, {}
+                self._radius, self._hops, self._plans = 0.0, {}, {}
                 self._plan(here)
             s.sampling = True
         target = self.goal if s.subgoal < 0 else self.feats[self._index[s.subgoal]]
