@@ -101,7 +101,6 @@ class Navigator:
         self.goal = np.zeros(self.feats.shape[1], np.float32)
         self.h = policy.initial_state(1, device)
         self._start = True
-        self._hops: dict[tuple[int, int], int] = {}
         self._last_obs: np.ndarray | None = None
         self._tried: set[int] = set()
         self._rng = np.random.default_rng(0)
@@ -147,11 +146,8 @@ class Navigator:
     def _hop(self, a: int, b: int) -> int:
         if a == b:
             return 0
-        key = (a, b) if a < b else (b, a)
-        if key not in self._hops:
-            path = self._path(a, b)
-            self._hops[key] = len(path) - 1 if path else 1 << 30
-        return self._hops[key]
+        path = self._path(a, b) if a < b else self._path(b, a)    # one cached plan per pair
+        return len(path) - 1 if path else 1 << 30
 
     def _keep_local(self, obs: np.ndarray, here: int) -> int:
         """Rule 6: prefer a look-alike near the previous localization to a far best match."""
@@ -184,7 +180,7 @@ class Navigator:
         self._start = True
         self._last_obs, self._tried = None, set()
         self._seen = {}
-        self._radius, self._hops, self._plans = self.p.shortcut_radius, {}, {}
+        self._radius, self._plans = self.p.shortcut_radius, {}
         self._rng = np.random.default_rng(self._episodes)
         self._episodes += 1
 
@@ -218,7 +214,7 @@ class Navigator:
         self._seen[key] = self._seen.get(key, 0) + 1
         if self._seen[key] > LOOP_VISITS:
             if self._radius > 0:                             # rule 10: plan on the edges
-                self._radius, self._hops, self._plans = 0.0, {}, {}
+                self._radius, self._plans = 0.0, {}
                 self._plan(here)
             s.sampling = True
         target = self.goal if s.subgoal < 0 else self.feats[self._index[s.subgoal]]

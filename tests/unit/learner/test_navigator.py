@@ -54,10 +54,12 @@ def local_policy(cfg):
     return learner.net
 
 
-def run(nav: Navigator, start: int, goal: int, kidnap: dict[int, int] | None = None):
-    nav.reset(onehot(goal))
+def run(nav: Navigator, start: int, goal: int | np.ndarray,
+        kidnap: dict[int, int] | None = None, max_steps: int = 40):
+    """Walk the line from ``start`` toward ``goal`` (a cell, or a goal feature); (end, steps)."""
+    nav.reset(onehot(goal) if isinstance(goal, int) else goal)
     pos, steps = start, 0
-    while steps < 40:
+    while steps < max_steps:
         if kidnap and steps in kidnap:
             pos = kidnap[steps]
         a = nav.step(onehot(pos))
@@ -125,14 +127,8 @@ def test_stops_on_the_goal_view_past_the_goal_node(cfg):
     goal = 0.6 * onehot(N - 2) + 0.8 * onehot(N - 1)
     nav = Navigator(ShortLine(), FixedPolicy([2.0, 0.0, 0.0]),
                     dataclasses.replace(cfg.eval, stop_cos=0.75))
-    nav.reset(goal)
+    pos, _ = run(nav, 3, goal, max_steps=10)
     assert nav.state.goal_node == N - 2
-    pos = 3
-    for _ in range(10):
-        a = nav.step(onehot(pos))
-        if a is None:
-            break
-        pos = int(np.clip(pos + (1 if a == 0 else -1 if a == 1 else 0), 0, N - 1))
     assert nav.state.stopped and pos == N - 1
 
 
@@ -181,13 +177,7 @@ def test_a_loop_makes_the_navigator_sample_instead_of_repeating_itself(cfg, monk
     for loops in (3, 10 ** 9):
         monkeypatch.setattr(navmod, "LOOP_VISITS", loops)
         nav = Navigator(LineGraph(), _LeftLeaning(), ec)
-        nav.reset(onehot(3))
-        pos = 0
-        for _ in range(300):
-            a = nav.step(onehot(pos))
-            if a is None:
-                break
-            pos = int(np.clip(pos + (1 if a == 0 else -1 if a == 1 else 0), 0, N - 1))
+        pos, _ = run(nav, 0, 3, max_steps=300)
         reached[loops] = pos == 3 and nav.state.stopped
     assert reached == {3: True, 10 ** 9: False}
 
