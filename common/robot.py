@@ -46,12 +46,6 @@ class Pose:
     z: float
     yaw: float
 
-    def as_array(self) -> np.ndarray:
-        return np.array([self.x, self.y, self.z, self.yaw], dtype=np.float64)
-
-    def distance_to(self, other: "Pose") -> float:
-        return math.dist((self.x, self.y, self.z), (other.x, other.y, other.z))
-
 
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""

@@ -16,7 +16,6 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import torch
 
 from common.config import LearnerConfig
@@ -151,6 +150,3 @@ class Learner:
         for k, v in state["counters"].items():
             setattr(self.c, k, int(v))
         torch.set_rng_state(state["torch_rng"])
-
-    def policy_numpy_rng(self) -> np.random.Generator:  # pragma: no cover - convenience
-        return np.random.default_rng(self.c.version)

@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
@@ -35,11 +35,6 @@ class EpisodeResult:
             return 0.0
         denom = max(self.path_length, self.shortest)
         return 1.0 if denom <= 0 else self.shortest / denom
-
-    def as_dict(self) -> dict[str, float | int | bool]:
-        d = asdict(self)
-        d.update(success=self.success, spl=self.spl)
-        return d
 
 
 def summarize(results: list[EpisodeResult]) -> dict[str, float]:

@@ -34,17 +34,6 @@ def as_rgb(image: np.ndarray | bytes | bytearray | memoryview) -> np.ndarray:
     return image
 
 
-def as_rgb_batch(images: np.ndarray | list) -> list[np.ndarray]:
-    """A list of checked RGB images from an NxHxWx3 array, one HxWx3 array or a list."""
-    if isinstance(images, np.ndarray) and images.ndim == 4:
-        return [as_rgb(im) for im in images]
-    if isinstance(images, np.ndarray):
-        return [as_rgb(images)]
-    if isinstance(images, (list, tuple)):
-        return [as_rgb(im) for im in images]
-    return [as_rgb(images)]
-
-
 def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
     """JPEG bytes of an RGB image."""
     ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(image[..., ::-1]),

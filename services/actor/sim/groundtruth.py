@@ -226,10 +226,6 @@ class GroundTruth:
         i, j = self.spec.cell(x, y)
         return self.spec.inside(i, j) and bool(self.reachable[i, j])
 
-    def is_obstacle(self, x: float, y: float) -> bool:
-        i, j = self.spec.cell(x, y)
-        return not self.spec.inside(i, j) or self.classes[i, j] != FLOOR
-
     # -- geodesic -----------------------------------------------------------------------
     def distance_field(self, x: float, y: float) -> np.ndarray:
         """Geodesic distance (m) from every cell to (x, y); inf where unreachable. Cached."""

@@ -47,10 +47,6 @@ class Odometry:
         self.y += s * fwd + c * lat
         self.yaw = wrap_angle(self.yaw + dth)
 
-    def reset_to(self, pose: Pose) -> None:
-        """Set the estimate (evaluation placements only)."""
-        self.x, self.y, self.yaw = pose.x, pose.y, pose.yaw
-
     def pose(self, z: float = 0.0) -> Pose:
         return Pose(self.x, self.y, z, self.yaw)
 
