@@ -1,4 +1,4 @@
-"""``python -m deploy.recorder``: record a namespace's traffic into an MCAP file (issue 5, item 8).
+"""``python -m deploy.recorder``: record a namespace's traffic into an MCAP file.
 
 A bag recorder for dgmem: it subscribes to ``dgmem/<ns>/**``, validates each message with
 ``common.wire`` and writes it as JSON (with JSON schemas) so that Foxglove opens the file as it

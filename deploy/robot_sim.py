@@ -3,7 +3,7 @@
     python -m deploy.robot_sim --robot-key PREFIX [--ros2 [--bridge ros2dds|rmw_zenoh]
                                [--image compressed|raw]] [--connect ENDPOINT] [--preset P]
 
-The stand-in for hardware in tests and demos (issue 6, item 5; docs/robots.md). Natively it
+The stand-in for hardware in tests and demos (docs/robots.md). Natively it
 publishes PREFIX/camera (JPEG) and PREFIX/odom as MessagePack and obeys PREFIX/cmd in both
 forms (discrete actions and velocities); with ``--ros2`` it looks like a ROS 2 robot behind
 zenoh-bridge-ros2dds (namespace PREFIX) or rmw_zenoh: sensor_msgs CompressedImage or Image,

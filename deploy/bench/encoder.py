@@ -24,8 +24,8 @@ from services.memory.encoders import OFFLINE, Encoder, ResNet18Encoder
 
 QUERY_SHIFT = 0.5      # metres
 QUERY_TURN = 20.0      # degrees
-MATCH_DIST = 1.0       # metres (issue 3)
-MATCH_TURN = 30.0      # degrees (issue 3)
+MATCH_DIST = 1.0       # metres
+MATCH_TURN = 30.0      # degrees
 MIN_IMAGES_PER_S = 200.0  # an encoder slower than this cannot keep up with live actors
 
 

@@ -1,4 +1,4 @@
-"""Durable graph storage: an embedded SQLite database in WAL mode (issue 3, item 7).
+"""Durable graph storage: an embedded SQLite database in WAL mode.
 
 Why SQLite: one file, transactional, in the standard library, and its WAL journal survives a
 ``kill -9`` of the writer: after a crash the database holds exactly the last committed

@@ -1,4 +1,4 @@
-"""The recorder as a real process on loopback, then replay of what it wrote (issue 5, item 8).
+"""The recorder as a real process on loopback, then replay of what it wrote.
 
 A router of the test's own on a free port, ``python -m deploy.recorder`` as a subprocess, a
 known number of ``obs`` (real JPEGs from the simulator), ``goal``, ``graph`` and ``metrics``

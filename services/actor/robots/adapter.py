@@ -1,5 +1,5 @@
 """The Zenoh robot adapter: any robot that publishes a camera image and odometry, driven as a
-:class:`common.robot.Robot` (issue 6). docs/robots.md is the contract it speaks.
+:class:`common.robot.Robot`. docs/robots.md is the contract it speaks.
 
 One background thread (not a Zenoh callback: subscribers hand samples over bounded ring
 channels) drains the robot's topics into :class:`RobotState`, runs the watchdog and obeys

@@ -1,6 +1,6 @@
 """Camera images from a robot: decode, convert to RGB, fit to the policy's input size.
 
-Bad input is handled here (issue 6, Bad input): an unknown or undecodable format is rejected;
+Bad input is handled here (docs/robots.md, Bad input): an unknown or undecodable format is rejected;
 a declared size that disagrees with the decoded one is noted (the decoded one wins); an image
 of another size or aspect is centre-cropped to the expected aspect and resized; grey or RGBA
 images are converted. A file whose header claims more than ``max_side`` pixels a side is

@@ -1,4 +1,4 @@
-"""The safety layer's pure parts (issue 6, Safety for hardware); docs/robots.md, Safety.
+"""The safety layer's pure parts; docs/robots.md, Safety.
 
 - :class:`Watchdog`: camera and odometry must keep coming; when either is silent for
   ``robot.watchdog_s`` (default 1 s) the adapter commands zero motion and refuses to act.
@@ -70,7 +70,7 @@ class RateLimiter:
 
 
 class OdomGate:
-    """Rejects odometry that jumps beyond a physical bound (issue 6, Bad input).
+    """Rejects odometry that jumps beyond a physical bound (docs/robots.md, Bad input).
 
     Between two messages ``dt`` apart (robot stamps; receive times if stamps do not advance)
     the robot can travel at most ``max_speed * dt + slack_m`` and turn at most

@@ -2,8 +2,8 @@
 
 Asserted from the adapter's side: images and poses change as the robot moves, turns rotate by
 the commanded angle, moves advance along the heading, and a move into a wall is reported as
-a collision that leaves the pose in place. (The graph-growth half of the issue's test needs
-the memory service; the stack tests add it.)
+a collision that leaves the pose in place. (That the graph grows from a robot's
+steps needs the memory service; the stack tests check it.)
 """
 
 from __future__ import annotations

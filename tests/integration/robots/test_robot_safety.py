@@ -1,4 +1,4 @@
-"""Safety over real processes: watchdog, e-stop, and the actor going away (issue 6, Tests).
+"""Safety over real processes: watchdog, e-stop, and the actor going away.
 
 Each test starts a long velocity command (0.3 m/s for 2 s) and interrupts it; the odometry
 the driver publishes, recorded by a separate session, shows when the robot really stopped.

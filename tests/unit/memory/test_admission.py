@@ -1,4 +1,4 @@
-"""Node admission (paper §III-B) on rendered observations: cases (a)-(d) of issue 3.
+"""Node admission (paper §III-B) on rendered observations: cases (a)-(d), tests test_a..test_d.
 
 The rule (services/memory/admission.py): an observation is redundant iff some node is both
 within d_e in pose and more similar than -d_s in appearance; otherwise (and if its semantic

@@ -1,4 +1,4 @@
-"""The graph built from scripted walks through preset houses (issue 3, Tests).
+"""The graph built from scripted walks through preset houses.
 
 Each run tours every room four times (forward, back, forward, back, looking around at each
 centre) with ground-truth steering, at odometry noise tau = 0 and tau = 0.3, and feeds every

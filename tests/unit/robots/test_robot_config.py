@@ -10,7 +10,7 @@ from common.errors import ConfigError
 
 def test_defaults_are_the_documented_safety_values(cfg):
     r = cfg.robot
-    assert r.watchdog_s == 1.0                          # issue 6: default 1 s
+    assert r.watchdog_s == 1.0                          # docs/robots.md: default 1 s
     assert (r.move_step, r.turn_deg) == (0.25, 30.0)    # paper §III-A
     assert r.move_ahead_twist[0] * r.move_ahead_twist[2] == pytest.approx(0.25)
     assert r.turn_left_twist[1] * r.turn_left_twist[2] == pytest.approx(0.5235988)
