@@ -1,12 +1,25 @@
 """The small exception family of dgmem.
 
-Every error a user can cause carries the offending value in its message, so the CLI can
-print it as one line and exit 2 (see ``deploy.cli``).
+Every exception dgmem raises on purpose is a :class:`DgmemError` and carries the offending
+value (or the log to read) in its message, so the CLI can print it as one line,
+``dgmem: error: ...``, never a traceback (see ``deploy.cli``).
+
+Two kinds, told apart by the exit code, so that a script knows whether to change the command
+or to look at what happened while it ran:
+
+- exit 2: the command cannot be carried out as given: bad input or configuration
+  (:class:`ConfigError`, :class:`SceneError`, :class:`InvalidInput`), and the environment it
+  needs is not there: no Zenoh router to join, a port already taken (:class:`TransportError`),
+  a stack that does not come up (:class:`StackError`). These are fixed before running again
+  (another flag, another port, a look at a child's log).
+- exit 1: a :class:`RuntimeFailure`: the command started as asked and then failed, e.g. a
+  stack whose child kept crashing (``deploy.supervisor.StackFailed``).
 """
 
 
 class DgmemError(Exception):
-    """Base of every error dgmem raises on purpose."""
+    """Base of every error dgmem raises on purpose (the CLI exits 2 unless it is a
+    :class:`RuntimeFailure`)."""
 
 
 class ConfigError(DgmemError):
@@ -19,6 +32,21 @@ class SceneError(DgmemError):
 
 class InvalidInput(DgmemError):
     """An action, image, pose or other input value is malformed."""
+
+
+class TransportError(DgmemError):
+    """Zenoh is not usable as configured: no router answers at an endpoint, a session does
+    not open, a port to listen on is taken. Not a config error: the same config works once
+    the router runs or the port is free."""
+
+
+class StackError(DgmemError):
+    """The stack could not be started: the router or a service did not come up (the message
+    names the child's log)."""
+
+
+class RuntimeFailure(DgmemError):
+    """A command that started as asked failed while it ran; the CLI exits 1, not 2."""
 
 
 class RobotUnavailable(DgmemError):

@@ -20,7 +20,7 @@ from urllib.parse import urlparse
 import zenoh
 
 from common.config import TransportConfig
-from common.errors import ConfigError
+from common.errors import ConfigError, TransportError
 
 
 def _endpoint_hostport(endpoint: str) -> tuple[str, int]:
@@ -79,14 +79,14 @@ def router_reachable(endpoint: str, timeout: float = 1.0) -> bool:
 
 
 def open_client(cfg: TransportConfig, connect: str | None = None) -> zenoh.Session:
-    """A client session; a one-line :class:`ConfigError` when no router answers."""
+    """A client session; a one-line :class:`TransportError` when no router answers."""
     endpoint = connect or cfg.connect or cfg.router
     if not router_reachable(endpoint):
-        raise ConfigError(f"no Zenoh router reachable at {endpoint}")
+        raise TransportError(f"no Zenoh router reachable at {endpoint}")
     try:
         return zenoh.open(client_config(cfg, connect))
     except zenoh.ZError as exc:
-        raise ConfigError(f"cannot open a Zenoh session to {endpoint}: {exc}") from None
+        raise TransportError(f"cannot open a Zenoh session to {endpoint}: {exc}") from None
 
 
 def reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
