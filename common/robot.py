@@ -59,12 +59,17 @@ class Observation:
     ``image`` is HxWx3 uint8 RGB. ``pose`` is the robot's own (noisy) estimate relative to its
     start, the only pose the learning system may see (paper §III-A). ``collided`` says the last
     action was blocked and left the robot in place.
+
+    ``true_pose`` (x, y, z, yaw in the world frame) is filled in by simulated robots only and
+    is evaluation metadata: memory may store it beside a node so that evaluation can score the
+    graph at any odometry noise, but nothing that learns or navigates may read it.
     """
 
     image: np.ndarray
     pose: Pose
     t: float
     collided: bool = False
+    true_pose: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)

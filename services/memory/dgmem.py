@@ -90,11 +90,15 @@ class DGMem:
         self.rejected: Counter[str] = Counter()
         self.counts: Counter[str] = Counter()
         self._dist_cache: dict[int, tuple[int, int, np.ndarray]] = {}
+        # evaluation metadata only (a simulator's true pose of each node when admitted): kept
+        # beside the graph, never read by localization, admission, planning or rewards
+        self._truth: dict[int, tuple[float, float, float, float]] = {}
         snap = self.store.load()
         if snap is not None:
             self.graph.add_nodes(snap.features, snap.poses, snap.visits, snap.images)
             for e in snap.edges:
                 self.graph.add_edge(e)
+            self._truth = dict(snap.truth)
 
     # -- input --------------------------------------------------------------------------
     def _reject(self, exc: InvalidInput) -> None:
@@ -115,7 +119,8 @@ class DGMem:
 
     # -- graph iteration (§III-B) -------------------------------------------------------
     def observe(self, actor_id: str, obs: np.ndarray | bytes, pose: Pose | Sequence[float],
-                action: int | None = None, score: float | None = None) -> ObserveResult:
+                action: int | None = None, score: float | None = None,
+                truth: Sequence[float] | None = None) -> ObserveResult:
         """Ingest one observation of ``actor_id``: localize, admit, iterate edges.
 
         ``obs`` is an HxWx3 uint8 RGB image, JPEG/PNG bytes, or a ready 1-D feature (then
@@ -123,16 +128,26 @@ class DGMem:
         executed just before this observation (None for an actor's first one). Bad input raises
         a specific :class:`InvalidInput` (BadPose, BadFeature, BadImage, BadAction), is counted
         in ``stats()['rejected']`` and leaves the graph and the actor unchanged.
+
+        ``truth`` is a simulator's true pose (x, y, z, yaw), evaluation metadata: when this
+        observation is admitted it is stored with the new node (:meth:`node_truth`) so that
+        evaluation can score the graph against the map at any odometry noise. It changes
+        nothing else, and is ignored for observations that admit no node.
         """
         try:
             p = as_pose(pose)
+            t = None if truth is None else tuple(float(v) for v in as_pose(truth))
             a = as_action(action, self.n_actions)
             score = as_score(score)
             f, img, score = self._feature_of(obs, score)
         except InvalidInput as exc:
             self._reject(exc)
             raise
-        return self._ingest(str(actor_id), f, p, a, score, img)
+        res = self._ingest(str(actor_id), f, p, a, score, img)
+        if t is not None and res.new_node and res.node is not None:
+            self._truth[res.node] = t              # type: ignore[assignment]
+            self.store.add_truth(res.node, t)      # type: ignore[arg-type]
+        return res
 
     def _ingest(self, actor_id: str, f: np.ndarray, p: np.ndarray, a: int,
                 score: float | None, img: np.ndarray | None) -> ObserveResult:
@@ -241,6 +256,15 @@ class DGMem:
 
     def node_pose(self, node: int) -> np.ndarray:
         return self.graph.poses[self._check_node(node)].copy()
+
+    def node_truth(self, node: int) -> tuple[float, float, float, float] | None:
+        """The node's true pose (x, y, z, yaw) when a simulator recorded it, else None.
+        Evaluation only: nothing that learns or navigates may use it."""
+        return self._truth.get(self._check_node(node))
+
+    def nodes_truth(self) -> dict[int, tuple[float, float, float, float]]:
+        """Every recorded true pose by node id (a copy; nodes without one are absent)."""
+        return dict(self._truth)
 
     def edge(self, a: int, b: int) -> Edge | None:
         return self.graph.edge(self._check_node(a), self._check_node(b))

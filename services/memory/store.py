@@ -16,6 +16,13 @@ Schema (version 1, ``PRAGMA user_version``; the file is marked ``PRAGMA applicat
     nodes(id INTEGER PRIMARY KEY, x, y, z, yaw REAL, visits INTEGER, feature BLOB f32,
           image BLOB jpeg NULL, created REAL)
     edges(a INTEGER, b INTEGER, count INTEGER, traj BLOB msgpack NULL, PRIMARY KEY (a, b))
+    node_truth(id INTEGER PRIMARY KEY, x, y, z, yaw REAL)   optional, simulation only
+
+``node_truth`` holds the simulator's true pose of a node when it was admitted: evaluation
+metadata, so that a graph built at any odometry noise can be scored against the map. Nothing
+that learns or navigates reads it. It is an additive table within schema version 1: graphs
+written before it existed have none and still open (the table is created with the first
+truth row, never by opening), and a graph from a real robot simply has no rows.
 
 Opening never resets: a file that is not SQLite, another application's database, another
 schema version, another encoder, or one failing SQLite's quick_check raises
@@ -29,7 +36,7 @@ import os
 import sqlite3
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
@@ -56,6 +63,12 @@ CREATE TABLE edges (
     count INTEGER NOT NULL, traj BLOB, PRIMARY KEY (a, b), CHECK (a < b));
 """
 
+_TRUTH_SCHEMA = """
+CREATE TABLE IF NOT EXISTS node_truth (
+    id INTEGER PRIMARY KEY REFERENCES nodes(id), x REAL NOT NULL, y REAL NOT NULL,
+    z REAL NOT NULL, yaw REAL NOT NULL);
+"""
+
 
 @dataclass
 class GraphSnapshot:
@@ -66,6 +79,7 @@ class GraphSnapshot:
     visits: np.ndarray
     images: list[bytes | None]
     edges: list[Edge]
+    truth: dict[int, tuple[float, float, float, float]] = field(default_factory=dict)
 
 
 class GraphStore(Protocol):
@@ -76,6 +90,10 @@ class GraphStore(Protocol):
         ...
 
     def add_node(self, graph: Graph, i: int) -> None: ...
+
+    def add_truth(self, i: int, truth: tuple[float, float, float, float]) -> None:
+        """Node ``i``'s true pose (evaluation metadata; see the module docstring)."""
+        ...
 
     def set_visits(self, graph: Graph, i: int) -> None: ...
 
@@ -97,6 +115,9 @@ class NullStore:
         return None
 
     def add_node(self, graph: Graph, i: int) -> None:
+        pass
+
+    def add_truth(self, i: int, truth: tuple[float, float, float, float]) -> None:
         pass
 
     def set_visits(self, graph: Graph, i: int) -> None:
@@ -158,6 +179,7 @@ class SqliteStore:
         self.period = max(0.01, commit_interval_s / 2)
         self.commits = 0
         self._pending_nodes: list[tuple] = []
+        self._pending_truth: list[tuple] = []
         self._pending_visits: dict[int, int] = {}
         self._pending_edges: dict[tuple[int, int], list | None] = {}
         self._lock = threading.Lock()        # guards the pending batch
@@ -181,7 +203,7 @@ class SqliteStore:
             p.unlink(missing_ok=True)
         conn = sqlite3.connect(tmp)
         try:
-            conn.executescript(_SCHEMA)
+            conn.executescript(_SCHEMA + _TRUTH_SCHEMA)
             conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
             conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
             conn.executemany("INSERT INTO meta VALUES (?, ?)", [
@@ -228,6 +250,8 @@ class SqliteStore:
                 rows = self.conn.execute("SELECT id, x, y, z, yaw, visits, feature, image "
                                          "FROM nodes ORDER BY id").fetchall()
                 erows = self.conn.execute("SELECT a, b, count, traj FROM edges").fetchall()
+                trows = self.conn.execute("SELECT id, x, y, z, yaw FROM node_truth").fetchall() \
+                    if self._has_truth_table() else []
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"graph database {p!r} is corrupt or unreadable: {exc}") from None
         if not rows:
@@ -262,7 +286,13 @@ class SqliteStore:
                     raise StoreError(f"graph database {p!r}: edge ({a}, {b}) holds a trajectory "
                                      f"of ({traj.src}, {traj.dst})")
             edges.append(Edge(a, b, count, traj))
-        return GraphSnapshot(feats, poses, visits, images, edges)
+        truth = {int(i): (float(x), float(y), float(z), float(yaw))
+                 for i, x, y, z, yaw in trows if 0 <= i < n}
+        return GraphSnapshot(feats, poses, visits, images, edges, truth)
+
+    def _has_truth_table(self) -> bool:
+        return self.conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND "
+                                 "name = 'node_truth'").fetchone() is not None
 
     # -- recording (called by the graph's owner thread) ---------------------------------
     def _raise_if_failed(self) -> None:
@@ -277,6 +307,12 @@ class SqliteStore:
                graph.images[i], time.time())
         with self._lock:
             self._pending_nodes.append(row)
+
+    def add_truth(self, i: int, truth: tuple[float, float, float, float]) -> None:
+        self._raise_if_failed()
+        row = (int(i), *(float(v) for v in truth))
+        with self._lock:
+            self._pending_truth.append(row)
 
     def set_visits(self, graph: Graph, i: int) -> None:
         with self._lock:
@@ -299,14 +335,20 @@ class SqliteStore:
     def _commit_pending(self) -> None:
         with self._lock:
             nodes, visits, edges = self._pending_nodes, self._pending_visits, self._pending_edges
+            truth = self._pending_truth
             self._pending_nodes, self._pending_visits, self._pending_edges = [], {}, {}
-        if not (nodes or visits or edges):
+            self._pending_truth = []
+        if not (nodes or visits or edges or truth):
             return
         with self._db_lock:
             c = self.conn
             c.execute("BEGIN IMMEDIATE")
             try:
                 c.executemany("INSERT INTO nodes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)", nodes)
+                if truth:                   # a graph written before node_truth existed
+                    c.execute(_TRUTH_SCHEMA)
+                    c.executemany("INSERT OR REPLACE INTO node_truth VALUES (?, ?, ?, ?, ?)",
+                                  truth)
                 c.executemany("UPDATE nodes SET visits = ? WHERE id = ?",
                               [(v, i) for i, v in visits.items()])
                 for (a, b), st in edges.items():

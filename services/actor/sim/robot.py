@@ -16,13 +16,22 @@ import time
 
 import cv2
 import numpy as np
-from services.actor.sim.pb import p
 
 from common.config import SimConfig
 from common.errors import InvalidInput
-from common.robot import (ACTION_NAMES, MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Observation, Pose,
-                          StepResult, check_action, wrap_angle)
+from common.robot import (
+    ACTION_NAMES,
+    MOVE_AHEAD,
+    TURN_LEFT,
+    TURN_RIGHT,
+    Observation,
+    Pose,
+    StepResult,
+    check_action,
+    wrap_angle,
+)
 from services.actor.sim.odometry import Odometry
+from services.actor.sim.pb import p
 from services.actor.sim.scene import Scene
 
 FLOOR_CLEARANCE = 0.02
@@ -146,7 +155,8 @@ class SimRobot:
         return StepResult(self.observe(), action)
 
     def observe(self) -> Observation:
-        return Observation(self._image, self.odometry.pose(), time.time(), self._last_collided)
+        return Observation(self._image, self.odometry.pose(), time.time(), self._last_collided,
+                           (self.x, self.y, 0.0, self.yaw))
 
     def health(self) -> dict[str, object]:
         return {"ok": True, "steps": self.steps, "collisions": self.collisions}
