@@ -23,7 +23,7 @@ def map_image(gt: GroundTruth, obstacle_bodies: set[int] | None = None,
     North (+y) is up. ``poses`` are drawn as numbered arrows, ``spawn`` as a blue disc.
     """
     cls = gt.classes
-    img = np.zeros(cls.shape + (3,), np.uint8)
+    img: np.ndarray = np.zeros(cls.shape + (3,), np.uint8)
     img[cls == VOID] = (70, 70, 70)
     img[cls == FLOOR] = (235, 235, 235)
     img[gt.reachable] = (180, 230, 180)
@@ -42,7 +42,7 @@ def map_image(gt: GroundTruth, obstacle_bodies: set[int] | None = None,
 
     if spawn is not None:
         cv2.circle(img, px(*spawn[:2]), max(3, scale), (40, 80, 220), -1)
-    for k, (x, y, yaw) in enumerate(poses or []):
+    for x, y, yaw in poses or []:
         a = px(x, y)
         b = px(x + 0.5 * math.cos(yaw), y + 0.5 * math.sin(yaw))
         cv2.arrowedLine(img, a, b, (200, 30, 30), 2, tipLength=0.4)

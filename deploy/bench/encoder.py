@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,8 @@ def _views(cfg: Config, preset: str, n_db: int, n_query: int, seed: int
         db_pose = np.array([gt.sample_pose(rng) for _ in range(n_db)])
         _park_body(robot)
         db_img = np.stack([robot.render_at(*q) for q in db_pose])
-        q_pose, q_src = [], []
+        q_pose: list[tuple[float, float, float]] = []
+        q_src: list[int] = []
         while len(q_pose) < n_query:
             k = int(rng.integers(n_db))
             r, th = QUERY_SHIFT * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
@@ -110,7 +112,7 @@ def run(cfg: Config, presets: list[str], n_db: int, n_query: int,
         names: list[str] | None = None, seed: int = 0) -> dict[str, object]:
     encs = candidates(cfg, names)
     views = {p: _views(cfg, p, n_db, n_query, seed) for p in presets}
-    results: dict[str, dict[str, object]] = {}
+    results: dict[str, dict[str, Any]] = {}
     for name, enc in encs.items():
         per = {p: evaluate(enc, v, cfg.memory.d_s, seed) for p, v in views.items()}
         mean = {k: round(float(np.mean([r[k] for r in per.values()])), 3)

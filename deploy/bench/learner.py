@@ -17,9 +17,9 @@ import numpy as np
 import torch
 
 from common.config import Config
+from common.rollout import ImitationBatch, Segment
 from services.learner.imitation import batch_tensors
 from services.learner.learner import Learner
-from common.rollout import ImitationBatch, Segment
 
 
 def _segments(rng: np.random.Generator, B: int, T: int, D: int, H: int) -> list[Segment]:

@@ -50,7 +50,7 @@ def observation_stream(feats: np.ndarray, poses: np.ndarray, side: float, n_obs:
     tree = cKDTree(poses[:, :2])
     state = [np.array([*rng.uniform(0, side, 2), 0.0, rng.uniform(-math.pi, math.pi)])
              for _ in range(actors)]
-    dim = feats.shape[1]
+    dim = int(feats.shape[1])
     out = []
     for t in range(n_obs):
         k = t % actors

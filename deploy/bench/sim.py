@@ -11,9 +11,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from services.actor.sim.pb import p
 
 from common.config import Config, with_overrides
+from services.actor.sim.pb import p
 from services.actor.sim.world import make_robot
 
 

@@ -58,7 +58,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # corrupt zip, foreign pickle, truncated file
-        raise CheckpointError(f"checkpoint {path} does not load: {str(exc).splitlines()[0]}") from None
+        why = str(exc).splitlines()[0]
+        raise CheckpointError(f"checkpoint {path} does not load: {why}") from None
 
 
 def restore_learner(learner, path: str | Path) -> None:
@@ -71,4 +72,5 @@ def restore_learner(learner, path: str | Path) -> None:
     try:
         learner.load_state_dict(state)
     except (KeyError, RuntimeError, ValueError) as exc:
-        raise CheckpointError(f"checkpoint {path} does not fit: {str(exc).splitlines()[0]}") from None
+        why = str(exc).splitlines()[0]
+        raise CheckpointError(f"checkpoint {path} does not fit: {why}") from None

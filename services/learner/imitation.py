@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import torch
 
-from services.learner.policy import PolicyNet
 from common.rollout import ImitationBatch
+from services.learner.policy import PolicyNet
 
 
 def batch_tensors(batch: ImitationBatch, device: str = "cpu") -> dict[str, torch.Tensor]:

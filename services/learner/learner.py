@@ -19,10 +19,10 @@ from typing import Any
 import torch
 
 from common.config import LearnerConfig
+from common.rollout import ImitationBatch, Segment
 from services.learner.imitation import batch_tensors, il_logits, il_loss
 from services.learner.policy import PolicyNet, build_policy
 from services.learner.ppo import make_batch, ppo_loss
-from common.rollout import ImitationBatch, Segment
 
 
 @dataclass

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from services.learner.policy import PolicyNet
 from common.rollout import Segment
+from services.learner.policy import PolicyNet
 from services.learner.rollout import gae
 
 
@@ -88,6 +88,7 @@ def ppo_loss(net: PolicyNet, batch: PPOBatch, clip: float, value_coef: float,
     with torch.no_grad():
         clipfrac = (((ratio - 1).abs() > clip).to(m.dtype) * m).sum() / n
         approx_kl = (((ratio - 1) - torch.log(ratio)) * m).sum() / n
-    return loss, {"policy_loss": float(policy_loss.detach()), "value_loss": float(value_loss.detach()),
+    return loss, {"policy_loss": float(policy_loss.detach()),
+                  "value_loss": float(value_loss.detach()),
                   "entropy": float(entropy.detach()), "clipfrac": float(clipfrac),
                   "approx_kl": float(approx_kl)}

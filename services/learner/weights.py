@@ -95,7 +95,7 @@ def decode_weights(data: bytes, net: torch.nn.Module) -> tuple[dict[str, torch.T
 
 
 def apply_weights(data: bytes, net: torch.nn.Module) -> int:
-    """Load checked weights into ``net`` (float16 ones cast to its float32); return their version."""
+    """Load checked weights into ``net`` (float16 cast to its float32); return their version."""
     state, version = decode_weights(data, net)
     net.load_state_dict(state)          # copies into the existing tensors, casting the dtype
     return version

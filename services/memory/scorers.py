@@ -89,8 +89,8 @@ def yolo_score(output: np.ndarray, conf_threshold: float, nms_iou: float,
         return 0.0
     cx, cy, w, h = rows[keep, 0], rows[keep, 1], rows[keep, 2], rows[keep, 3]
     boxes = np.stack([cx - w / 2, cy - h / 2, w, h], axis=1).tolist()
-    idx = cv2.dnn.NMSBoxes(boxes, conf[keep].tolist(), conf_threshold, nms_iou)
-    idx = np.asarray(idx, dtype=np.int64).ravel()
+    kept = cv2.dnn.NMSBoxes(boxes, conf[keep].tolist(), conf_threshold, nms_iou)
+    idx = np.asarray(kept, dtype=np.int64).ravel()
     return float(conf[keep][idx].sum())
 
 

@@ -9,10 +9,14 @@ built once and grown as nodes arrive, and its candidates are re-ranked exactly.
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from services.memory.graph import Graph
+
+if TYPE_CHECKING:
+    from usearch.index import Index
 
 log = logging.getLogger(__name__)
 RERANK = 64       # HNSW candidates re-ranked exactly
@@ -24,7 +28,7 @@ class VisualIndex:
     def __init__(self, graph: Graph, ann_threshold: int) -> None:
         self.graph = graph
         self.ann_threshold = ann_threshold
-        self._index = None
+        self._index: Index | None = None
         self._added = 0
         self._ann_ok = True
 

@@ -196,8 +196,9 @@ def test_a_mixed_run_with_the_reference_robot_driver(tmp_path, mode):
             time.sleep(0.2)
         extra = [] if mode == "native" else ["--ros2", "--bridge", "ros2dds"]
         driver = subprocess.Popen([sys.executable, "-m", "deploy.robot_sim", "--robot-key", "bot",
-                                   "--connect", endpoint, *extra], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL, start_new_session=True)
+                                   "--connect", endpoint, *extra], cwd=ROOT,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  start_new_session=True)
         out, err = up.communicate(timeout=300)
         assert up.returncode == 0, err[-2000:]
         summary = json.loads(out.strip().splitlines()[-1])

@@ -122,7 +122,7 @@ class DriverCore:
         m = self.motion
         if m is None:
             return False
-        if m.fwd_left is not None:  # discrete: drive the rest of the step
+        if m.fwd_left is not None and m.turn_left is not None:  # discrete: the rest of the step
             fwd = min(m.fwd_left, m.v * dt)
             turn = math.copysign(min(abs(m.turn_left), abs(m.w) * dt), m.w) if m.w else 0.0
             m.fwd_left -= fwd

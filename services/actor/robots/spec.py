@@ -110,7 +110,8 @@ def parse_robot_spec(text: str, rc: RobotConfig) -> RobotSpec:
     Fields are :class:`RobotSpec`'s; the rest come from [robot]. One-line ConfigError on
     anything malformed."""
     parts = [p.strip() for p in text.split(",")]
-    key, over = parts[0], {}
+    key = parts[0]
+    over: dict[str, int | str] = {}
     names = {f.name: f.type for f in dataclasses.fields(RobotSpec)}
     for p in parts[1:]:
         if "=" not in p:

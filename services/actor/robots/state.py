@@ -77,7 +77,8 @@ class RobotState:
         if verdict == RESTART:
             self.count(f"{stream}_restart", f"seq fell back to {seq}")
         if not clock.observe(t, recv):
-            self.count(f"{stream}_clock_jump", f"stamp {t:.3f} is {recv - t - clock.offset:+.3f}"
+            off = recv - t - (clock.offset or 0.0)  # observe() has set the offset by now
+            self.count(f"{stream}_clock_jump", f"stamp {t:.3f} is {off:+.3f}"
                                                f" s off the robot clock's offset")
             return False
         if clock.skewed and not self._skew_flagged:

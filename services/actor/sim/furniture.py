@@ -116,7 +116,8 @@ def plan_furniture(layout: HouseLayout, objects_per_m2: float, seed: int) -> lis
         else:
             n = max(1, int(round(objects_per_m2 * room.area + rng.uniform(-0.5, 0.5))))
         cx, cy = room.center
-        centre = (cx - CENTER_KEEPOUT, cy - CENTER_KEEPOUT, cx + CENTER_KEEPOUT, cy + CENTER_KEEPOUT)
+        ko = CENTER_KEEPOUT
+        centre = (cx - ko, cy - ko, cx + ko, cy + ko)
         for _ in range(n):
             for _try in range(40):
                 model = CATALOG[int(rng.integers(len(CATALOG)))]

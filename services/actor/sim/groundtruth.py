@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from services.actor.sim.pb import p
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from services.actor.sim.pb import p
 from services.actor.sim.scene import Scene
 
 VOID, FLOOR, OBSTACLE = 0, 1, 2
@@ -112,8 +112,9 @@ def _classify(scene: Scene, spec: GridSpec, xs: np.ndarray, ys: np.ndarray, res:
             x, y = xs[k], ys[k]
             client.resetBasePositionAndOrientation(probe, [x, y, FLOOR_EPS + half_h], [0, 0, 0, 1])
             hit = -1
-            for b, _link in client.getOverlappingObjects(
-                    [x - res / 2, y - res / 2, lo_z], [x + res / 2, y + res / 2, robot_height]) or ():
+            lo = [x - res / 2, y - res / 2, lo_z]
+            hi = [x + res / 2, y + res / 2, robot_height]
+            for b, _link in client.getOverlappingObjects(lo, hi) or ():
                 if b == probe or b in floors:
                     continue
                 if client.getClosestPoints(probe, b, 0.0):
@@ -183,7 +184,7 @@ class GroundTruth:
         else:
             assert classes is not None and spec is not None, "hand-built grids need spec"
             self.bodies = np.full(classes.shape, -1)
-        self.spec: GridSpec = spec  # type: ignore[assignment]
+        self.spec: GridSpec = spec
         self.classes = classes
         self.res = res
         self.robot_radius = robot_radius
@@ -290,7 +291,8 @@ class Coverage:
         self.rows = int(math.ceil(s.rows * s.res / cell)) + 1
         self.cols = int(math.ceil(s.cols * s.res / cell)) + 1
         self.reachable = np.zeros((self.rows, self.cols), bool)
-        self.reachable[((ys - self.y0) // cell).astype(int), ((xs - self.x0) // cell).astype(int)] = True
+        ri, ci = ((ys - self.y0) // cell).astype(int), ((xs - self.x0) // cell).astype(int)
+        self.reachable[ri, ci] = True
         self.visited = np.zeros_like(self.reachable)
         self.total = int(self.reachable.sum())
 

@@ -177,9 +177,8 @@ def generate_layout(preset: Preset, seed: int | None = None) -> HouseLayout:
         # to the corridor keeps the choice connected through it.
         allowed_near = {(c, r) for c, r in allowed if abs(r - preset.corridor_row) == 1}
         slots = sorted(allowed_near)
-        rng.shuffle(slots)  # type: ignore[arg-type]
+        rng.shuffle(slots)
         slots = slots[:preset.rooms]
-        slots = [tuple(s) for s in slots]
     else:
         slots = _grow_slots(rng, preset.cols, preset.rows, preset.rooms, allowed)
 

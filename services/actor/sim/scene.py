@@ -16,12 +16,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from services.actor.sim.pb import p, quiet_native_output
-from services.actor.sim.pb import pybullet_data
 
 from common.errors import SceneError
 from services.actor.sim.furniture import Placement, plan_furniture
 from services.actor.sim.layout import WALL_T, HouseLayout, generate_layout
+from services.actor.sim.pb import p, pybullet_data, quiet_native_output
 from services.actor.sim.presets import get_preset
 from services.actor.sim.textures import SIZE, room_textures
 
@@ -79,10 +78,11 @@ def _connect(renderer: str) -> tuple[Client, int]:
     chosen = p.ER_TINY_RENDERER
     if renderer == "egl":
         try:
-            import pkgutil
-            egl = pkgutil.get_loader("eglRenderer")
+            import importlib.util
+            egl = importlib.util.find_spec("eglRenderer")
             with quiet_native_output():   # the plugin chats about GL versions on stdout
-                plugin = client.loadPlugin(egl.get_filename(), "_eglRendererPlugin") if egl else -1
+                plugin = client.loadPlugin(egl.origin, "_eglRendererPlugin") \
+                    if egl and egl.origin else -1
             if plugin >= 0:
                 chosen = p.ER_BULLET_HARDWARE_OPENGL
             else:

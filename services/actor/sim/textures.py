@@ -51,7 +51,7 @@ def make_texture(pattern: str, rng: np.random.Generator, palette: str) -> np.nda
     base = _colour(rng, palette)
     yy, xx = np.mgrid[0:SIZE, 0:SIZE].astype(np.float64)
     period = int(rng.integers(10, 28))
-    mask = np.zeros((SIZE, SIZE))
+    mask: np.ndarray = np.zeros((SIZE, SIZE))
     contrast = float(rng.uniform(0.12, 0.3))
     if pattern == "plain_noise":
         mask = cv2.GaussianBlur(rng.random((SIZE, SIZE)), (0, 0), 4) * 2

@@ -12,8 +12,11 @@ from collections.abc import Callable
 from common.config import MemoryConfig
 from common.errors import ConfigError
 from services.memory.encoders.base import Encoder, l2_normalise
-from services.memory.encoders.handcrafted import GradPyrEncoder, PyramidTinyEncoder, \
-    TinyImageEncoder
+from services.memory.encoders.handcrafted import (
+    GradPyrEncoder,
+    PyramidTinyEncoder,
+    TinyImageEncoder,
+)
 from services.memory.encoders.randconv import RandomConvEncoder
 from services.memory.encoders.resnet import ResNet18, ResNet18Encoder, load_torchvision_weights
 

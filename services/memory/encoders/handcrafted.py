@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from services.memory.encoders.base import l2_normalise
+from services.memory.encoders.base import Encoder, l2_normalise
 
 WORK = 64          # working side in pixels
 ORIENT_BINS = 9    # unsigned orientations, 20 degrees each
@@ -145,7 +145,7 @@ class PyramidTinyEncoder:
     name = "pyrtiny"
 
     def __init__(self, pyramid_weight: float = 0.3) -> None:
-        self.parts = (GradPyrEncoder(), TinyImageEncoder())
+        self.parts: tuple[Encoder, ...] = (GradPyrEncoder(), TinyImageEncoder())
         self.scales = (pyramid_weight ** 0.5, (1.0 - pyramid_weight) ** 0.5)
         self.dim = sum(p.dim for p in self.parts)
 

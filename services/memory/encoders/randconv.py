@@ -32,7 +32,8 @@ class RandomConvEncoder:
                 if isinstance(m, nn.Conv2d):
                     fan_in = m.in_channels * m.kernel_size[0] * m.kernel_size[1]
                     m.weight.copy_(torch.randn(m.weight.shape, generator=g) / fan_in ** 0.5)
-                    m.bias.zero_()
+                    if m.bias is not None:
+                        m.bias.zero_()
         self.net.eval()
         self.dim = 32 * 16
 

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from common.graphview import GraphView
+from common.rollout import ImitationBatch
 from services.learner.learner import Learner
 from services.learner.navigator import Navigator
-from common.rollout import ImitationBatch
 from tests.unit.learner.toy import D, N, onehot
 
 

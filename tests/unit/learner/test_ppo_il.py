@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from common.rollout import ImitationBatch, Segment
 from services.learner.checkpoint import restore_learner, save_checkpoint
 from services.learner.learner import Learner
-from common.rollout import ImitationBatch, Segment
 from services.learner.rollout import gae
-from tests.unit.learner.toy import D, N, LineEnvs, collect, greedy_success, onehot
+from tests.unit.learner.toy import D, LineEnvs, N, collect, greedy_success, onehot
 
 
 def _learner(cfg, **over) -> Learner:

@@ -9,7 +9,12 @@ import pickle
 import pytest
 import torch
 
-from services.learner.checkpoint import CheckpointError, load_checkpoint, restore_learner, save_checkpoint
+from services.learner.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    restore_learner,
+    save_checkpoint,
+)
 from services.learner.learner import Learner
 from services.learner.metrics import EpisodeResult, summarize
 from services.learner.policy import PolicyNet
@@ -111,7 +116,8 @@ def test_metrics_by_hand():
     assert win.success and win.spl == pytest.approx(0.8)
     exact = EpisodeResult(4.0, 3.9, 0.2, 20, True)          # p < l: SPL capped at 1
     assert exact.spl == pytest.approx(1.0)
-    fail = EpisodeResult(shortest=3.0, path_length=2.0, final_distance=1.0, steps=500, stopped=False)
+    fail = EpisodeResult(shortest=3.0, path_length=2.0, final_distance=1.0, steps=500,
+                         stopped=False)
     assert not fail.success and fail.spl == 0.0               # a failure scores SPL 0
     s = summarize([win, exact, fail])
     assert s["episodes"] == 3

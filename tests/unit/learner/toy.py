@@ -43,7 +43,8 @@ class LineEnvs:
         dones = np.zeros(self.E, bool)
         for e, a in enumerate(actions):
             d = abs(self.pos[e] - self.goal[e])
-            self.pos[e] = int(np.clip(self.pos[e] + (1 if a == 0 else -1 if a == 1 else 0), 0, N - 1))
+            move = 1 if a == 0 else -1 if a == 1 else 0
+            self.pos[e] = int(np.clip(self.pos[e] + move, 0, N - 1))
             rewards[e] = 0.1 * (d - abs(self.pos[e] - self.goal[e])) - 0.01
             self.t[e] += 1
             self.start[e] = False
@@ -106,8 +107,8 @@ def greedy_success(net, episodes: int = 200, seed: int = 123) -> float:
         h = net.initial_state(1)
         start = torch.ones(1, dtype=torch.bool)
         for _t in range(12):
-            a, _, _, h = net.act(torch.as_tensor(onehot(pos))[None], torch.as_tensor(onehot(g))[None],
-                                 h, start, greedy=True)
+            a, _, _, h = net.act(torch.as_tensor(onehot(pos))[None],
+                                 torch.as_tensor(onehot(g))[None], h, start, greedy=True)
             start = torch.zeros(1, dtype=torch.bool)
             a = int(a)
             pos = int(np.clip(pos + (1 if a == 0 else -1 if a == 1 else 0), 0, N - 1))

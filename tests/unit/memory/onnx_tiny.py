@@ -13,9 +13,12 @@ import numpy as np
 def _varint(n):
     out = bytearray()
     while True:
-        b = n & 0x7F; n >>= 7
-        if n: out.append(b | 0x80)
-        else: out.append(b); return bytes(out)
+        b = n & 0x7F
+        n >>= 7
+        if not n:
+            out.append(b)
+            return bytes(out)
+        out.append(b | 0x80)
 
 def _key(field, wt): return _varint((field << 3) | wt)
 def f_varint(field, n): return _key(field, 0) + _varint(n)

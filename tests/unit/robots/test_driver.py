@@ -110,7 +110,7 @@ def test_a_ros_twist_lapses_unless_renewed(core):
     assert core.motion is None
     assert math.remainder(r.yaw - yaw0, 2 * math.pi) == pytest.approx(0.5)
     yaw0 = r.yaw
-    for k in range(10):             # renewed at 10 Hz: keeps turning, without losing time
+    for _ in range(10):             # renewed at 10 Hz: keeps turning, without losing time
         core.twist(0.0, 1.0, t)
         t = run(core, 0.1, t)
     assert abs(math.remainder(r.yaw - yaw0, 2 * math.pi)) == pytest.approx(1.0, abs=1e-6)

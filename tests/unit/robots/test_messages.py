@@ -8,8 +8,7 @@ import msgpack
 import pytest
 
 from services.actor.robots.errors import BadRobotMessage
-from services.actor.robots.messages import (ActionCmd, CameraMsg, OdomMsg, VelocityCmd,
-                                            decode_cmd)
+from services.actor.robots.messages import ActionCmd, CameraMsg, OdomMsg, VelocityCmd, decode_cmd
 
 
 def pack(**m) -> bytes:

@@ -7,10 +7,22 @@ import math
 import pytest
 
 from services.actor.robots.messages import OdomMsg
-from services.actor.robots.ordering import (DUPLICATE, LATE, NEW, RESTART, ClockOffset,
-                                            SequenceFilter)
-from services.actor.robots.safety import (RECOVER, TRIP, MotionMonitor, OdomGate, RateLimiter,
-                                          Watchdog)
+from services.actor.robots.ordering import (
+    DUPLICATE,
+    LATE,
+    NEW,
+    RESTART,
+    ClockOffset,
+    SequenceFilter,
+)
+from services.actor.robots.safety import (
+    RECOVER,
+    TRIP,
+    MotionMonitor,
+    OdomGate,
+    RateLimiter,
+    Watchdog,
+)
 
 
 def test_sequence_filter_classifies_duplicates_late_and_restarts():

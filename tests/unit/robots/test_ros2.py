@@ -14,8 +14,14 @@ import pytest
 
 from services.actor.robots import ros2
 from services.actor.robots.errors import BadRobotMessage
-from services.actor.robots.ros2 import (RosCompressedImage, RosImage, RosOdometry, RosTwist,
-                                        RosTwistStamped, TYPESTORE)
+from services.actor.robots.ros2 import (
+    TYPESTORE,
+    RosCompressedImage,
+    RosImage,
+    RosOdometry,
+    RosTwist,
+    RosTwistStamped,
+)
 
 T = TYPESTORE.types
 

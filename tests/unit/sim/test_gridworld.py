@@ -51,8 +51,8 @@ def test_images_differ_between_rooms_and_invalid_actions_fail():
 
 
 def test_every_state_has_its_own_view_and_rooms_keep_their_colour():
-    from services.memory.encoders.handcrafted import TinyImageEncoder
     from services.actor.sim.gridworld import FLOOR_SHADE, ROOM_COLOURS, VIEW
+    from services.memory.encoders.handcrafted import TinyImageEncoder
     g = FourRooms()
     feats = TinyImageEncoder().encode([g.image_of(s) for s in range(g.n_states)])
     sims = feats @ feats.T

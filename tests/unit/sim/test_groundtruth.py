@@ -50,14 +50,18 @@ def test_ray_cast_occupancy_of_a_user_urdf(tmp_path, cfg):
     """A 4 x 3 m walled room with a partition that leaves a 1 m gap, as a user URDF."""
     def box(name, x, y, sx, sy):
         return f"""
-        <link name="{name}"><collision><origin xyz="{x} {y} 1.0"/><geometry><box size="{sx} {sy} 2.0"/></geometry></collision>
-        <visual><origin xyz="{x} {y} 1.0"/><geometry><box size="{sx} {sy} 2.0"/></geometry></visual></link>"""
+        <link name="{name}">
+          <collision><origin xyz="{x} {y} 1.0"/>
+            <geometry><box size="{sx} {sy} 2.0"/></geometry></collision>
+          <visual><origin xyz="{x} {y} 1.0"/>
+            <geometry><box size="{sx} {sy} 2.0"/></geometry></visual></link>"""
     links = [box("w", 0.05, 1.5, 0.1, 3.0), box("e", 3.95, 1.5, 0.1, 3.0),
              box("s", 2.0, 0.05, 4.0, 0.1), box("n", 2.0, 2.95, 4.0, 0.1),
              box("part", 2.0, 1.0, 0.1, 2.0)]              # partition from y=0 to y=2
-    joints = "".join(f'<joint name="j{k}" type="fixed"><parent link="base"/><child link="{n}"/></joint>'
-                     for k, n in enumerate("wesn") ) + \
-        '<joint name="j9" type="fixed"><parent link="base"/><child link="part"/></joint>'
+    def joint(k, child):
+        return (f'<joint name="j{k}" type="fixed"><parent link="base"/>'
+                f'<child link="{child}"/></joint>')
+    joints = "".join(joint(k, n) for k, n in enumerate("wesn")) + joint(9, "part")
     urdf = tmp_path / "room.urdf"
     urdf.write_text(textwrap.dedent(f"""<?xml version="1.0"?>
         <robot name="room"><link name="base"/>{''.join(links)}{joints}</robot>"""))

@@ -2,9 +2,9 @@
 
 import pytest
 
+from common.errors import SceneError
 from services.actor.sim.layout import generate_layout
 from services.actor.sim.presets import PRESETS, get_preset
-from common.errors import SceneError
 
 
 def _rooms(layout):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from common.errors import InvalidInput
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Robot
+from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Robot, wrap_angle
 from services.actor.sim.groundtruth import FLOOR, GroundTruth
 from services.actor.sim.odometry import to_start_frame
 from services.actor.sim.world import make_robot
@@ -28,7 +28,7 @@ def test_implements_the_robot_interface(robot):
 def test_actions_move_and_turn_by_the_configured_amounts(robot):
     x, y, yaw = robot.x, robot.y, robot.yaw
     robot.act(TURN_LEFT)
-    assert math.isclose(robot.yaw, math.atan2(math.sin(yaw + math.pi / 6), math.cos(yaw + math.pi / 6)))
+    assert math.isclose(robot.yaw, wrap_angle(yaw + math.pi / 6))
     robot.act(TURN_RIGHT)
     assert math.isclose(math.cos(robot.yaw - yaw), 1.0)
     # find a free heading then step
