@@ -14,7 +14,6 @@ sort by seq would merge its two lives (such restarts are counted, not reordered)
 
 from __future__ import annotations
 
-import argparse
 import base64
 import binascii
 import itertools
@@ -29,7 +28,7 @@ import msgpack
 from mcap.reader import make_reader
 
 from common import wire
-from common.config import Config, load_config, save_config
+from common.config import Config, save_config
 from common.errors import InvalidInput
 from deploy.recorder import OBS_TOPIC
 
@@ -181,12 +180,3 @@ def default_run_dir(path: str | Path) -> Path:
     """``<recording's folder>/replay``: beside DIR/recording.mcap, DIR/replay/graph.db."""
     return Path(path).resolve().parent / "replay"
 
-
-def cmd_replay(args: argparse.Namespace) -> int:
-    """CLI core of ``dgmem replay FILE.mcap [--run-dir DIR] [--config FILE] [--set K=V]``:
-    uses ``args.file``, ``args.run_dir`` (None: :func:`default_run_dir`), and ``args.config``
-    and ``args.set`` when present; prints the stats as one JSON line."""
-    cfg = load_config(getattr(args, "config", None), getattr(args, "set", None) or [])
-    run_dir = args.run_dir if getattr(args, "run_dir", None) else default_run_dir(args.file)
-    print(json.dumps(replay(args.file, cfg, run_dir), sort_keys=True))
-    return 0

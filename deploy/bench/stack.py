@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from common.config import Config
@@ -60,8 +61,9 @@ def _stack(n: int, seconds: float, sets: list[str]) -> float:
         return float(summary.get("steady_steps_per_s", summary["steps_per_s"]))
 
 
-def run(cfg: Config, seconds: float, args) -> dict[str, object]:
-    sets = [x for s in (args.set or []) for x in ("--set", s)]
+def run(cfg: Config, seconds: float, overrides: Sequence[str] = ()) -> dict[str, object]:
+    """``overrides`` (``section.key=value``, the CLI's ``--set``) go to each stack run."""
+    sets = [x for s in overrides for x in ("--set", s)]
     stack, raw = {}, {}
     for n in (1, 2):
         raw[str(n)] = round(_bare(n, seconds), 1)

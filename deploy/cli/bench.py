@@ -1,0 +1,203 @@
+"""``dgmem bench sim|encoder|memory|learner|transport|stack``: each rate against its
+baseline, measured in the same run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from common.errors import InvalidInput
+from deploy.cli.options import Parser, add_config_args, config_from, scene_config
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``bench`` and its subcommands."""
+    bench = sub.add_parser("bench", help="benchmarks, each against a baseline in the same run")
+    bench_sub = bench.add_subparsers(dest="bench_command", required=True, parser_class=Parser)
+    bs = bench_sub.add_parser("sim", help="robot steps/s against bare getCameraImage/s")
+    bs.add_argument("--preset", default=None, metavar="PRESET|FILE")
+    bs.add_argument("--resolutions", default="64,96,128", help="comma list of square sizes")
+    bs.add_argument("--steps", type=int, default=1500, help="robot steps per resolution")
+    bs.add_argument("--json", action="store_true", help="last line: one JSON object")
+    add_config_args(bs)
+    bs.set_defaults(func=cmd_bench_sim)
+
+    be = bench_sub.add_parser("encoder", help="place-recognition recall@1 and images/s per encoder")
+    be.add_argument("--presets", default="apartment,bungalow", help="comma list of presets")
+    be.add_argument("--encoders", default=None, help="comma list (default: all offline ones)")
+    be.add_argument("--db", type=int, default=400, help="database views per preset")
+    be.add_argument("--queries", type=int, default=200, help="query views per preset")
+    be.add_argument("--json", action="store_true", help="last line: one JSON object")
+    add_config_args(be)
+    be.set_defaults(func=cmd_bench_encoder)
+
+    bm = bench_sub.add_parser("memory", help="DGMem observations/s against brute-force NN/s")
+    bm.add_argument("--sizes", default="1000,10000,100000", help="comma list of node counts")
+    bm.add_argument("--observations", type=int, default=10000, help="observations per size")
+    bm.add_argument("--actors", type=int, default=4, help="actors feeding the graph")
+    bm.add_argument("--ann", action="store_true", help="also time pose-less HNSW visual search")
+    bm.add_argument("--json", action="store_true", help="last line: one JSON object")
+    add_config_args(bm)
+    bm.set_defaults(func=cmd_bench_memory)
+
+    bl = bench_sub.add_parser("learner", help="PPO + IL samples/s against bare forward+backward")
+    bl.add_argument("--feature-dim", type=int, default=512, help="encoder feature width")
+    bl.add_argument("--actors", type=int, default=2, help="segments per update")
+    bl.add_argument("--rounds", type=int, default=5, help="timed updates")
+    bl.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    bl.add_argument("--json", action="store_true", help="last line: one JSON object")
+    add_config_args(bl)
+    bl.set_defaults(func=cmd_bench_learner)
+
+    bt = bench_sub.add_parser("transport", help="wire msgs/s vs bare Zenoh; weight broadcast")
+    bt.add_argument("--messages", type=int, default=3000)
+    bt.add_argument("--rounds", type=int, default=5,
+                    help="throughput rounds (each way) and broadcasts per actor count")
+    bt.add_argument("--json", action="store_true")
+    add_config_args(bt)
+    bt.set_defaults(func=cmd_bench_transport)
+
+    bk = bench_sub.add_parser("stack", help="stack env steps/s vs bare simulator loops")
+    bk.add_argument("--seconds", type=float, default=30.0, help="measured time per actor count")
+    bk.add_argument("--json", action="store_true")
+    add_config_args(bk)
+    bk.set_defaults(func=cmd_bench_stack)
+
+
+def parse_sizes(text: str) -> list[int]:
+    """``--resolutions``: comma-separated square image sizes, each in 8..2048."""
+    try:
+        sizes = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise InvalidInput(f"--resolutions expects comma-separated integers, "
+                           f"got {text!r}") from None
+    bad = [s for s in sizes if not 8 <= s <= 2048]
+    if not sizes or bad:
+        raise InvalidInput(f"invalid resolution {bad[0] if bad else text!r}: expected 8..2048")
+    return sizes
+
+
+def parse_names(text: str, what: str) -> list[str]:
+    """A non-empty comma-separated list of names (``what`` names the flag in the error)."""
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise InvalidInput(f"{what} expects a comma-separated list, got {text!r}")
+    return names
+
+
+def cmd_bench_sim(args: argparse.Namespace) -> int:
+    cfg = scene_config(config_from(args), args.preset, None)
+    sizes = parse_sizes(args.resolutions)
+    if args.steps < 10:
+        raise InvalidInput(f"--steps must be >= 10, got {args.steps}")
+    from deploy.bench import sim as bench_sim
+    result = bench_sim.run(cfg, sizes, args.steps)
+    if not args.json:
+        print(f"preset {result['preset']}: robot steps/s vs bare getCameraImage/s")
+    for size, r in result["by_resolution"].items():  # type: ignore[attr-defined]
+        print(f"  {size}x{size}: robot {r['steps_per_s']:8.1f}/s  raw {r['raw_per_s']:8.1f}/s  "
+              f"ratio {r['ratio']:.3f}")
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def cmd_bench_encoder(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    from services.actor.sim.presets import get_preset
+    from services.memory.encoders import NAMES
+    presets = parse_names(args.presets, "--presets")
+    for p in presets:
+        get_preset(p)
+    names = None
+    if args.encoders:
+        names = parse_names(args.encoders, "--encoders")
+        bad = [n for n in names if n not in NAMES]
+        if bad:
+            raise InvalidInput(f"unknown encoder {bad[0]!r} (known: {', '.join(NAMES)})")
+    if args.db < 10 or args.queries < 10:
+        raise InvalidInput(f"--db and --queries must be >= 10, got {args.db} and {args.queries}")
+    from deploy.bench import encoder as bench_encoder
+    r = bench_encoder.run(cfg, presets, args.db, args.queries, names)
+    print(f"encoder recall@1 (query within {r['protocol']['match_m']} m and "  # type: ignore[index]
+          f"{r['protocol']['match_deg']} deg) on {', '.join(presets)}:")  # type: ignore[index]
+    for name, c in r["candidates"].items():  # type: ignore[attr-defined]
+        print(f"  {name:16s} recall@1 {c['recall_at_1']:.3f}  {c['images_per_s']:8.1f} img/s  "
+              f"dim {c['dim']:4d}  same view passes d_s {c['same_view_pass']:.2f}, "
+              f"other view {c['other_view_pass']:.2f}")
+    print(f"winner: {r['winner']}")
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def cmd_bench_memory(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    try:
+        sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+    except ValueError:
+        raise InvalidInput(f"--sizes expects comma-separated integers, "
+                           f"got {args.sizes!r}") from None
+    if not sizes or min(sizes) < 10:
+        raise InvalidInput(f"--sizes must be node counts >= 10, got {args.sizes!r}")
+    if args.observations < 100:
+        raise InvalidInput(f"--observations must be >= 100, got {args.observations}")
+    if args.actors < 1:
+        raise InvalidInput(f"--actors must be >= 1, got {args.actors}")
+    from deploy.bench import memory as bench_memory
+    r = bench_memory.run(cfg, sizes, args.observations, args.actors, ann=args.ann)
+    print(f"memory ingestion ({r['encoder']}, {r['dim']}-d): obs/s vs bare numpy brute-force NN/s")
+    for n, s in r["by_size"].items():  # type: ignore[attr-defined]
+        print(f"  {int(n):7d} nodes: {s['obs_per_s']:9.1f} obs/s  brute force "
+              f"{s['bruteforce_nn_per_s']:9.1f}/s  ({s['us_per_obs']} us/obs)")
+        if "ann" in s:
+            a = s["ann"]
+            print(f"           HNSW visual search: {a['queries_per_s']:.1f} queries/s, recall@1 "
+                  f"{a['recall_at_1_vs_bruteforce']:.3f}, built in {a['build_s']} s")
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def cmd_bench_learner(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    for name in ("feature_dim", "actors", "rounds", "threads"):
+        if getattr(args, name) < 1:
+            raise InvalidInput(f"--{name.replace('_', '-')} must be >= 1, "
+                               f"got {getattr(args, name)}")
+    from deploy.bench import learner as bench_learner
+    r = bench_learner.run(cfg, args.feature_dim, args.actors, args.rounds, args.threads)
+    print(f"learner: PPO+IL {r['samples_per_s']:.0f} samples/s, bare forward+backward "
+          f"{r['raw_samples_per_s']:.0f} samples/s, ratio {r['ratio']:.3f}")
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def cmd_bench_transport(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    if args.messages < 10 or args.rounds < 1:
+        raise InvalidInput("--messages must be >= 10 and --rounds >= 1")
+    from deploy.bench import transport
+    r = transport.run(cfg, args.messages, args.rounds)
+    print(f"obs messages: wire {r['msgs_per_s']:.0f}/s ({r['mb_per_s']} MB/s), bare Zenoh "
+          f"{r['raw_msgs_per_s']:.0f}/s ({r['raw_mb_per_s']} MB/s), ratio {r['ratio']:.3f}")
+    print("weight broadcast (announce -> every actor applied), median ms: " +
+          ", ".join(f"{k} actors {v}" for k, v in r["broadcast_ms"].items()))  # type: ignore
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def cmd_bench_stack(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    if args.seconds < 5:
+        raise InvalidInput(f"--seconds must be >= 5, got {args.seconds}")
+    from deploy.bench import stack
+    r = stack.run(cfg, args.seconds, args.set)
+    for k in r["steps_per_s"]:  # type: ignore[attr-defined]
+        print(f"{k} actor(s): stack {r['steps_per_s'][k]:.1f} steps/s, bare sim "  # type: ignore
+              f"{r['raw_steps_per_s'][k]:.1f} steps/s, ratio {r['ratio'][k]:.3f}")  # type: ignore
+    if args.json:
+        print(json.dumps(r))
+    return 0

@@ -1,0 +1,107 @@
+"""``dgmem train``, ``dgmem eval`` and ``dgmem gridworld``: learning in one process, and
+measuring what was learnt."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from common.config import Config, load_config, with_overrides
+from common.errors import InvalidInput
+from deploy.cli.options import add_config_args, config_from, scene_config
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``train``, ``eval`` and ``gridworld``."""
+    tr = sub.add_parser("train", help="train in one process (actors, DGMem, learner)")
+    tr.add_argument("--scene", default="studio", metavar="PRESET|FILE|gridworld")
+    tr.add_argument("--steps", type=int, required=True, help="environment steps, all actors")
+    tr.add_argument("--run-dir", required=True, metavar="DIR", help="where the run lives")
+    tr.add_argument("--actors", type=int, default=None, help="robots feeding one graph")
+    tr.add_argument("--seed", type=int, default=None, help="run and layout seed")
+    tr.add_argument("--json", action="store_true", help="print only the summary JSON")
+    add_config_args(tr)
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="ImageNav evaluation of a trained run")
+    ev.add_argument("--run-dir", required=True, metavar="DIR")
+    ev.add_argument("--episodes", type=int, default=None, help="default: eval.episodes")
+    ev.add_argument("--scene", default=None, metavar="PRESET", help="default: the run's scene")
+    ev.add_argument("--seed", type=int, default=0, help="fixes the episodes")
+    ev.add_argument("--goal-image", default=None, metavar="PNG",
+                    help="navigate to this image (camera-sized) from each sampled start")
+    ev.add_argument("--json", action="store_true", help="last line only: one JSON object")
+    ev.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                    help="override one config value of the run (e.g. eval.max_steps=300)")
+    ev.set_defaults(func=cmd_eval)
+
+    gw = sub.add_parser("gridworld", help="the paper's didactic example: DGMem vs RND")
+    gw.add_argument("--out", default=None, metavar="DIR", help="heatmaps and the DGMem run")
+    gw.add_argument("--pairs", type=int, default=3000,
+                    help="start/goal pairs for the navigation table (0: all 65,280)")
+    gw.add_argument("--seed", type=int, default=0)
+    gw.add_argument("--json", action="store_true", help="last line only: one JSON object")
+    add_config_args(gw)
+    gw.set_defaults(func=cmd_gridworld)
+
+
+def train_config(args: argparse.Namespace) -> tuple[Config, str]:
+    """The config of ``dgmem train`` (scene, ``--actors``, ``--seed`` applied) and its scene."""
+    cfg = config_from(args)
+    scene = args.scene
+    if scene != "gridworld":
+        cfg = scene_config(cfg, scene, args.seed)
+    train: dict[str, object] = {}
+    if args.actors is not None:
+        if args.actors < 1:
+            raise InvalidInput(f"--actors must be >= 1, got {args.actors}")
+        train["actors"] = args.actors
+    if args.seed is not None:
+        train["seed"] = args.seed
+    return (with_overrides(cfg, train=train) if train else cfg), scene
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    if args.steps < 1:
+        raise InvalidInput(f"--steps must be >= 1, got {args.steps}")
+    cfg, scene = train_config(args)
+    from deploy.train import train
+    summary = train(cfg, Path(args.run_dir), scene, args.steps,
+                    log=(lambda m: None) if args.json else print)
+    print(json.dumps(summary))
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    if args.episodes is not None and args.episodes < 1:
+        raise InvalidInput(f"--episodes must be >= 1, got {args.episodes}")
+    if args.scene is not None and args.scene != "gridworld":
+        scene_config(load_config(), args.scene, None)     # one-line error for a bad name
+    from deploy.evaluate import evaluate, read_goal_image
+    goal = read_goal_image(args.goal_image) if args.goal_image else None
+    r = evaluate(Path(args.run_dir), args.episodes, args.scene, args.seed, args.set, goal)
+    if not args.json:
+        print(f"{r['episodes']} episodes in {r['scene']}: success {r['success']:.3f} "
+              f"SPL {r['spl']:.3f} DTS {r['dts']:.2f} m")
+        for rng, m in r["by_range"].items():  # type: ignore[attr-defined]
+            print(f"  {rng}: success {m['success']:.3f} SPL {m['spl']:.3f} DTS {m['dts']:.2f} "
+                  f"({int(m['episodes'])} episodes)")
+    print(json.dumps(r))
+    return 0
+
+
+def cmd_gridworld(args: argparse.Namespace) -> int:
+    if args.pairs < 0:
+        raise InvalidInput(f"--pairs must be >= 0 (0: all pairs), got {args.pairs}")
+    cfg = config_from(args)
+    from deploy.gridworld_check import run
+    r = run(cfg, Path(args.out) if args.out else None, args.pairs, args.seed,
+            log=(lambda m: None) if args.json else print)
+    if not args.json:
+        print(f"nodes {r['nodes']}  success {r['success']:.3f}  SPL {r['spl']:.3f} "
+              f"({r['pairs']} pairs)")
+        print(f"coverage: DGMem {r['coverage_dgmem']:.3f}  RND {r['coverage_rnd']:.3f};  "
+              f"entropy/uniform: DGMem {r['entropy_dgmem']:.3f}  RND {r['entropy_rnd']:.3f}")
+    print(json.dumps(r))
+    return 0

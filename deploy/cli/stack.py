@@ -1,0 +1,86 @@
+"""``dgmem up`` and ``dgmem actor``: run the distributed stack, or one actor against it.
+
+The Namespace becomes :class:`deploy.supervisor.UpOptions` here; the supervisor never sees
+argparse."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from common.config import with_overrides
+from common.errors import InvalidInput
+from common.keys import check_name
+from deploy.cli.options import add_config_args, stack_config
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``up`` and ``actor``."""
+    upp = sub.add_parser("up", help="start the stack: router, memory, learner, actors")
+    add_config_args(upp)
+    upp.add_argument("--actors", type=int, default=None, help="simulated actors (train.actors)")
+    upp.add_argument("--steps", type=int, default=None,
+                     help="stop after this many env steps, all actors (train.steps; 0: never)")
+    upp.add_argument("--run-dir", default="runs/stack", metavar="DIR")
+    upp.add_argument("--record", action="store_true", help="write DIR/recording.mcap")
+    upp.add_argument("--connect", default=None, metavar="ENDPOINT",
+                     help="join the router at ENDPOINT instead of starting one")
+    upp.add_argument("--only", default=None, metavar="ROLES",
+                     help="comma list of router,memory,learner,actors to start")
+    upp.add_argument("--robot", action="append", default=[], metavar="SPEC",
+                     help="add an actor driving a real robot (docs/robots.md); repeatable")
+    upp.add_argument("--actor-prefix", default=None, help="actor ids are PREFIX0, PREFIX1, ...")
+    upp.add_argument("--namespace", default=None, help="key namespace (transport.namespace)")
+    upp.set_defaults(func=cmd_up)
+
+    ac = sub.add_parser("actor", help="run one actor against a running stack")
+    ac.add_argument("--robot", default="sim", choices=["sim", "zenoh"])
+    ac.add_argument("--robot-key", default="", metavar="PREFIX[,option=value...]",
+                    help="the robot's topic prefix and spec options (docs/robots.md)")
+    ac.add_argument("--connect", default=None, metavar="ENDPOINT")
+    ac.add_argument("--id", default="actor-x", help="actor id (one key chunk)")
+    ac.add_argument("--seed", type=int, default=0)
+    ac.add_argument("--steps", type=int, default=0, help="stop after N steps (0: until stopped)")
+    ac.add_argument("--run-dir", default="runs/actor", metavar="DIR")
+    ac.add_argument("--namespace", default=None)
+    add_config_args(ac)
+    ac.set_defaults(func=cmd_actor)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    """Resolve the flags against the config (``--actors``/``--steps`` default to
+    ``train.actors``/``train.steps``; with ``--actors``, ``train.actors`` becomes the total
+    including the ``--robot`` actors, so the learner waits for each), then run the stack.
+    A stack whose child keeps crashing is a RuntimeFailure: one line, exit 1."""
+    cfg = stack_config(args)
+    robots = tuple(args.robot or [])
+    train: dict[str, object] = {}
+    if args.actors is not None:
+        if args.actors < 0:
+            raise InvalidInput(f"--actors must be >= 0, got {args.actors}")
+        train["actors"] = max(1, args.actors + len(robots))
+        actors = args.actors
+    else:
+        actors = cfg.train.actors
+    steps = cfg.train.steps if args.steps is None else args.steps
+    if steps < 0:
+        raise InvalidInput(f"--steps must be >= 0 (0: until stopped), got {steps}")
+    if train:
+        cfg = with_overrides(cfg, train=train)
+    from deploy.supervisor import UpOptions, parse_roles, up
+    opts = UpOptions(run_dir=Path(args.run_dir), actors=actors, steps=steps, record=args.record,
+                     connect=args.connect, roles=parse_roles(args.only), robots=robots,
+                     actor_prefix=args.actor_prefix)
+    print(json.dumps(up(cfg, opts)))
+    return 0
+
+
+def cmd_actor(args: argparse.Namespace) -> int:
+    cfg = stack_config(args)
+    if args.robot == "zenoh" and not args.robot_key:
+        raise InvalidInput("--robot zenoh needs --robot-key PREFIX")
+    check_name(args.id, "actor id")
+    from services.actor.service import run
+    return run(cfg, Path(args.run_dir), args.connect, args.id, args.robot, args.robot_key,
+               args.seed, args.steps)

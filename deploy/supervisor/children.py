@@ -1,0 +1,120 @@
+"""The stack's child processes: which ones a ``dgmem up`` starts (with what command line and
+log), and one child's process handle.
+
+Children are started with :mod:`subprocess` (a fresh interpreter each), never forked, so no
+child inherits the supervisor's open Zenoh session."""
+
+from __future__ import annotations
+
+import logging
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.config import Config
+from deploy.supervisor.options import ROLES, UpOptions
+
+log = logging.getLogger("dgmem.up")
+
+KINDS = ("router", "recorder", "memory", "learner", "actor")
+"""Every child's ``role``, in start order."""
+
+
+@dataclass
+class Child:
+    """One child process, with the restart bookkeeping of :mod:`deploy.supervisor.restart`."""
+
+    name: str
+    role: str
+    argv: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    next_start: float = 0.0
+    """When a scheduled restart is due; 0.0: none scheduled."""
+    failures: list[float] = field(default_factory=list)
+    """Times of its recent exits (the restart policy's window)."""
+
+    def start(self) -> None:
+        """Start it (again), appending to its log."""
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(self.log_path, "ab")
+        fh.write(f"--- start {time.strftime('%H:%M:%S')}: {' '.join(self.argv)}\n".encode())
+        fh.flush()
+        # own process group: a terminal's Ctrl-C reaches the supervisor only, which then
+        # stops the children in order
+        self.proc = subprocess.Popen(self.argv, stdout=fh, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+        fh.close()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, wait: float) -> None:
+        """SIGTERM, then SIGKILL if it has not exited within ``wait`` seconds."""
+        if not self.alive():
+            return
+        assert self.proc is not None
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            log.warning("%s did not stop in %.0f s; killing it", self.name, wait)
+            self.proc.kill()
+            self.proc.wait(5)
+
+
+def host_prefix() -> str:
+    """Actor ids of a host that joins another's stack: its host name, one key chunk."""
+    return re.sub(r"[^A-Za-z0-9_-]", "-", socket.gethostname())[:40] + "-"
+
+
+def build_children(cfg: Config, opts: UpOptions, endpoint: str,
+                   roles: frozenset[str] | set[str]) -> list[Child]:
+    """The children of ``roles`` (a router only if this host starts one), router first.
+    Each reads the run's saved ``config.toml``."""
+    py = sys.executable
+    run_dir = opts.run_dir
+    common = ["--run-dir", str(run_dir), "--connect", endpoint, "--config",
+              str(run_dir / "config.toml")]
+    logs = run_dir / "logs"
+    kids: list[Child] = []
+    if "router" in roles:
+        kids.append(Child("router", "router", [py, "-m", "deploy.router", "--listen", endpoint,
+                                               "--config", str(run_dir / "config.toml")],
+                          logs / "router.log"))
+    if opts.record and "memory" in roles:
+        kids.append(Child("recorder", "recorder",
+                          [py, "-m", "deploy.recorder", "--out", str(run_dir / "recording.mcap"),
+                           "--namespace", cfg.transport.namespace, "--connect", endpoint,
+                           "--config", str(run_dir / "config.toml")],
+                          logs / "recorder.log"))
+    if "memory" in roles:
+        kids.append(Child("memory", "memory", [py, "-m", "services.memory", *common],
+                          logs / "memory.log"))
+    if "learner" in roles:
+        kids.append(Child("learner", "learner", [py, "-m", "services.learner", *common],
+                          logs / "learner.log"))
+    if "actors" in roles:
+        prefix = opts.actor_prefix or ("actor" if set(roles) == set(ROLES) else host_prefix())
+        for i in range(opts.actors):
+            ident = f"{prefix}{i}"
+            kids.append(Child(ident, "actor", [py, "-m", "services.actor", *common, "--id", ident,
+                                               "--seed", str(cfg.train.seed + i)],
+                              logs / f"{ident}.log"))
+        for k, spec in enumerate(opts.robots):
+            ident = f"robot{k}"
+            kids.append(Child(ident, "actor", [py, "-m", "services.actor", *common, "--id", ident,
+                                               "--robot", "zenoh", "--robot-key", spec],
+                              logs / f"{ident}.log"))
+    return kids
+
+
+def by_kind(kids: list[Child]) -> dict[str, list[Child]]:
+    """The children grouped by role, every one of :data:`KINDS` present."""
+    return {r: [k for k in kids if k.role == r] for r in KINDS}

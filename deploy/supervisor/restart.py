@@ -1,0 +1,77 @@
+"""Restart policy: a child that exits is restarted after an exponential back-off (1, 2, 4, ...
+s, at most 30 s); more than 5 exits within two minutes and the supervisor gives up and stops
+the stack (:class:`StackFailed`, exit 1).
+
+:class:`RestartPolicy` is the pure rule (failure times in, a delay or "give up" out);
+:class:`Restarter` applies it to the children once per supervisor tick."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from common.errors import RuntimeFailure, StackError
+from deploy.supervisor.children import Child
+
+log = logging.getLogger("dgmem.up")
+
+
+class StackFailed(StackError, RuntimeFailure):
+    """A child kept crashing; the stack was stopped (its summary is still written)."""
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    """When to restart a child that exited, and when to stop trying."""
+
+    max_failures: int = 5
+    """Give up when a child has exited more often than this within :attr:`window_s`."""
+    window_s: float = 120.0
+    """Exits older than this no longer count (two minutes)."""
+    base_delay_s: float = 1.0
+    """The first restart's delay; each further exit in the window doubles it."""
+    max_delay_s: float = 30.0
+
+    def record(self, failures: Sequence[float], now: float) -> list[float]:
+        """The exit times that still count, with one more exit at ``now``."""
+        return [t for t in failures if now - t < self.window_s] + [now]
+
+    def delay(self, failures: Sequence[float]) -> float | None:
+        """Seconds to wait before the next start given the recent exits (as returned by
+        :meth:`record`), or None to give up."""
+        if len(failures) > self.max_failures:
+            return None
+        return min(self.max_delay_s, self.base_delay_s * 2.0 ** (len(failures) - 1))
+
+
+class Restarter:
+    """Notices exited children, schedules their restarts, starts them when due, and counts
+    every restart (the status line's and summary's ``restarts``)."""
+
+    def __init__(self, policy: RestartPolicy | None = None) -> None:
+        self.policy = policy or RestartPolicy()
+        self.restarts = 0
+
+    def tend(self, kids: Iterable[Child], now: float) -> str | None:
+        """One pass over ``kids`` at time ``now``. Returns the give-up message (naming the
+        child, its last exit code and its log) when one has failed too often; the caller
+        then stops the stack. Children never started (``proc`` None) are left alone."""
+        for k in kids:
+            if k.proc is None or k.alive():
+                continue
+            if k.next_start == 0.0:              # just noticed: schedule a restart
+                code = k.proc.returncode
+                k.failures = self.policy.record(k.failures, now)
+                delay = self.policy.delay(k.failures)
+                if delay is None:
+                    return (f"{k.name} failed {len(k.failures)} times in two minutes "
+                            f"(last exit code {code}); giving up: see {k.log_path}")
+                k.next_start = now + delay
+                log.warning("%s exited with code %s; restarting in %.0f s", k.name, code, delay)
+            elif now >= k.next_start:
+                k.restarts += 1
+                self.restarts += 1
+                k.next_start = 0.0
+                k.start()
+        return None

@@ -1,0 +1,127 @@
+"""One ``dgmem up`` from start to summary: check the endpoint, start the children in order
+(:mod:`.startup`), supervise them (restarts by :mod:`.restart`, the status line of
+:mod:`.status`), stop them in order (:mod:`.shutdown`), and write the summary and plots
+(:mod:`.summary`)."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import time
+
+import zenoh
+
+from common import keys
+from common.config import Config, save_config
+from common.transport import open_client
+from deploy.supervisor.children import Child, build_children, by_kind
+from deploy.supervisor.options import UpOptions
+from deploy.supervisor.progress import Progress
+from deploy.supervisor.restart import Restarter, StackFailed
+from deploy.supervisor.shutdown import stop_all, stop_in_order
+from deploy.supervisor.startup import resolve_endpoint, start_actors, start_router, start_services
+from deploy.supervisor.status import StatusLine
+from deploy.supervisor.summary import write_outputs
+
+log = logging.getLogger("dgmem.up")
+
+TICK_S = 0.1
+FINAL_METRICS_S = 0.3
+"""After the ordered stop, how long to let the last metrics (the learner's and memory's
+final values) arrive before the summary."""
+
+
+class _Stop:
+    """Set by SIGINT/SIGTERM (and by giving up); the loops check it between ticks."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, *_: object) -> None:
+        self.requested = True
+
+    def __call__(self) -> bool:
+        return self.requested
+
+
+def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
+    """Run the stack until ``opts.steps`` env steps (0: until Ctrl-C or SIGTERM) and return
+    the summary (also in ``run_dir/summary.json``).
+
+    Raises :class:`~common.errors.TransportError` (no router to join, port taken) or
+    :class:`~common.errors.StackError` (a child did not come up) before supervising, and
+    :class:`StackFailed` after the stack was stopped because a child kept crashing (the
+    summary is written first). Every child is stopped whatever happens."""
+    run_dir = opts.run_dir
+    run_dir.mkdir(parents=True, exist_ok=True)
+    endpoint, roles = resolve_endpoint(cfg, opts)
+    save_config(cfg, run_dir / "config.toml")
+    kids = build_children(cfg, opts, endpoint, roles)
+    stop = _Stop()
+    progress = Progress()
+    restarter = Restarter()
+    t0 = time.time()
+    status = StatusLine(t0)
+    failed: str | None = None
+    try:
+        groups = by_kind(kids)
+        start_router(groups["router"], endpoint)
+        ns = cfg.transport.namespace
+        with open_client(cfg.transport, endpoint) as session:
+            metrics = session.declare_subscriber(keys.metrics_all(ns),
+                                                 zenoh.handlers.FifoChannel(4096))
+            alive = session.liveliness().declare_subscriber(
+                keys.alive_all(ns), zenoh.handlers.FifoChannel(1024), history=True)
+            start_services(groups["recorder"] + groups["memory"] + groups["learner"], kids,
+                           alive, roles, stop)
+            start_actors(groups["actor"])
+            failed = _supervise(kids, metrics, alive, progress, restarter, status, stop,
+                                opts.steps)
+            status.close()
+            stop_in_order(groups)
+            time.sleep(FINAL_METRICS_S)
+            progress.drain(metrics)
+    finally:
+        stop_all(kids)
+    summary = write_outputs(run_dir, progress, restarter.restarts, time.time() - t0)
+    if failed:
+        raise StackFailed(failed)
+    return summary
+
+
+def _supervise(kids: list[Child], metrics: zenoh.Subscriber, alive: zenoh.Subscriber,
+               progress: Progress, restarter: Restarter, status: StatusLine, stop: _Stop,
+               max_steps: int) -> str | None:
+    """Tick until stopped or ``max_steps`` env steps: take metrics, log who left the
+    network, restart exited children, show the status line. Returns the give-up message
+    when a child failed too often."""
+    live: set[str] = set()
+    failed: str | None = None
+    while not stop():
+        progress.drain(metrics)
+        _track_liveliness(alive, live)
+        now = time.time()
+        gave_up = restarter.tend(kids, now)
+        if gave_up:
+            failed = gave_up
+            stop.requested = True
+        status.update(progress, now, restarter.restarts)
+        if max_steps and progress.env_steps() >= max_steps:
+            break
+        time.sleep(TICK_S)
+    return failed
+
+
+def _track_liveliness(alive: zenoh.Subscriber, live: set[str]) -> None:
+    """Keep ``live`` (liveliness keys seen) current; log each token that went away."""
+    ev = alive.try_recv()
+    while ev is not None:
+        who = str(ev.key_expr)
+        if ev.kind == zenoh.SampleKind.PUT:
+            live.add(who)
+        elif who in live:
+            live.discard(who)
+            log.info("gone from the network: %s", who)
+        ev = alive.try_recv()
