@@ -1,23 +1,39 @@
 """One typed configuration for the whole stack, read from TOML.
 
-Values have one home: ``deploy/config/default.toml`` (the paper's defaults). The dataclasses
-below hold each field's type and a one-line doc; they carry no default values, so a field can
-never disagree with the file. Loading starts from the default file, overlays a user file, then
-``--set section.key=value`` overrides, and collects *every* error before raising (Sample
-Factory's ``verify_cfg`` habit).
+Values have one home: ``common/default.toml`` (the paper's defaults), shipped beside this module
+because every layer reads it. The dataclasses below hold each field's type and a one-line doc;
+they carry no default values, so a field can never disagree with the file. Loading starts from
+the default file, overlays profiles (a command's own defaults, e.g. the GridWorld check's), then
+a user file, then ``--set section.key=value`` overrides, so what the user writes always wins. It
+collects *every* error (types, ranges, unknown keys) before raising (Sample Factory's
+``verify_cfg`` habit). Keys that moved between releases are still read, with one warning line
+each (``RENAMED``), so old config files and old run directories keep loading.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import logging
+import re
 import tomllib
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_type_hints
 
 from common.errors import ConfigError
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "deploy" / "config" / "default.toml"
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default.toml"
+
+# Keys that moved: old dotted key -> its new home. A file using an old key loads as if it used
+# the new one, with one warning line; giving both in one file is an error.
+RENAMED: dict[str, str] = {
+    "memory.beta": "learner.beta",      # β weighs the learner's imitation loss, not the graph
+}
+
+log = logging.getLogger(__name__)
 
 
 def doc(text: str) -> Any:
@@ -27,7 +43,7 @@ def doc(text: str) -> Any:
 
 @dataclass(frozen=True)
 class SimConfig:
-    """The simulated house and robot (issue: foundation)."""
+    """The simulated house and robot (paper §III-A); docs/simulator.md."""
 
     preset: str = doc("house preset name, see `dgmem scene list`")
     seed: int = doc("layout seed; -1 uses the preset's own seed")
@@ -58,7 +74,6 @@ class GridWorldConfig:
     budget: int = doc("environment steps of the GridWorld check, the same for DGMem and RND")
 
 
-# -- memory (issue 3: the Dynamic Graph Memory library) -------------------------------------
 @dataclass(frozen=True)
 class MemoryConfig:
     """The Dynamic Graph Memory (paper §III-B to §III-D); see docs/memory.md."""
@@ -78,7 +93,6 @@ class MemoryConfig:
     alpha: float = doc("topological distance reward coefficient (paper §III-D, Eq. 3)")
     c: float = doc("reward for each node passed the first time in a goal episode (Eq. 4)")
     r_success: float = doc("reward on arriving at the goal (r^s; not given by the paper)")
-    beta: float = doc("imitation KL-regulariser weight (paper §III-D, Eq. 8)")
     gamma: float = doc("goal-sampling temperature: p_i ~ exp(-gamma c_i) (paper Eq. 2)")
     max_traj_len: int = doc("longest edge trajectory kept, in actions")
     prune_every: int = doc("observations between edge-pruning passes; 0 disables pruning")
@@ -86,16 +100,27 @@ class MemoryConfig:
     jpeg_quality: int = doc("JPEG quality of stored node images")
     commit_interval_s: float = doc("longest wait of a graph change before its commit, seconds")
     ann_threshold: int = doc("node count above which visual search uses an HNSW index")
-# -- end memory ------------------------------------------------------------------------------
+
+    @property
+    def beta(self) -> float:
+        """β moved to ``[learner]``; code still reading ``cfg.memory.beta`` gets the learner's
+        value from the :class:`Config` that holds this section (with a DeprecationWarning)."""
+        warnings.warn("cfg.memory.beta is deprecated: read cfg.learner.beta",
+                      DeprecationWarning, stacklevel=2)
+        try:
+            return self.__dict__["_learner_beta"]
+        except KeyError:
+            raise AttributeError("memory.beta moved to learner.beta: read cfg.learner.beta") \
+                from None
 
 
-# -- learner (issue 4: policy, PPO + imitation, navigator, evaluation) -----------------------
 @dataclass(frozen=True)
 class LearnerConfig:
     """The policy and its training (paper §III-D, Implementation Details); docs/learning.md."""
 
     device: str = doc("torch device for the learner: 'cpu' or 'cuda'")
-    fc_sizes: list[int] = doc("fusion MLP widths after concatenating o and g features (paper: 512, 256)")
+    fc_sizes: list[int] = doc("fusion MLP widths after concatenating o and g features "
+                              "(paper: 512, 256)")
     gru_size: int = doc("GRU units (paper: 256)")
     clip: float = doc("PPO clip ratio (paper: 0.1)")
     nsteps: int = doc("environment steps per actor per PPO update (paper: 256)")
@@ -108,15 +133,18 @@ class LearnerConfig:
     entropy_coef: float = doc("entropy bonus coefficient (not in the paper)")
     value_coef: float = doc("value loss coefficient (not in the paper)")
     max_grad_norm: float = doc("gradient-norm clip (not in the paper)")
-    max_policy_lag: int = doc("drop rollout steps acted by a policy more than this many versions old")
+    max_policy_lag: int = doc("drop rollout steps acted by a policy more than this many "
+                              "versions old")
     il_every: int = doc("run one imitation phase after every this many PPO updates (PPG-style)")
     il_epochs: int = doc("passes over the imitation batches in one phase")
     il_batch_size: int = doc("edge trajectories per imitation batch")
-    total_steps: int = doc("environment steps of the whole run, for the learning-rate schedule")
-# -- end learner -----------------------------------------------------------------------------
+    beta: float = doc("imitation KL-regulariser weight (paper §III-D, Eq. 8)")
+    total_steps: int = doc("environment steps over which lr decays to lr_final; 0: the run's "
+                           "own length (train.steps; an open-ended run keeps lr constant)")
+    segment_wait_s: float = doc("the learner updates with fewer segments than actors after "
+                                "waiting this long, seconds (a vanished actor never stalls it)")
 
 
-# -- train (issue 4/5: the training loop, in one process or across the stack) ----------------
 @dataclass(frozen=True)
 class TrainConfig:
     """The training run: actors, budget, goal episodes, checkpoints (docs/learning.md)."""
@@ -127,10 +155,20 @@ class TrainConfig:
     imitation_batches: int = doc("imitation batches per imitation phase")
     checkpoint_every: int = doc("learner updates between checkpoints")
     seed: int = doc("seed of goal sampling, actors and network initialisation")
-# -- end train -------------------------------------------------------------------------------
 
 
-# -- eval (issue 4: the hierarchical navigator and ImageNav evaluation) ----------------------
+@dataclass(frozen=True)
+class CoachConfig:
+    """What the coach keeps for imitation beyond DGMem's edges (services/memory/coach.py)."""
+
+    step_demos: int = doc("hindsight one-step demonstrations kept (a ring buffer; 0: none)")
+    hindsight_k: int = doc("a hindsight demonstration aims at the view up to this many moves on")
+    step_share: float = doc("share of each imitation batch drawn from the hindsight demonstrations")
+    betweenness_sources: int = doc("sampled BFS sources of the edge betweenness that weights "
+                                   "the edge demonstrations")
+    betweenness_every: int = doc("imitation batches between betweenness recomputations, at least")
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """The navigator (paper §III-E) and the ImageNav episodes (paper §IV)."""
@@ -148,10 +186,13 @@ class EvalConfig:
     success_distance: float = doc("success: geodesic distance to the goal below this, metres")
     distance_bins: list[float] = doc("geodesic start-goal ranges in metres, cycled by episode")
     episodes: int = doc("default number of evaluation episodes")
-# -- end eval --------------------------------------------------------------------------------
+    local_hops: int = doc("localization keeps to nodes within this many edges of the last one ...")
+    local_margin: float = doc("... when one there is within this cosine of the best match")
+    stop_hops: int = doc("the goal view stops the robot within this many edges of the goal node")
+    loop_visits: int = doc("localized more often than this at one node toward one subgoal in "
+                           "an episode: a loop (sample actions, plan over the edges)")
 
 
-# -- transport (issue 5: the distributed stack over Zenoh) -----------------------------------
 @dataclass(frozen=True)
 class TransportConfig:
     """Zenoh sessions of every process; docs/protocol.md and docs/deploy.md."""
@@ -165,10 +206,8 @@ class TransportConfig:
     weights_dtype: str = doc("dtype of broadcast weights: float16 (half the bytes; the actor "
                              "casts back to float32) or float32 (bit-exact)")
     queue_size: int = doc("bounded receive queue per subscriber; the service loop drains it")
-# -- end transport ---------------------------------------------------------------------------
 
 
-# -- robot (issue 6: real robots over Zenoh, native and ROS 2; docs/robots.md) ---------------
 @dataclass(frozen=True)
 class RobotConfig:
     """The Zenoh robot adapter, its safety layer and the reference driver; docs/robots.md."""
@@ -214,7 +253,6 @@ class RobotConfig:
     driver_action_s: float = doc("reference driver: time one discrete action takes, seconds")
     driver_cmd_timeout_s: float = doc("reference driver, ROS 2: a twist older than this stops it")
     driver_jpeg_quality: int = doc("reference driver: JPEG quality of published images")
-# -- end robot -------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -225,10 +263,15 @@ class Config:
     gridworld: GridWorldConfig
     memory: MemoryConfig
     learner: LearnerConfig
+    coach: CoachConfig
     train: TrainConfig
     eval: EvalConfig
     transport: TransportConfig
     robot: RobotConfig
+
+    def __post_init__(self) -> None:
+        # the section still answers cfg.memory.beta for callers not yet reading learner.beta
+        object.__setattr__(self.memory, "_learner_beta", self.learner.beta)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -277,18 +320,36 @@ def _check_value(section: str, key: str, value: Any, typ: Any) -> tuple[Any, str
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any], source: str, errors: list[str]) -> None:
+    """Overlay ``over`` (one file, profile or ``--set``) on ``base``; a renamed key lands on its
+    new home with one warning line, and giving it under both names is an error."""
+    moved: dict[str, Any] = {}
     for section, values in over.items():
-        if section not in base:
-            errors.append(f"{source}: unknown section [{section}]")
-            continue
         if not isinstance(values, dict):
             errors.append(f"{source}: [{section}] must be a table")
             continue
+        unknown_section = False
         for key, value in values.items():
-            if key not in base[section]:
-                errors.append(f"{source}: unknown key {section}.{key}")
-                continue
-            base[section][key] = value
+            dotted = f"{section}.{key}"
+            if dotted in RENAMED:
+                moved[dotted] = value
+            elif section not in base:
+                unknown_section = True
+            elif key not in base[section]:
+                errors.append(f"{source}: unknown key {dotted}")
+            else:
+                base[section][key] = value
+        if unknown_section:
+            errors.append(f"{source}: unknown section [{section}]")
+    for old, value in moved.items():
+        new = RENAMED[old]
+        sec, key = new.split(".", 1)
+        given = over.get(sec)
+        if isinstance(given, dict) and key in given:
+            errors.append(f"{source}: {old} and {new} both given; {old} is the old name of "
+                          f"{new}, keep only {new}")
+            continue
+        log.warning("%s: config key %s is deprecated, read as %s (rename it)", source, old, new)
+        base[sec][key] = value
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -310,6 +371,8 @@ def _read_toml(path: Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"config file not found: {path}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {path} is a directory") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
     except OSError as exc:
@@ -322,8 +385,13 @@ def save_config(cfg: Config, path: str | Path) -> None:
     Path(path).write_text(tomli_w.dumps(cfg.to_dict()))
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Load the default config, then ``path`` (if given), then ``overrides``; validate all."""
+def load_config(path: str | Path | None = None, overrides: Sequence[str] = (),
+                profiles: Sequence[str | Path] = ()) -> Config:
+    """The default config, then each of ``profiles`` (a command's own defaults), then ``path``
+    (the user's file), then ``overrides`` (``--set``); every error found, in one ConfigError.
+
+    Profiles lie under the user's values: a key the user gives wins even when it equals the
+    default."""
     raw = _read_toml(DEFAULT_CONFIG_PATH)
     errors: list[str] = []
     types = _section_types()
@@ -331,6 +399,13 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
         if name not in raw:
             errors.append(f"default config lacks section [{name}]")
             raw[name] = {}
+    for name, table in raw.items():
+        known = get_type_hints(types[name]) if name in types else {}
+        for key in table:
+            if key not in known:
+                errors.append(f"default config has unknown key {name}.{key}")
+    for profile in profiles:
+        _merge(raw, _read_toml(Path(profile)), str(profile), errors)
     if path is not None:
         _merge(raw, _read_toml(Path(path)), str(path), errors)
     for text in overrides:
@@ -340,61 +415,116 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
     for name, cls in types.items():
         hints = get_type_hints(cls)
         values: dict[str, Any] = {}
+        typed = True
         for f in dataclasses.fields(cls):
             if f.name not in raw[name]:
                 errors.append(f"config lacks {name}.{f.name}")
+                typed = False
                 continue
             value, err = _check_value(name, f.name, raw[name][f.name], hints[f.name])
             if err:
                 errors.append(err)
+                typed = False
             values[f.name] = value
-        for key in raw[name]:
-            if key not in hints:
-                errors.append(f"default config has unknown key {name}.{key}")
-        if not errors:
+        if typed:     # a section of the right types gets its range checks even if another fails
             sections[name] = cls(**values)
+            errors += VALIDATORS[name](sections[name])
     if errors:
         raise ConfigError("; ".join(errors))
-    cfg = Config(**sections)
-    errors = validate(cfg)
-    if errors:
-        raise ConfigError("; ".join(errors))
-    return cfg
+    return Config(**sections)
 
 
-def validate(cfg: Config) -> list[str]:
-    """Range checks that types alone cannot express; returns every problem found."""
-    s = cfg.sim
-    errs = []
-    for name in ("width", "height"):
-        v = getattr(s, name)
-        if not 8 <= v <= 2048:
-            errs.append(f"sim.{name} must be in [8, 2048], got {v}")
-    if not 10.0 <= s.hfov_deg <= 170.0:
-        errs.append(f"sim.hfov_deg must be in [10, 170], got {s.hfov_deg}")
-    if s.renderer not in ("tiny", "egl"):
-        errs.append(f"sim.renderer must be 'tiny' or 'egl', got {s.renderer!r}")
-    for name in ("move_step", "turn_deg", "robot_radius", "robot_height", "camera_height",
-                 "occupancy_res", "coverage_cell"):
-        if getattr(s, name) <= 0:
-            errs.append(f"sim.{name} must be > 0, got {getattr(s, name)}")
-    if s.odom_noise_tau < 0:
-        errs.append(f"sim.odom_noise_tau must be >= 0, got {s.odom_noise_tau}")
-    g = cfg.gridworld
+@functools.lru_cache(maxsize=1)
+def default_config() -> Config:
+    """The default file's config, loaded once (for code built without a config in hand)."""
+    return load_config()
+
+
+def resolve_total_steps(cfg: Config, run_steps: int | None = None) -> int:
+    """The environment steps over which the learning rate decays from ``learner.lr`` to
+    ``learner.lr_final`` (paper, Implementation Details: 1e-4 -> 1e-5, linearly).
+
+    ``learner.total_steps`` > 0 is taken as given. 0 means the run's own length: ``run_steps``
+    when the caller knows it (``dgmem train --steps N``, ``dgmem up --steps N``), else
+    ``train.steps``. A run of unknown length (both 0: a stack that runs until stopped) returns 0,
+    and 0 means no schedule: the learning rate stays at ``learner.lr``."""
+    if cfg.learner.total_steps > 0:
+        return cfg.learner.total_steps
+    steps = cfg.train.steps if run_steps is None else int(run_steps)
+    return max(0, steps)
+
+
+def learner_config(cfg: Config, run_steps: int | None = None) -> LearnerConfig:
+    """``cfg.learner`` with ``total_steps`` resolved for a run of ``run_steps`` (see
+    :func:`resolve_total_steps`): what the Learner is built from."""
+    return dataclasses.replace(cfg.learner, total_steps=resolve_total_steps(cfg, run_steps))
+
+
+# -- range checks ----------------------------------------------------------------------------
+class _Checks:
+    """Collects the range errors of one section, each naming its dotted key and value."""
+
+    def __init__(self, section: str, obj: Any) -> None:
+        self.section, self.obj = section, obj
+        self.errs: list[str] = []
+
+    def fail(self, text: str) -> None:
+        self.errs.append(text)
+
+    def _each(self, names: tuple[str, ...], ok: Callable[[Any], bool], what: str) -> None:
+        for name in names:
+            v = getattr(self.obj, name)
+            if not ok(v):
+                self.errs.append(f"{self.section}.{name} must be {what}, got {v!r}")
+
+    def positive(self, *names: str) -> None:
+        self._each(names, lambda v: v > 0, "> 0")
+
+    def at_least(self, low: float, *names: str) -> None:
+        self._each(names, lambda v: v >= low, f">= {low}")
+
+    def within(self, lo: float, hi: float, *names: str) -> None:
+        self._each(names, lambda v: lo <= v <= hi, f"in [{lo}, {hi}]")
+
+    def one_of(self, name: str, allowed: tuple[str, ...]) -> None:
+        self._each((name,), lambda v: v in allowed,
+                   "one of " + ", ".join(repr(a) for a in allowed))
+
+    def nonempty(self, *names: str) -> None:
+        self._each(names, lambda v: bool(str(v).strip()), "a non-empty string")
+
+
+def _validate_sim(s: SimConfig) -> list[str]:
+    """[sim]: the camera and the robot (paper §III-A)."""
+    c = _Checks("sim", s)
+    c.within(8, 2048, "width", "height")
+    c.within(10.0, 170.0, "hfov_deg")
+    c.one_of("renderer", ("tiny", "egl"))
+    c.nonempty("preset")
+    c.at_least(-1, "seed")
+    c.positive("move_step", "turn_deg", "robot_radius", "robot_height", "camera_height",
+               "occupancy_res", "coverage_cell")
+    c.at_least(0.0, "odom_noise_tau")
+    if s.turn_deg >= 360:
+        c.fail(f"sim.turn_deg must be < 360, got {s.turn_deg}")
+    return c.errs
+
+
+def _validate_gridworld(g: GridWorldConfig) -> list[str]:
+    """[gridworld]: the FourRooms grid (paper §IV, Didactic Example)."""
+    c = _Checks("gridworld", g)
     if g.size < 4 or g.size % 2:
-        errs.append(f"gridworld.size must be an even number >= 4, got {g.size}")
+        c.fail(f"gridworld.size must be an even number >= 4, got {g.size}")
     if len(g.spawn) != 2 or not all(0 <= v < g.size for v in g.spawn):
-        errs.append(f"gridworld.spawn must be [row, col] inside the grid, got {g.spawn}")
-    errs += _validate_memory(cfg.memory)
-    errs += _validate_robot(cfg.robot)
-    if cfg.transport.weights_dtype not in ("float16", "float32"):
-        errs.append(f"transport.weights_dtype must be 'float16' or 'float32', "
-                    f"got {cfg.transport.weights_dtype!r}")
-    return errs
+        c.fail(f"gridworld.spawn must be [row, col] inside the grid, got {g.spawn}")
+    c.positive("cell_size")
+    c.nonempty("encoder")
+    c.at_least(1, "episode_steps", "budget")
+    return c.errs
 
 
 def _validate_memory(m: MemoryConfig) -> list[str]:
-    """Range checks of [memory] (issue 3)."""
+    """[memory]: the graph (paper §III-B to §III-D)."""
     errs = []
     if m.scorer not in ("structure", "detector"):
         errs.append(f"memory.scorer must be 'structure' or 'detector', got {m.scorer!r}")
@@ -413,7 +543,7 @@ def _validate_memory(m: MemoryConfig) -> list[str]:
     if m.commit_interval_s > 1.0:
         errs.append(f"memory.commit_interval_s must be <= 1 s (durability bound), "
                     f"got {m.commit_interval_s}")
-    for name in ("d_c", "sim_alpha", "alpha", "c", "r_success", "beta", "gamma", "prune_ratio"):
+    for name in ("d_c", "sim_alpha", "alpha", "c", "r_success", "gamma", "prune_ratio"):
         if getattr(m, name) < 0:
             errs.append(f"memory.{name} must be >= 0, got {getattr(m, name)}")
     if m.prune_ratio >= 1.0:
@@ -431,9 +561,8 @@ def _validate_memory(m: MemoryConfig) -> list[str]:
     return errs
 
 
-# -- robot validation (issue 6) --------------------------------------------------------------
 def _validate_robot(r: RobotConfig) -> list[str]:
-    """Range checks of [robot] (issue 6); docs/robots.md."""
+    """[robot]: the robot adapter, its safety layer and the reference driver; docs/robots.md."""
     errs = []
     choices = {"mode": ("native", "ros2dds", "rmw_zenoh"), "command": ("discrete", "velocity"),
                "ros2_camera_type": ("CompressedImage", "Image"),
@@ -501,7 +630,103 @@ def _validate_robot(r: RobotConfig) -> list[str]:
     if not 1 <= r.driver_jpeg_quality <= 100:
         errs.append(f"robot.driver_jpeg_quality must be in [1, 100], got {r.driver_jpeg_quality}")
     return errs
-# -- end robot validation --------------------------------------------------------------------
+
+
+def _validate_learner(lc: LearnerConfig) -> list[str]:
+    """[learner]: the policy and PPO + imitation (paper §III-D, Implementation Details)."""
+    c = _Checks("learner", lc)
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", lc.device):
+        c.fail(f"learner.device must be 'cpu', 'cuda' or 'cuda:N', got {lc.device!r}")
+    if not lc.fc_sizes or any(v < 1 for v in lc.fc_sizes):
+        c.fail(f"learner.fc_sizes must be a non-empty list of widths >= 1, got {lc.fc_sizes}")
+    c.at_least(1, "gru_size", "nsteps", "minibatches", "epochs", "il_every", "il_batch_size")
+    c.at_least(0, "il_epochs", "max_policy_lag", "total_steps")
+    if not 0.0 < lc.clip < 1.0:
+        c.fail(f"learner.clip must be in (0, 1), got {lc.clip}")
+    c.positive("lr", "lr_final", "max_grad_norm", "segment_wait_s")
+    if lc.lr_final > lc.lr:
+        c.fail(f"learner.lr_final ({lc.lr_final}) must not exceed learner.lr ({lc.lr}): the "
+               f"schedule decays")
+    if not 0.0 < lc.discount <= 1.0:
+        c.fail(f"learner.discount must be in (0, 1], got {lc.discount}")
+    c.within(0.0, 1.0, "gae_lambda")
+    c.at_least(0.0, "entropy_coef", "value_coef", "beta")
+    return c.errs
+
+
+def _validate_coach(co: CoachConfig) -> list[str]:
+    """[coach]: the hindsight and weighted edge demonstrations."""
+    c = _Checks("coach", co)
+    c.at_least(0, "step_demos")
+    c.at_least(1, "hindsight_k", "betweenness_sources", "betweenness_every")
+    c.within(0.0, 1.0, "step_share")
+    return c.errs
+
+
+def _validate_train(t: TrainConfig) -> list[str]:
+    """[train]: the run (0 steps: a stack that runs until stopped)."""
+    c = _Checks("train", t)
+    c.at_least(1, "actors", "goal_timeout", "checkpoint_every")
+    c.at_least(0, "steps", "imitation_batches", "seed")
+    return c.errs
+
+
+def _validate_eval(e: EvalConfig) -> list[str]:
+    """[eval]: the navigator (paper §III-E) and the ImageNav episodes (paper §IV)."""
+    c = _Checks("eval", e)
+    c.at_least(1, "top_k", "subgoal_budget", "max_steps", "episodes", "loop_visits")
+    c.at_least(0, "shortcut_hops", "local_hops", "stop_hops")
+    c.within(0.0, 2.0, "sim_margin", "local_margin")
+    c.within(-1.0, 1.0, "reach_cos", "stop_cos", "shortcut_cos")
+    c.at_least(0.0, "shortcut_radius")
+    c.positive("success_distance")
+    b = e.distance_bins
+    if len(b) < 2 or b[0] < 0 or any(hi <= lo for lo, hi in zip(b, b[1:])):
+        c.fail(f"eval.distance_bins must be >= 2 increasing distances >= 0 (metres), got {b}")
+    return c.errs
+
+
+# a Zenoh endpoint: protocol/address, e.g. tcp/127.0.0.1:7447, udp/[::1]:7447, unixsock-stream/x
+_ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")
+_KEY_CHUNK = re.compile(r"[A-Za-z0-9_-]{1,64}")     # common.keys.check_name's rule
+
+
+def _validate_transport(tr: TransportConfig) -> list[str]:
+    """[transport]: the Zenoh sessions."""
+    c = _Checks("transport", tr)
+    if not _KEY_CHUNK.fullmatch(tr.namespace):
+        c.fail(f"transport.namespace must be 1-64 letters, digits, '-' or '_', "
+               f"got {tr.namespace!r}")
+    if not _ENDPOINT.fullmatch(tr.router):
+        c.fail(f"transport.router must be a Zenoh endpoint like tcp/127.0.0.1:7447, "
+               f"got {tr.router!r}")
+    if tr.connect and not _ENDPOINT.fullmatch(tr.connect):
+        c.fail(f"transport.connect must be empty or a Zenoh endpoint like tcp/10.0.0.2:7447, "
+               f"got {tr.connect!r}")
+    c.at_least(1024, "max_message_bytes")
+    c.at_least(1, "chunk_bytes", "queue_size")
+    if tr.chunk_bytes >= tr.max_message_bytes:
+        c.fail(f"transport.chunk_bytes ({tr.chunk_bytes}) must be below "
+               f"transport.max_message_bytes ({tr.max_message_bytes}) or weight chunks are "
+               f"dropped")
+    c.one_of("weights_dtype", ("float16", "float32"))
+    return c.errs
+
+
+VALIDATORS: dict[str, Callable[[Any], list[str]]] = {
+    "sim": _validate_sim, "gridworld": _validate_gridworld, "memory": _validate_memory,
+    "learner": _validate_learner, "coach": _validate_coach, "train": _validate_train,
+    "eval": _validate_eval, "transport": _validate_transport, "robot": _validate_robot,
+}
+
+
+def validate(cfg: Config) -> list[str]:
+    """Range checks that types alone cannot express, of every section; every problem found."""
+    errs: list[str] = []
+    for name in SECTIONS:
+        errs += VALIDATORS[name](getattr(cfg, name))
+    return errs
+
 
 def config_docs(cfg: Config) -> list[tuple[str, Any, str]]:
     """(dotted key, value, doc) for every field, for ``dgmem config``."""
@@ -514,7 +739,8 @@ def config_docs(cfg: Config) -> list[tuple[str, Any, str]]:
 
 
 def with_overrides(cfg: Config, **sections: dict[str, Any]) -> Config:
-    """A copy of ``cfg`` with some fields replaced, e.g. ``with_overrides(cfg, sim={'width': 96})``."""
+    """A copy of ``cfg`` with some fields replaced and range-checked, e.g.
+    ``with_overrides(cfg, sim={'width': 96})``."""
     new = {}
     for sf in dataclasses.fields(cfg):
         sec = getattr(cfg, sf.name)
