@@ -32,18 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.rollout import ImitationBatch, Segment
+from common.config import Config, default_config
 from common.records import GoalUpdate, StepRecord
+from common.rollout import ImitationBatch, Segment
 from services.memory import exploration
 from services.memory.dgmem import DGMem, ObserveResult
 from services.memory.images import as_rgb
-
-
-STEP_DEMOS = 4096      # short-horizon demonstrations kept (a ring buffer)
-HINDSIGHT_K = 5        # ... reaching the view up to this many moves later
-STEP_SHARE = 0.5       # share of each imitation batch drawn from them
-BETWEENNESS_SOURCES = 64   # sampled BFS sources for the demonstrations' weights
-BETWEENNESS_EVERY = 16     # imitation batches between recomputations at most
 
 
 @dataclass
@@ -68,7 +62,7 @@ class _ActorTrack:
     demo_ok: bool = False           # the buffer starts at a localization, unbroken
     link: tuple[int, int] | None = None         # the directed edge just arrived by
     link_steps: list[tuple[np.ndarray, int]] = field(default_factory=list)
-    recent: deque = field(default_factory=lambda: deque(maxlen=HINDSIGHT_K))  # (feature, action)
+    recent: deque = field(default_factory=deque)   # (feature, action); maxlen: coach.hindsight_k
 
 
 @dataclass
@@ -83,7 +77,22 @@ class Coach:
     """Goal episodes, rewards and training data for every actor of one DGMem."""
 
     def __init__(self, mem: DGMem, nsteps: int, goal_timeout: int, hidden: int,
-                 seed: int = 0) -> None:
+                 seed: int = 0, *, step_demos: int | None = None,
+                 hindsight_k: int | None = None, step_share: float | None = None,
+                 betweenness_sources: int | None = None,
+                 betweenness_every: int | None = None) -> None:
+        """``nsteps`` (learner.nsteps), ``goal_timeout`` (train.goal_timeout) and ``hidden``
+        (learner.gru_size) shape the segments; the keyword parameters are the ``[coach]``
+        section's fields, each taken from the default config when not given.
+        :meth:`from_config` passes them all from one config."""
+        co = default_config().coach
+        self.step_demos = int(co.step_demos if step_demos is None else step_demos)
+        self.hindsight_k = int(co.hindsight_k if hindsight_k is None else hindsight_k)
+        self.step_share = float(co.step_share if step_share is None else step_share)
+        self.betweenness_sources = int(co.betweenness_sources if betweenness_sources is None
+                                       else betweenness_sources)
+        self.betweenness_every = int(co.betweenness_every if betweenness_every is None
+                                     else betweenness_every)
         self.mem = mem
         self.nsteps = int(nsteps)
         self.goal_timeout = int(goal_timeout)
@@ -96,10 +105,22 @@ class Coach:
         # directed edge (i, j) -> (features [T, D], actions [T], rank) of the best walk seen
         self.demos: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple]] = {}
         # one-step demonstrations (f_t, a_t, f_{t+1}) of moves that changed the view
-        self.steps: deque[tuple[np.ndarray, int, np.ndarray]] = deque(maxlen=STEP_DEMOS)
+        self.steps: deque[tuple[np.ndarray, int, np.ndarray]] = deque(maxlen=self.step_demos)
         # edge betweenness for the demonstrations' weights: ((graph version, n), values)
         self._bw: tuple[tuple[int, int], dict[tuple[int, int], float]] | None = None
         self._bw_calls = 0
+
+    @classmethod
+    def from_config(cls, mem: DGMem, cfg: Config, seed: int | None = None) -> Coach:
+        """The coach of one run: segments of ``learner.nsteps`` steps with ``learner.gru_size``
+        GRU states, goals given up after ``train.goal_timeout`` steps, ``[coach]``'s
+        demonstrations; ``seed`` defaults to ``train.seed``."""
+        co = cfg.coach
+        return cls(mem, cfg.learner.nsteps, cfg.train.goal_timeout, cfg.learner.gru_size,
+                   cfg.train.seed if seed is None else seed, step_demos=co.step_demos,
+                   hindsight_k=co.hindsight_k, step_share=co.step_share,
+                   betweenness_sources=co.betweenness_sources,
+                   betweenness_every=co.betweenness_every)
 
     # -- goals --------------------------------------------------------------------------
     def _feature(self, node: int) -> np.ndarray:
@@ -127,7 +148,7 @@ class Coach:
     # -- ingest -------------------------------------------------------------------------
     def ingest(self, rec: StepRecord) -> CoachOutput:
         """Feed one step; returns what to send: goal updates and finished segments."""
-        tr = self.tracks.setdefault(rec.actor, _ActorTrack())
+        tr = self.tracks.setdefault(rec.actor, _ActorTrack(recent=deque(maxlen=self.hindsight_k)))
         obs = rec.feature if rec.feature is not None else rec.image
         score = None
         if rec.feature is not None and rec.image is not None and self.mem.scorer is not None:
@@ -181,14 +202,14 @@ class Coach:
             tr.recent.clear()
         elif float(tr.demo[-1][0] @ f_new) < 0.999:              # the move changed the view
             # hindsight demonstrations (GCSL, Ghosh et al. 2019): from each of the last
-            # HINDSIGHT_K views, its action toward the view reached now. ``recent`` is kept a
+            # hindsight_k views, its action toward the view reached now. ``recent`` is kept a
             # simple path: a view seen again cuts the walk before it (those actions looped, so
             # they were not progress), so each step costs one cosine per kept view.
             tr.recent.append(tr.demo[-1])
             walk = list(tr.recent)
             for i in range(len(walk) - 1, -1, -1):
                 if float(walk[i][0] @ f_new) >= 0.999:
-                    tr.recent = deque(walk[i + 1:], maxlen=HINDSIGHT_K)
+                    tr.recent = deque(walk[i + 1:], maxlen=self.hindsight_k)
                     break
             for f0, a0 in reversed(tr.recent):                 # newest start first
                 self.steps.append((f0, a0, f_new))
@@ -244,10 +265,6 @@ class Coach:
             h0=np.asarray(recs[0].hidden, np.float32).reshape(self.hidden),
             bootstrap=float(bootstrap), actor=last.actor)
 
-    def goal_for(self, actor: str) -> GoalUpdate | None:
-        tr = self.tracks.get(actor)
-        return None if tr is None else self._update(actor, tr)
-
     def imitation(self, batch_size: int) -> ImitationBatch | None:
         """An imitation batch of directed edge demonstrations (§III-D; module docstring),
         drawn uniformly over the directed edges still in the graph, or None yet."""
@@ -256,7 +273,7 @@ class Coach:
         if not keys or batch_size < 1:
             b = self.mem.sample_imitation_batch(self.rng, batch_size)
             return None if b is None else b.to_rollout()
-        n_steps = int(round(STEP_SHARE * batch_size)) if self.steps else 0
+        n_steps = int(round(self.step_share * batch_size)) if self.steps else 0
         chosen = [keys[int(i)] for i in self.rng.choice(len(keys), size=batch_size - n_steps,
                                                          p=self._demo_weights(keys))]
         rows = [self.demos[k][:2] + (self._feature(k[1]),) for k in chosen]
@@ -275,16 +292,16 @@ class Coach:
     def _demo_weights(self, keys: list[tuple[int, int]]) -> np.ndarray:
         """Sampling probabilities of the directed demonstrations: half uniform, half in
         proportion to the edge's betweenness (how many of the graph's shortest paths use it,
-        from up to ``BETWEENNESS_SOURCES`` sampled sources, recomputed when the graph has
-        changed, at most every ``BETWEENNESS_EVERY`` batches). The navigator drives shortest
+        from up to ``coach.betweenness_sources`` sampled sources, recomputed when the graph has
+        changed, at most every ``coach.betweenness_every`` batches). The navigator drives shortest
         paths, and the edges most of them share -- doorways between rooms -- are walked
         rarely while exploring: uniformly they were 1 demonstration in ~400 and the policy
         failed most of them (GridWorld check, docs/learning.md)."""
         g = self.mem.graph
         self._bw_calls += 1
         if self._bw is None or (self._bw[0] != (g.version, g.n)
-                                and self._bw_calls >= BETWEENNESS_EVERY):
-            k = min(g.n, BETWEENNESS_SOURCES)
+                                and self._bw_calls >= self.betweenness_every):
+            k = min(g.n, self.betweenness_sources)
             src = self.rng.choice(g.n, size=k, replace=False)
             self._bw = ((g.version, g.n), exploration.edge_betweenness(g, src))
             self._bw_calls = 0
