@@ -1,41 +1,42 @@
 """The hierarchical navigator (paper §III-E): plan on the graph, drive the local policy.
 
+The graph is the planner and the trained goal-conditioned policy is only a *local* policy: it
+has learned to walk one edge (and a few moves toward a nearby view), so the navigator keeps
+handing it the next node of a plan. Each rule below exists because a simpler one failed on
+the GridWorld check; docs/learning.md ("The hierarchical navigator", "GridWorld check") has the
+measurements. Every threshold is an ``[eval]`` field.
+
 1. Localize the goal image: among the ``top_k`` nodes most similar to it whose cosine
    similarity is within ``sim_margin`` of the best, the one from which the trained value
    V(node, goal) says the goal is most reachable (the paper's reachability measure). Visual
    similarity shortlists, the value decides between look-alikes; with one clear visual match
    (or an untrained value) the choice falls back to visual similarity.
 2. Localize the current observation the same way (V(obs, node) over the top-k similar nodes).
-3. BFS a node path; the next node on it is the subgoal; the local policy pi(a | o, subgoal)
+3. Plan a node path; the next node on it is the subgoal; the local policy pi(a | o, subgoal)
    acts, its GRU state reset whenever the subgoal changes.
 4. A subgoal is reached when the observation is localized at it or looks like it (cosine at
    least ``reach_cos``); then the path is re-planned from there. If a subgoal takes longer
    than ``subgoal_budget`` steps, or the robot localizes off the path, the navigator is lost
    and re-plans from where it is.
 5. Stop when the view matches the goal image (cosine at least ``stop_cos``) and the robot is
-   localized at the goal node, within ``STOP_HOPS`` (1) edge of it, or on the last leg (past
-   the goal node, heading for the goal image itself: a goal view that is not a node of its
-   own is localized at a neighbour). Within one edge, the robot does not walk on to the
-   goal node and back (GridWorld check, 600 pairs: SPL 0.752 -> 0.766 at the same success).
+   localized at the goal node, within ``stop_hops`` edges of it, or on the last leg (past the
+   goal node, heading for the goal image itself): a goal view that is not a node of its own
+   is localized at a neighbour, and walking on to the goal node and back only adds path.
 6. Localization keeps to the graph's neighbourhood: when the best visual match lies more than
-   ``LOCAL_HOPS`` edges from the node localized at the previous step, a candidate within
-   ``LOCAL_HOPS`` of it that looks nearly as alike (cosine within ``LOCAL_MARGIN``) is taken
-   instead — a robot does not teleport, look-alike places elsewhere are the usual confusion
-   (GridWorld check: 4, 13 taken for 11, 13). Without such a candidate the match stands: the
-   robot is lost and re-plans from it.
+   ``local_hops`` edges from the node localized at the previous step, a candidate within
+   ``local_hops`` of it that looks nearly as alike (cosine within ``local_margin``) is taken
+   instead. A robot does not teleport; look-alike places elsewhere are the usual confusion.
+   Without such a candidate the match stands: the robot is lost and re-plans from it.
 7. A move that leaves the view unchanged (a wall) is not repeated: the next action is the
    policy's best among those not yet tried from that view.
 8. Planning starts from the node the robot is localized at, whether or not it sees that node's
-   own view: the subgoal is the next node on the path. (An earlier rule sent the robot to the
-   localized node's view first, because the edge demonstrations start there; since the
-   hindsight demonstrations teach the policy from every view of a walk, that detour only cost
-   path length. GridWorld check, 3,000 pairs on each of three trained runs: SPL 0.764 -> 0.829,
-   0.719 -> 0.803, 0.776 -> 0.838 without it, success unchanged: 0.998 / 0.973 / 0.984.)
+   own view: the subgoal is the next node on the path (the hindsight demonstrations teach the
+   policy from every view of a walk, so walking back to the node's own view first only costs
+   path length).
 9. Lost -- the subgoal budget spent, or localized at the same node toward the same subgoal
-   more than ``LOOP_VISITS`` times in the episode (a loop) -- the navigator samples actions
+   more than ``loop_visits`` times in the episode (a loop) -- the navigator samples actions
    from the policy instead of taking the most likely one, until the next subgoal: a greedy
-   policy's mistake would otherwise repeat for the rest of the episode (GridWorld check,
-   600 pairs: 0.87 -> 0.915 and 0.823 -> 0.867 on two trained runs).
+   policy's mistake would otherwise repeat for the rest of the episode.
 10. Plans take shortcuts (``shortcut_radius``, ``shortcut_cos``, ``shortcut_hops``): the plan is
    a fewest-steps path over the edges plus, from each node, the nodes within
    ``shortcut_hops`` edges that lie within ``shortcut_radius`` metres in pose and look alike,
@@ -44,9 +45,7 @@
    nodes through whichever nodes the robot localized at in between, and fewest-edges paths
    zigzag through them. Once the episode loops (rule 9) the navigator plans over the edges
    alone until the next episode: a shortcut the local policy cannot walk is the likeliest
-   cause. GridWorld check, 3,000 pairs on three trained runs: SPL 0.829 -> 0.920, 0.803 ->
-   0.908, 0.838 -> 0.940 at the same success (1.000 / 0.976 / 0.984); without the fallback,
-   success fell to 0.988 on the first run.
+   cause.
 
 Observation localization is visual only: at evaluation time the robot starts anywhere, so its
 odometry frame says nothing about the graph's frame (paper §III-A, testing stage).
@@ -62,12 +61,6 @@ import torch
 from common.config import EvalConfig
 from common.graphview import GraphView
 from services.learner.policy import PolicyNet
-
-
-LOCAL_HOPS = 2          # localization prefers nodes this many edges from the last one
-LOCAL_MARGIN = 0.1      # ... when they look nearly as alike as the best match (cosine)
-STOP_HOPS = 1           # rule 5: the goal view counts this many edges from the goal node
-LOOP_VISITS = 3         # rule 9: steps localized at one node toward one subgoal, per episode
 
 
 @dataclass
@@ -87,8 +80,8 @@ class Navigator:
 
     def __init__(self, graph: GraphView, policy: PolicyNet, params: EvalConfig,
                  device: str = "cpu") -> None:
-        """``params``: the ``[eval]`` config section (top_k, sim_margin, reach_cos, stop_cos,
-        subgoal_budget)."""
+        """``params``: the ``[eval]`` config section, which holds every threshold of the rules in
+        the module docstring."""
         self.graph = graph
         self.policy = policy.eval()
         self.p = params
@@ -152,13 +145,14 @@ class Navigator:
     def _keep_local(self, obs: np.ndarray, here: int) -> int:
         """Rule 6: prefer a look-alike near the previous localization to a far best match."""
         prev = self.state.current
-        if prev < 0 or self._hop(prev, here) <= LOCAL_HOPS:
+        hops = self.p.local_hops
+        if prev < 0 or self._hop(prev, here) <= hops:
             return here
         sims = self.feats @ obs
-        k = min(max(self.p.top_k, 2 * LOCAL_HOPS + 1), len(sims))
+        k = min(max(self.p.top_k, 2 * hops + 1), len(sims))
         top = np.argsort(-sims)[:k]
-        near = [int(i) for i in top if sims[i] >= sims[top[0]] - LOCAL_MARGIN
-                and self._hop(prev, int(self.ids[i])) <= LOCAL_HOPS]
+        near = [int(i) for i in top if sims[i] >= sims[top[0]] - self.p.local_margin
+                and self._hop(prev, int(self.ids[i])) <= hops]
         return int(self.ids[near[0]]) if near else here
 
     # -- planning ---------------------------------------------------------------------
@@ -195,7 +189,8 @@ class Navigator:
         first = s.current < 0
         s.current = here
         if float(self.goal @ obs) >= self.p.stop_cos and (
-                here == s.goal_node or s.last_leg or self._hop(here, s.goal_node) <= STOP_HOPS):
+                here == s.goal_node or s.last_leg
+                or self._hop(here, s.goal_node) <= self.p.stop_hops):
             s.stopped = True
             return None
         at_subgoal = s.subgoal >= 0 and self._cos(obs, s.subgoal) >= self.p.reach_cos
@@ -212,7 +207,7 @@ class Navigator:
                 self._plan(here)
         key = (here, s.subgoal)                              # rule 9: a loop means lost
         self._seen[key] = self._seen.get(key, 0) + 1
-        if self._seen[key] > LOOP_VISITS:
+        if self._seen[key] > self.p.loop_visits:
             if self._radius > 0:                             # rule 10: plan on the edges
                 self._radius, self._plans = 0.0, {}
                 self._plan(here)
