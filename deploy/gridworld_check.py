@@ -6,18 +6,13 @@
    Reported: coverage of the 256 states and the entropy of the state-visit distribution
    relative to uniform, with a heatmap PNG each.
 2. Navigation: the hierarchical navigator (§III-E) with DGMem's graph and the trained policy,
-   over start/goal pairs of reachable states. The GridWorld's views are exact, so a subgoal is
-   reached, and the goal recognised, on an exact view match (cosine >= 0.999), and the best
-   visual match localizes (``eval.sim_margin`` 0: the value's choice between look-alikes is for
-   houses; here it sent 4-7 of the 256 goal views to nodes in other rooms: 3,000 pairs on three
-   trained runs, success 1.000 / 0.976 / 0.984 -> 0.995 / 0.999 / 0.995, SPL 0.920 / 0.908 /
-   0.940 -> 0.922 / 0.939 / 0.960 without it); success means ending on the goal state; SPL
-   uses cells moved against the BFS shortest path.
+   over start/goal pairs of reachable states; success means ending on the goal state, SPL uses
+   cells moved against the BFS shortest path.
 
-The check trains with the ``dgmem train`` loop and its config, except the values in
-``DIDACTIC_LEARNING`` (those still at their defaults; ``--set`` wins): the paper trains 1M
-steps, this check a budget of 40,000, so imitation gets more of each update (docs/learning.md,
-"GridWorld check", has the measurements behind each value).
+The check's own values — more imitation per update for its short budget, exact view matches
+for navigation — are the profile ``deploy/config/gridworld.toml``, laid under the user's
+``--config`` and ``--set`` by :func:`load_gridworld_config`; the file says why each is there
+and docs/learning.md ("GridWorld check") has the measurements.
 """
 
 from __future__ import annotations
@@ -25,43 +20,28 @@ from __future__ import annotations
 import dataclasses
 import math
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 import torch
 
-from common.config import Config
+from common.config import Config, load_config
 from common.rollout import Segment
 from services.actor.sim.gridworld import FourRooms
 from services.learner.learner import Learner
 from services.learner.metrics import EpisodeResult, summarize
 from services.learner.rnd import RND
 
-
-# Learning values for the didactic budget (docs/learning.md, "GridWorld check"). With the
-# defaults (one imitation batch every second update, lr 1e-4) a 20,000-step run makes ~25
-# imitation gradient steps and the local policy replays few of its own demonstrations;
-# 8 batches x 4 epochs after every update at lr 3e-4 fit them (accuracy ~1.0) while PPO keeps
-# exploring (coverage 0.95). 16 x 8 or lr 5e-4 collapsed the policy's entropy (0.003 / 0.2)
-# and with it exploration (coverage 0.56 / 0.72).
-DIDACTIC_LEARNING = {"train": {"imitation_batches": 8},
-                     "learner": {"il_every": 1, "il_epochs": 4, "lr": 3e-4}}
-# A subgoal is an edge of one to three cells: 8 steps without reaching it means lost (the
-# house default, 40, would spend most of the 64-step episode on one failed subgoal).
-SUBGOAL_BUDGET = 8
+GRIDWORLD_PROFILE = Path(__file__).resolve().parent / "config" / "gridworld.toml"
 
 
-def didactic_config(cfg: Config) -> Config:
-    """``cfg`` with ``DIDACTIC_LEARNING`` where ``cfg`` still has the default value."""
-    from common.config import load_config, with_overrides
-    base = load_config(None, [])
-    sections: dict[str, dict[str, object]] = {}
-    for sec, values in DIDACTIC_LEARNING.items():
-        for key, value in values.items():
-            if getattr(getattr(cfg, sec), key) == getattr(getattr(base, sec), key):
-                sections.setdefault(sec, {})[key] = value
-    return with_overrides(cfg, **sections) if sections else cfg
+def load_gridworld_config(path: str | Path | None = None,
+                          overrides: Sequence[str] = ()) -> Config:
+    """The check's config: the defaults, then ``GRIDWORLD_PROFILE``, then the user's file and
+    ``--set`` overrides (which always win)."""
+    return load_config(path, overrides, profiles=[GRIDWORLD_PROFILE])
 
 
 def visit_stats(counts: np.ndarray) -> dict[str, float]:
@@ -145,11 +125,9 @@ def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int) -> dict[
     rcfg, _, mem, policy = load_run(run_dir)
     try:
         g = rcfg.gridworld
-        env = FourRooms(g.size, tuple(g.spawn), g.cell_size)
+        env = FourRooms(g.size, (g.spawn[0], g.spawn[1]), g.cell_size)
         feats = mem.encoder.encode([env.image_of(s) for s in range(env.n_states)])
-        ec = dataclasses.replace(rcfg.eval, reach_cos=0.999, stop_cos=0.999, sim_margin=0.0,
-                                 max_steps=4 * g.size,
-                                 subgoal_budget=min(rcfg.eval.subgoal_budget, SUBGOAL_BUDGET))
+        ec = rcfg.eval            # the run's, so the check's profile (exact view matches)
         nav = Navigator(DGMemView(mem), policy, ec)
         memo: dict[int, int] = {}
         plain = nav.localize
@@ -196,6 +174,9 @@ def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int) -> dict[
 
 
 def run(cfg: Config, out: Path | None, pairs: int, seed: int, log=print) -> dict[str, object]:
+    """The check under ``cfg`` as given: build it with :func:`load_gridworld_config` for the
+    didactic profile. Heatmaps and the DGMem run land in ``out`` (a temporary directory when
+    None); returns the figures ``dgmem gridworld`` prints."""
     from deploy.train import train
     from services.memory.encoders import make_encoder
     tmp = None
@@ -203,14 +184,16 @@ def run(cfg: Config, out: Path | None, pairs: int, seed: int, log=print) -> dict
         tmp = tempfile.TemporaryDirectory(prefix="dgmem-gridworld-")
         out = Path(tmp.name)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = didactic_config(cfg)
     try:
         captured: dict[str, np.ndarray] = {}
         g = cfg.gridworld
         log(f"DGMem exploration: {g.budget} steps, episodes of {g.episode_steps} from {g.spawn}")
+
+        def keep_visits(world) -> None:
+            captured.setdefault("counts", world.visits.copy())
+
         summary = train(cfg, out / "dgmem_run", "gridworld", g.budget, log=lambda m: None,
-                        episode_steps=g.episode_steps,
-                        on_world=lambda w: captured.setdefault("counts", w.visits.copy()))
+                        episode_steps=g.episode_steps, on_world=keep_visits)
         counts_dgmem = captured["counts"]
         log("RND exploration: the same budget and episodes")
         enc = make_encoder(dataclasses.replace(cfg.memory, encoder=g.encoder))
@@ -224,7 +207,8 @@ def run(cfg: Config, out: Path | None, pairs: int, seed: int, log=print) -> dict
         nav = navigation_table(out / "dgmem_run", cfg, pairs, seed)
         return {"nodes": nav["nodes"], "success": round(nav["success"], 4),
                 "spl": round(nav["spl"], 4), "pairs": nav["pairs"],
-                "coverage_dgmem": round(sd["coverage"], 4), "coverage_rnd": round(sr["coverage"], 4),
+                "coverage_dgmem": round(sd["coverage"], 4),
+                "coverage_rnd": round(sr["coverage"], 4),
                 "entropy_dgmem": round(sd["entropy_ratio"], 4),
                 "entropy_rnd": round(sr["entropy_ratio"], 4),
                 "budget": g.budget, "episode_steps": g.episode_steps,
