@@ -21,6 +21,7 @@ import zenoh
 
 from common.config import Config, load_config, with_overrides
 from common.transport import free_port, open_client, router_config
+from tests.wait import wait_until
 
 ROOT = Path(__file__).resolve().parents[3]
 _keys = itertools.count()
@@ -149,6 +150,22 @@ class OdomTap:
             if abs(b.x - a.x) + abs(b.y - a.y) + abs(b.yaw - a.yaw) > eps:
                 last = b.t
         return last
+
+    def wait_moving(self, distance: float = 0.1, timeout: float = 5.0) -> None:
+        """Until the odometry has covered ``distance`` metres (the robot is really moving)."""
+        wait_until(lambda: len(self.poll()) >= 2 and self.travelled() > distance, timeout,
+                   f"the robot to move {distance} m")
+
+    def wait_still(self, settle: float = 0.3, timeout: float = 5.0) -> float:
+        """:meth:`last_change` once the odometry has shown the robot still for ``settle``
+        seconds (robot time) after it: the moment it stopped, with the evidence that it did."""
+        def still() -> tuple[float] | None:
+            samples = self.poll()
+            if len(samples) < 2:
+                return None
+            last = self.last_change()
+            return (last,) if samples[-1][1].t - last >= settle else None
+        return wait_until(still, timeout, f"the robot to stand still for {settle} s")[0]
 
     def close(self) -> None:
         self.sub.undeclare()

@@ -18,6 +18,7 @@ from services.actor.robots.errors import EStopped, RobotUnavailable
 from services.actor.robots.factory import make_robot
 from services.actor.robots.messages import CameraMsg, OdomMsg, decode_cmd
 from services.actor.robots.spec import RobotSpec
+from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -84,6 +85,12 @@ def adapter(cfg, router, key, **robot):
                                             command="discrete"), cfg)
 
 
+def health_if(robot, flag: str) -> dict | None:
+    """The robot's health report when ``flag`` is set in it, else None (for wait_until)."""
+    h = robot.health()
+    return h if h[flag] else None
+
+
 def test_a_robot_that_does_not_move_is_blocked_and_told_to_stop(fast_cfg, router, robot_key,
                                                                 fake):
     with adapter(fast_cfg, router, robot_key) as robot:
@@ -94,7 +101,7 @@ def test_a_robot_that_does_not_move_is_blocked_and_told_to_stop(fast_cfg, router
         took = time.time() - t
         assert obs.collided and obs.pose == first.pose
         assert fast_cfg.robot.confirm_timeout_s <= took < fast_cfg.robot.confirm_timeout_s + 0.5
-        time.sleep(0.15)
+        wait_until(lambda: len(fake.cmds) >= 2, 2.0, "two commands at the robot")
         assert fake.actions() == ["move_ahead", "stop"]
         h = robot.health()
         assert h["blocked"] == 1 and h["camera_resized"] >= 1
@@ -106,8 +113,11 @@ def test_commands_respect_the_maximum_rate(fast_cfg, router, robot_key, fake):
         robot.observe()
         for _ in range(3):
             robot.act(TURN_LEFT)  # blocked at once: without the limit these go out at ~4 Hz
-        time.sleep(0.15)
-        sent = [c.t for _, c in fake.cmds if c.action != "stop"]  # the adapter's send times
+
+        def turns() -> list[float]:  # the adapter's send times
+            return [c.t for _, c in fake.cmds if c.action != "stop"]
+        wait_until(lambda: len(turns()) >= 3, 2.0, "three turns at the robot")
+        sent = turns()
         assert len(sent) == 3
         assert min(b - a for a, b in zip(sent, sent[1:])) >= 0.5
 
@@ -116,14 +126,15 @@ def test_silent_odometry_stops_acting(fast_cfg, router, robot_key, fake):
     with adapter(fast_cfg, router, robot_key) as robot:
         robot.observe()
         fake.odom_on = False
-        time.sleep(fast_cfg.robot.watchdog_s + 0.2)
-        h = robot.health()
-        assert h["watchdog_tripped"] and h["silent"] == ["odom"] and not h["ok"]
+        h = wait_until(lambda: health_if(robot, "watchdog_tripped"),
+                       fast_cfg.robot.watchdog_s + 1.0, "the watchdog to trip")
+        assert h["silent"] == ["odom"] and not h["ok"]
         n = len(fake.cmds)
         with pytest.raises(RobotUnavailable, match="odom"):
             robot.act(MOVE_AHEAD)
         assert all(getattr(c, "action", None) == "stop" for _, c in fake.cmds[n:])
-        assert fake.actions().count("stop") >= 1  # the watchdog commanded zero motion
+        wait_until(lambda: "stop" in fake.actions(), 2.0,
+                   "the watchdog's zero-motion command at the robot")
         fake.odom_on = True
         assert robot.wait_ready(2.0)
 
@@ -139,10 +150,10 @@ def test_a_skewed_robot_clock_is_flagged_and_rebased(fast_cfg, router, robot_key
     fake.clock_offset = 30.0  # the robot's clock is 30 s fast
     with adapter(fast_cfg, router, robot_key) as robot:
         robot.observe()
-        time.sleep(0.5)  # enough messages for the estimate
+        h = wait_until(lambda: health_if(robot, "clock_skewed"), 5.0,
+                       "enough messages for the clock estimate")
+        assert h["clock_offset_s"] == pytest.approx(-30.0, abs=0.2)
         obs = robot.observe()
-        h = robot.health()
-        assert h["clock_skewed"] and h["clock_offset_s"] == pytest.approx(-30.0, abs=0.2)
         assert abs(obs.t - time.time()) < 1.0  # the observation is on our clock
 
 
@@ -150,8 +161,9 @@ def test_estop_from_the_adapter_reaches_the_robot_and_latches(fast_cfg, router, 
     with adapter(fast_cfg, router, robot_key) as robot:
         robot.observe()
         robot.estop()
-        time.sleep(0.2)
-        assert fake.estops == 1 and "stop" in fake.actions()
+        wait_until(lambda: fake.estops >= 1 and "stop" in fake.actions(), 2.0,
+                   "the e-stop and a stop command at the robot")
+        assert fake.estops == 1
         with pytest.raises(EStopped):
             robot.act(TURN_LEFT)
         assert not robot.wait_ready(0.2)

@@ -21,6 +21,7 @@ from common.robot import MOVE_AHEAD, TURN_LEFT
 from services.actor.robots.errors import EStopped, RobotUnavailable
 from services.actor.robots.factory import make_robot
 from services.actor.robots.spec import RobotSpec
+from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(120)]
 
@@ -57,15 +58,13 @@ def test_watchdog_stops_the_robot_within_its_deadline_when_the_camera_stops(
         robot.observe()
         t_start = time.time()
         th, out = _act_in_background(robot, MOVE_AHEAD)
-        time.sleep(0.5)
+        odom_tap.wait_moving(0.1)
         t0 = time.time()
         driver.proc.send_signal(signal.SIGUSR1)  # the driver's camera falls silent
         th.join(5)
-        time.sleep(0.4)
-        stopped_at = odom_tap.last_change()
+        stopped_at = odom_tap.wait_still()
         assert isinstance(out.get("error"), RobotUnavailable), out
         assert not isinstance(out["error"], EStopped)
-        assert odom_tap.travelled() > 0.1, "the robot never moved"
         # stopped by the watchdog's deadline, long before the 2 s command would have ended
         assert stopped_at - t0 <= cfg.robot.watchdog_s + 0.2, (stopped_at - t0)
         assert stopped_at < t_start + LONG_S - 0.5
@@ -92,16 +91,14 @@ def test_estop_halts_motion_within_one_command_period(wire, fast_cfg, router, ro
     with make_robot(spec, cfg) as robot:
         robot.observe()
         th, out = _act_in_background(robot, MOVE_AHEAD)
-        time.sleep(0.5)
+        odom_tap.wait_moving(0.1)
         t0 = time.time()
         odom_tap.session.put(spec.keys().estop, b"")  # "any message halts all motion at once"
         th.join(5)
-        time.sleep(0.4)
-        stopped_at = odom_tap.last_change()
+        stopped_at = odom_tap.wait_still()
         assert isinstance(out.get("error"), EStopped), out
-        assert odom_tap.travelled() > 0.1, "the robot never moved"
         assert stopped_at - t0 <= period, (stopped_at - t0, period)
-        assert "E-STOP" in driver.output()
+        wait_until(lambda: "E-STOP" in driver.output(), 2.0, "the driver to report the e-stop")
         # latched on both sides: the adapter refuses at once, the driver ignores motion
         t = time.time()
         with pytest.raises(EStopped):
@@ -138,15 +135,14 @@ def test_the_driver_halts_when_the_actor_goes_away(fast_robot, router, robot_key
             if "moving" in line:
                 break
         assert seen and "moving" in seen[-1], "".join(seen)
-        time.sleep(0.5)
+        odom_tap.wait_moving(0.1)
         t0 = time.time()
         actor.kill()
         actor.wait(5)
-        time.sleep(0.6)
-        stopped_at = odom_tap.last_change()
-        assert odom_tap.travelled() > 0.1, "the robot never moved"
+        stopped_at = odom_tap.wait_still()
         assert stopped_at - t0 <= 0.25, (stopped_at - t0)
-        assert "actor gone: halted" in driver.output()
+        wait_until(lambda: "actor gone: halted" in driver.output(), 2.0,
+                   "the driver to report the halt")
     finally:
         if actor.poll() is None:
             actor.kill()
