@@ -133,7 +133,8 @@ class Expert:
         s = self.spec
         r = int(math.ceil(tol / s.res)) + 1
         ti, tj = self._cell(target[0], target[1]) or (
-            int(math.floor((target[1] - s.y0) / s.res)), int(math.floor((target[0] - s.x0) / s.res)))
+            int(math.floor((target[1] - s.y0) / s.res)),
+            int(math.floor((target[0] - s.x0) / s.res)))
         for i in range(max(0, ti - r), min(s.rows, ti + r + 1)):
             for j in range(max(0, tj - r), min(s.cols, tj + r + 1)):
                 if self.free[i, j] and int(self._labels[i, j]) in labels:
