@@ -6,6 +6,10 @@ Episodes are fixed by the seed: start and goal poses are sampled from the naviga
 hierarchical navigator (paper §III-E) drives the robot from the start using only images: the
 trained policy, the run's graph and the frozen encoder. Success, SPL and DTS follow
 ``services.learner.metrics``.
+
+Oracles (``deploy/eval_oracle.py``) replace the navigator's localization, its local policy or
+both by ground truth on the same episodes, and every failed episode gets a cause, so that the
+JSON says where the navigation loses.
 """
 
 from __future__ import annotations
@@ -56,25 +60,19 @@ def load_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()
             raise RunDirError(f"run directory {run_dir} has no {name} (train it first: "
                               f"dgmem train --run-dir {run_dir} ...)")
     cfg = load_config(run_dir / "config.toml", overrides)
-    scene = (run_dir / "scene.txt").read_text().strip() if (run_dir / "scene.txt").exists() \
-        else cfg.sim.preset
-    from deploy.train import memory_config
-    from services.memory.encoders import make_encoder
-    from services.memory.scorers import make_scorer
-    from services.memory.store import SqliteStore
-    mc = memory_config(cfg, scene)
-    encoder = make_encoder(mc)
-    store = SqliteStore(run_dir / "graph.db", encoder.name, encoder.dim, mc.commit_interval_s)
-    mem = DGMem(mc, encoder, make_scorer(mc), store, n_actions=4 if scene == "gridworld" else 3)
+    from services.memory.runs import open_memory, run_scene
+    scene = run_scene(cfg, run_dir)
+    blob = (run_dir / "policy.safetensors").read_bytes()
+    md = read_metadata(blob)
+    try:       # the robot's action count, as the learner recorded it with the weights
+        n_actions = int(md["n_actions"])
+    except (KeyError, ValueError):
+        raise RunDirError("policy.safetensors metadata has no integer n_actions") from None
+    mem = open_memory(cfg, run_dir, scene=scene, n_actions=n_actions)
+    encoder = mem.encoder
     if mem.graph.n == 0:
         mem.close()
         raise RunDirError(f"the graph in {run_dir / 'graph.db'} has no nodes")
-    blob = (run_dir / "policy.safetensors").read_bytes()
-    md = read_metadata(blob)
-    try:
-        n_actions = int(md.get("n_actions", 3))
-    except ValueError:
-        raise RunDirError("policy.safetensors metadata n_actions is not an integer") from None
     lc = cfg.learner
     policy = PolicyNet(encoder.dim, n_actions, lc.fc_sizes, lc.gru_size)
     try:
@@ -89,7 +87,7 @@ def _episodes(gt, n: int, bins: list[float], rng: np.random.Generator
               ) -> list[tuple[tuple[float, float, float], tuple[float, float, float], float]]:
     """(start, goal, geodesic) triples, cycling through the distance ranges."""
     ranges = list(zip(bins[:-1], bins[1:]))
-    out = []
+    out: list[tuple[tuple[float, float, float], tuple[float, float, float], float]] = []
     tries = 0
     while len(out) < n:
         lo, hi = ranges[len(out) % len(ranges)]
@@ -105,13 +103,23 @@ def _episodes(gt, n: int, bins: list[float], rng: np.random.Generator
 
 def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = None,
              seed: int = 0, overrides: list[str] | tuple[str, ...] = (),
-             goal_image: np.ndarray | None = None) -> dict[str, object]:
+             goal_image: np.ndarray | None = None,
+             oracles: frozenset[str] = frozenset()) -> dict[str, object]:
+    """ImageNav episodes of a run; ``oracles`` (``deploy.eval_oracle.ORACLES``) replace the
+    navigator's localization and/or its local policy by ground truth on the same episodes.
+
+    Every failed episode gets a cause (``eval_oracle.failure_cause``) and the first few are
+    drawn into ``run_dir/plots/``."""
+    from deploy.eval_oracle import ORACLES
+    oracles = frozenset(oracles)
+    if oracles - ORACLES:
+        raise InvalidInput(f"unknown oracle {', '.join(sorted(oracles - ORACLES))}: expected "
+                           f"{', '.join(sorted(ORACLES))}")
     cfg, run_scene, mem, policy = load_run(run_dir, overrides)
     try:
         scene = scene or run_scene
         if scene == "gridworld":
             raise InvalidInput("GridWorld runs are evaluated by `dgmem gridworld`")
-        from services.actor.sim.groundtruth import GroundTruth
         from services.actor.sim.world import make_robot
         sim = with_overrides(cfg, sim={"preset": scene} if not scene.endswith(
             (".urdf", ".obj", ".sdf")) else {"scene_file": scene}).sim
@@ -120,37 +128,114 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
             if goal_image is not None and goal_image.shape != (sim.height, sim.width, 3):
                 raise InvalidInput(f"goal image is {goal_image.shape[1]}x{goal_image.shape[0]}, "
                                    f"the camera is {sim.width}x{sim.height}")
-            gt = GroundTruth(robot.scene, sim.occupancy_res, sim.robot_radius, sim.robot_height)
-            ec = cfg.eval
-            n = episodes or ec.episodes
-            eps = _episodes(gt, n, list(ec.distance_bins), np.random.default_rng(seed))
-            nav = Navigator(DGMemView(mem), policy, ec)
-            enc = mem.encoder
-            results = []
-            for start, goal, d in eps:
-                gimg = goal_image if goal_image is not None else robot.render_at(*goal)
-                obs = robot.place(*start)
-                nav.reset(enc.encode([gimg])[0])
-                path, steps, stopped = 0.0, 0, False
-                while steps < ec.max_steps:
-                    a = nav.step(enc.encode([obs.image])[0])
-                    if a is None:
-                        stopped = True
-                        break
-                    x, y = robot.x, robot.y
-                    obs = robot.act(a).observation
-                    path += math.dist((x, y), (robot.x, robot.y))
-                    steps += 1
-                final = gt.geodesic((robot.x, robot.y), goal[:2])
-                results.append(EpisodeResult(d, path, final, steps, stopped,
-                                             ec.success_distance))
+            out = _run_episodes(cfg, sim, mem, policy, robot, episodes, seed, goal_image,
+                                oracles, run_dir)
         finally:
             robot.close()
     finally:
         mem.close()
-    summary = summarize(results)
-    summary.update({"scene": scene, "seed": seed, "nodes": mem.graph.n,
-                    "by_range": _by_range(results, list(cfg.eval.distance_bins))})
+    out.update({"scene": scene, "seed": seed, "nodes": mem.graph.n})
+    return out
+
+
+def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episodes: int | None,
+                  seed: int, goal_image: np.ndarray | None, oracles: frozenset[str],
+                  run_dir: Path) -> dict[str, object]:
+    from deploy.eval_oracle import (
+        CAUSES,
+        LOC_TOL_M,
+        EpisodeTrace,
+        ExpertDriver,
+        NodeTruth,
+        OracleNavigator,
+        failure_cause,
+        node_positions,
+    )
+    from deploy.eval_plots import plot_failures
+    from services.actor.sim.expert import Expert
+    from services.actor.sim.groundtruth import GroundTruth
+    gt = GroundTruth(robot.scene, sim.occupancy_res, sim.robot_radius, sim.robot_height)
+    ec = cfg.eval
+    n = episodes or ec.episodes
+    eps = _episodes(gt, n, list(ec.distance_bins), np.random.default_rng(seed))
+    # where the actors started: the frame of the pose estimates (for graphs without truth)
+    start = robot.scene.spawn or (*gt.open_point(), 0.0)
+    g = mem.graph
+    positions, source, recorded = node_positions(
+        getattr(mem, "nodes_truth", dict)(), np.asarray(g.poses[:g.n]), start)
+    truth = NodeTruth(gt, positions)
+    view = DGMemView(mem)
+    nav = OracleNavigator(view, policy, ec, truth) if "localize" in oracles \
+        else Navigator(view, policy, ec)
+    driver = ExpertDriver(Expert.from_ground_truth(gt, sim.move_step, sim.turn_deg),
+                          positions) if "policy" in oracles else None
+    enc = mem.encoder
+    results, details = [], []
+    for k, (s0, goal, d) in enumerate(eps):
+        gimg = goal_image if goal_image is not None else robot.render_at(*goal)
+        obs = robot.place(*s0)
+        if isinstance(nav, OracleNavigator):
+            nav.goal_pose = goal
+        nav.reset(enc.encode([gimg])[0])
+        if driver is not None:
+            driver.reset(goal)
+        dg = truth.distances(*goal[:2])
+        goal_err = float(dg[nav.state.goal_node] - dg.min()) if np.isfinite(dg).any() \
+            else math.inf
+        trace = EpisodeTrace(False, False, goal_err)
+        xy = [(robot.x, robot.y)]
+        path, steps, stopped = 0.0, 0, False
+        while steps < ec.max_steps:
+            pose = (robot.x, robot.y, robot.yaw)
+            if isinstance(nav, OracleNavigator):
+                nav.pose = pose
+            a = nav.step(enc.encode([obs.image])[0])
+            st = nav.state
+            dn = truth.distances(robot.x, robot.y)
+            trace.loc_ok.append(bool(np.isfinite(dn).any()
+                                     and dn[st.current] - dn.min() <= LOC_TOL_M))
+            trace.no_plan.append(st.subgoal < 0 and not st.last_leg)
+            if a is None:
+                stopped = True
+                break
+            if driver is not None:
+                a = driver.action(pose, st.subgoal, a)
+            obs = robot.act(a).observation
+            path += math.dist(pose[:2], (robot.x, robot.y))
+            steps += 1
+            trace.dist_to_goal.append(gt.geodesic((robot.x, robot.y), goal[:2]))
+            xy.append((robot.x, robot.y))
+        final = gt.geodesic((robot.x, robot.y), goal[:2])
+        r = EpisodeResult(d, path, final, steps, stopped, ec.success_distance)
+        results.append(r)
+        trace.success, trace.stopped = r.success, stopped
+        details.append({
+            "episode": k, "start": [round(v, 3) for v in s0], "goal": [round(v, 3) for v in goal],
+            "shortest": round(d, 3), "success": r.success, "spl": round(r.spl, 3),
+            "dts": round(final, 3), "steps": steps, "stopped": stopped,
+            "cause": failure_cause(trace), "goal_node": nav.state.goal_node,
+            "goal_node_error": round(goal_err, 3),
+            "localized_frac": round(float(np.mean(trace.loc_ok)) if trace.loc_ok else 0.0, 3),
+            "replans": nav.state.replans,
+            **({"hold_steps": driver.hold_steps, "unreachable_steps": driver.unreachable_steps}
+               if driver is not None else {}),
+            "path_xy": [(round(x, 3), round(y, 3)) for x, y in xy]})
+    summary: dict[str, object] = dict(summarize(results))
+    causes = {c: sum(e["cause"] == c for e in details) for c in CAUSES}
+    tag = "+".join(sorted(oracles)) or "none"
+    plot = plot_failures(gt, positions, details, run_dir / "plots" / f"eval_failures_{tag}.png")
+    note = {"node_truth": "the simulator's true pose of each node, recorded at admission",
+            "estimate": "no node truth in this graph: stored pose estimates through the start "
+                        "pose (exact only at odometry noise 0)",
+            "mixed": "node truth where recorded, else pose estimates through the start pose"}
+    summary.update({
+        "oracles": sorted(oracles),
+        "node_positions": {"source": source, "nodes_with_truth": recorded,
+                           "note": note[source]},
+        "by_range": _by_range(results, list(ec.distance_bins)),
+        "failures": causes,
+        "failure_plot": str(plot) if plot else None,
+        "per_episode": [{k: v for k, v in e.items() if k != "path_xy"} for e in details]})
     return summary
 
 

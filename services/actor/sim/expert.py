@@ -7,9 +7,14 @@ the heading, TurnLeft / TurnRight ``turn_deg``; ``services/actor/sim/robot.py``)
 grid path is not something the robot can execute: every heading change costs actions, and
 positions lie wherever 0.25 m moves at 30-degree headings put them, not on cell centres.
 
-The search is A* over (position, heading) states with unit action costs and the admissible,
-consistent heuristic ``max(0, |p - target| - tol) / move_step`` (a move covers at most one
-step; a turn covers nothing), so the first goal state popped is a fewest-actions plan. States
+The search is A* over (position, heading) states with unit action costs and an admissible
+heuristic: moves still needed, at least ``max(0, dist - tol) / move_step`` (a move covers at
+most one step), plus turns still needed to face the target heading (only turns change it),
+so the first goal state popped is a fewest-actions plan. ``dist`` is the straight-line
+distance, or, given the ground truth's geodesic distance field, that field discounted by
+the most an 8-connected grid path can overstate a continuous one (x 1.0824, and two cells
+for snapping both ends to cell centres): around walls the straight line is far too
+optimistic and the search would flood whole rooms. States
 are merged when their positions fall in the same ``quantum``-sized bucket and their headings
 agree: the lattice of reachable positions is dense, and without merging the search would not
 end. A move is allowed when every point of its sweep (sampled every half cell) lies on a
@@ -25,7 +30,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import cv2
@@ -34,6 +39,7 @@ import numpy as np
 from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, wrap_angle
 
 ACTIONS = (MOVE_AHEAD, TURN_LEFT, TURN_RIGHT)
+GRID_STRETCH = 1.0824      # an 8-connected grid path is at most this much longer than a line
 
 
 class Grid(Protocol):
@@ -55,11 +61,14 @@ class Expert:
 
     def __init__(self, free: np.ndarray, spec: Grid, move_step: float = 0.25,
                  turn_deg: float = 30.0, quantum: float = 0.02,
-                 max_states: int = 300_000) -> None:
+                 max_states: int = 300_000,
+                 field: Callable[[float, float], np.ndarray] | None = None) -> None:
         """``free``: a (rows, cols) bool mask of cells the robot's centre may occupy.
         ``quantum``: positions closer than this (in one bucket) count as one state.
-        ``max_states``: the search gives up (unreachable) after expanding this many."""
+        ``max_states``: the search gives up (unreachable) after expanding this many.
+        ``field(x, y)``: geodesic metres from every cell to (x, y), for the heuristic."""
         self.free = np.asarray(free, bool)
+        self.field = field
         self.spec = spec
         self.step = float(move_step)
         self.turn = math.radians(turn_deg)
@@ -81,7 +90,7 @@ class Expert:
     def from_ground_truth(cls, gt, move_step: float = 0.25, turn_deg: float = 30.0,
                           **kw) -> Expert:
         """An expert on a :class:`groundtruth.GroundTruth`'s reachable area."""
-        return cls(gt.reachable, gt.spec, move_step, turn_deg, **kw)
+        return cls(gt.reachable, gt.spec, move_step, turn_deg, field=gt.distance_field, **kw)
 
     # -- the motion model -------------------------------------------------------------
     def _cell(self, x: float, y: float) -> tuple[int, int] | None:
@@ -163,8 +172,26 @@ class Expert:
             return None, None
         limit = self._depth(start[0], start[1])
 
+        geo = None
+        if self.field is not None:
+            try:
+                geo = self.field(*target)
+            except ValueError:           # the target is off the field's map: straight line
+                geo = None
+        slack = 2 * self.spec.res
+        turn = self.turn
+
         def h(st) -> float:
-            return max(0.0, math.hypot(st[0] - target[0], st[1] - target[1]) - tol) / self.step
+            d = math.hypot(st[0] - target[0], st[1] - target[1])
+            if geo is not None:
+                c = self._cell(st[0], st[1])
+                if c is not None and math.isfinite(geo[c]):
+                    d = max(d, (float(geo[c]) - slack) / GRID_STRETCH)
+            moves = max(0.0, d - tol) / self.step
+            if heading is None:
+                return moves
+            off = abs(wrap_angle(st[2] - heading)) - turn / 2 - 1e-9
+            return moves + (math.ceil(off / turn) if off > 0 else 0)
 
         k0 = self.key(*start)
         parent: dict[tuple, tuple | None] = {k0: None}
