@@ -206,6 +206,7 @@ class TransportConfig:
     weights_dtype: str = doc("dtype of broadcast weights: float16 (half the bytes; the actor "
                              "casts back to float32) or float32 (bit-exact)")
     queue_size: int = doc("bounded receive queue per subscriber; the service loop drains it")
+    jpeg_quality: int = doc("JPEG quality of the camera image in each obs message (1-100)")
 
 
 @dataclass(frozen=True)
@@ -710,6 +711,8 @@ def _validate_transport(tr: TransportConfig) -> list[str]:
                f"transport.max_message_bytes ({tr.max_message_bytes}) or weight chunks are "
                f"dropped")
     c.one_of("weights_dtype", ("float16", "float32"))
+    if not 1 <= tr.jpeg_quality <= 100:
+        c.fail(f"transport.jpeg_quality must be in 1..100, got {tr.jpeg_quality}")
     return c.errs
 
 

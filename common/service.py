@@ -1,5 +1,5 @@
-"""What every service loop shares: argument parsing, a stop flag, per-sender bad-input
-accounting, liveliness and periodic metrics. Transport-side; no learning logic lives here."""
+"""What every service shares: argument parsing, the stop-on-signal loop that steps a service,
+per-sender bad-input accounting and a once-a-period timer. No learning logic lives here."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Protocol
 
 from common.config import Config, load_config
 from common.errors import DgmemError
@@ -39,16 +40,33 @@ def setup(args: argparse.Namespace) -> Config:
     return cfg
 
 
-class StopFlag:
-    """Set by SIGINT/SIGTERM; the loop checks it (never blocks in a signal handler)."""
+def stop_on_signals(stop: threading.Event) -> threading.Event:
+    """Set ``stop`` on SIGINT/SIGTERM (a process's main thread only; never blocks in the
+    handler). Kept out of the services so that they run in tests and threads too."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
 
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: self.event.set())
 
-    def __bool__(self) -> bool:
-        return self.event.is_set()
+class Service(Protocol):
+    def step(self) -> bool: ...
+    def close(self) -> None: ...
+
+
+def run_service(service: Service, stop: threading.Event, idle_s: float = 0.002,
+                max_steps: int = 0) -> int:
+    """Step ``service`` until ``stop`` is set (or ``max_steps`` busy steps, when > 0),
+    sleeping ``idle_s`` when a step found no work; always closes it. Returns 0."""
+    steps = 0
+    try:
+        while not stop.is_set() and (max_steps <= 0 or steps < max_steps):
+            if service.step():
+                steps += 1
+            else:
+                stop.wait(idle_s)
+    finally:
+        service.close()
+    return 0
 
 
 class BadInput:

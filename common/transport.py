@@ -1,4 +1,4 @@
-"""Zenoh sessions from the one config (issue 5; zenoh-python 1.x).
+"""Zenoh sessions from the one config, and the Zenoh implementation of the bus (zenoh-python 1.x).
 
 Secure by default: the embedded router listens on 127.0.0.1 only and multicast scouting is
 off, so nothing leaves the machine unless the config says so. Every other process opens a
@@ -19,6 +19,7 @@ from urllib.parse import urlparse
 
 import zenoh
 
+from common.bus import AliveEvent, Sample
 from common.config import TransportConfig
 from common.errors import ConfigError, TransportError
 
@@ -105,3 +106,119 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+# -- the Zenoh bus (common/bus.py's interface over one client session) ----------------------------
+
+class _ZSub:
+    def __init__(self, sub: zenoh.Subscriber) -> None:
+        self.sub = sub
+
+    def try_recv(self) -> Sample | None:
+        s = self.sub.try_recv()
+        return None if s is None else Sample(str(s.key_expr), s.payload.to_bytes())
+
+    def undeclare(self) -> None:
+        self.sub.undeclare()
+
+
+class _ZAlive(_ZSub):
+    def try_recv(self) -> AliveEvent | None:  # type: ignore[override]
+        s = self.sub.try_recv()
+        return None if s is None else AliveEvent(str(s.key_expr), s.kind == zenoh.SampleKind.PUT)
+
+
+class _ZQuery:
+    def __init__(self, q: zenoh.Query) -> None:
+        self.q = q
+        self.key = str(q.key_expr)
+        self.payload = q.payload.to_bytes() if q.payload is not None else b""
+
+    def reply(self, payload: bytes) -> None:
+        self.q.reply(self.q.key_expr, payload)
+
+    def finish(self) -> None:
+        self.q.drop()                # finalize: the asker stops waiting for more replies
+
+
+class _ZQueryable:
+    def __init__(self, q: zenoh.Queryable) -> None:
+        self.q = q
+
+    def try_recv(self) -> _ZQuery | None:
+        q = self.q.try_recv()
+        return None if q is None else _ZQuery(q)
+
+    def undeclare(self) -> None:
+        self.q.undeclare()
+
+
+class _ZReplies:
+    def __init__(self, handler) -> None:  # noqa: ANN001 - zenoh's Handler[Reply]
+        self.handler = handler
+        self._done = False
+
+    def poll(self) -> list[bytes]:
+        out: list[bytes] = []
+        while not self._done:
+            try:
+                r = self.handler.try_recv()
+            except zenoh.ZError:          # "empty and closed": every replier finished
+                self._done = True
+                break
+            if r is None:
+                break
+            if r.ok is not None:
+                out.append(r.ok.payload.to_bytes())
+        return out
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+
+class ZenohBus:
+    """:class:`common.bus.Bus` over a Zenoh session: reliable publishers use congestion
+    control BLOCK, subscribers and queryables bounded FIFO channels drained by the service
+    loop (never a callback doing work), queries non-blocking with their replies in a channel."""
+
+    def __init__(self, session: zenoh.Session, owned: bool = True) -> None:
+        self.session = session
+        self.owned = owned
+
+    @classmethod
+    def open(cls, cfg: TransportConfig, connect: str | None = None) -> ZenohBus:
+        return cls(open_client(cfg, connect))
+
+    def publisher(self, key: str, reliable: bool = True) -> zenoh.Publisher:
+        if reliable:
+            return reliable_publisher(self.session, key)
+        return self.session.declare_publisher(key)
+
+    def subscribe(self, key: str, size: int) -> _ZSub:
+        return _ZSub(channel_subscriber(self.session, key, size))
+
+    def queryable(self, key: str, size: int = 64) -> _ZQueryable:
+        return _ZQueryable(self.session.declare_queryable(key, zenoh.handlers.FifoChannel(size)))
+
+    def get(self, key: str, payload: bytes = b"", timeout: float = 5.0) -> _ZReplies:
+        return _ZReplies(self.session.get(key, zenoh.handlers.FifoChannel(1024),
+                                          payload=payload, timeout=timeout,
+                                          consolidation=zenoh.ConsolidationMode.NONE))
+
+    def token(self, key: str) -> zenoh.LivelinessToken:
+        return self.session.liveliness().declare_token(key)
+
+    def liveliness(self, key: str, size: int = 256) -> _ZAlive:
+        return _ZAlive(self.session.liveliness().declare_subscriber(
+            key, zenoh.handlers.FifoChannel(size), history=True))
+
+    def close(self) -> None:
+        if self.owned:
+            self.session.close()
+
+    def __enter__(self) -> ZenohBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,37 +1,58 @@
-"""``dgmem graph ...``: ask a running memory service about its graph over Zenoh."""
+"""``dgmem graph ...``: ask a running memory service about its graph over Zenoh.
+
+Parameters and replies are the declared records of ``common.messages.QUERIES``: the asker
+encodes typed parameters and decodes a typed reply (or a :class:`QueryError`), so a third
+party can write the same client from docs/protocol.md.
+"""
 
 from __future__ import annotations
 
-import msgpack
-import zenoh
+from typing import Any
 
-from common import keys
+import msgspec
+
+from common import keys, wire
+from common.bus import wait_replies
 from common.config import Config
-from common.errors import DgmemError
-from common.transport import open_client
+from common.errors import DgmemError, InvalidInput
+from common.messages import QUERIES, QueryError, Reply
 
 
 class NoStack(DgmemError):
     """No memory service answered within the timeout (the CLI exits 1)."""
 
 
-def ask(cfg: Config, name: str, params: dict | None = None, connect: str | None = None,
-        timeout: float = 5.0) -> dict:
-    """One query to the memory service; its MessagePack answer as a dict."""
+def query(cfg: Config, name: str, params: dict[str, Any] | None = None,
+          connect: str | None = None, timeout: float = 5.0) -> Reply:
+    """One query to the memory service; its typed reply."""
+    from common.transport import ZenohBus
+    if name not in QUERIES:
+        raise InvalidInput(f"unknown query {name!r} (known: {', '.join(QUERIES)})")
+    params_cls, reply_cls, _ = QUERIES[name]
     try:
-        session = open_client(cfg.transport, connect)
+        p = msgspec.convert(params or {}, params_cls)
+    except msgspec.ValidationError as exc:
+        raise InvalidInput(f"bad parameters for {name!r}: {exc}") from None
+    try:
+        bus = ZenohBus.open(cfg.transport, connect)
     except DgmemError as exc:
         raise NoStack(str(exc)) from None
-    with session:
-        payload = msgpack.packb(params or {}, use_bin_type=True)
-        for reply in session.get(keys.query(cfg.transport.namespace, name), payload=payload,
-                                 timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE):
-            if reply.ok is None:
-                continue
-            answer = msgpack.unpackb(reply.ok.payload.to_bytes(), raw=False)
-            if not answer.get("ok", False):
-                raise DgmemError(f"the memory service refused the query: {answer.get('error')}")
-            answer.pop("ok", None)
-            return answer
+    with bus:
+        for payload in wait_replies(bus.get(keys.query(cfg.transport.namespace, name),
+                                            wire.encode(p), timeout), timeout + 0.5):
+            try:
+                return wire.decode(reply_cls, payload, 64 << 20)
+            except wire.WireError:
+                err = wire.decode(QueryError, payload)
+                raise DgmemError(f"the memory service refused the query: {err.error}") from None
     raise NoStack(f"no memory service answered '{name}' within {timeout:g} s in namespace "
                   f"{cfg.transport.namespace!r}")
+
+
+def ask(cfg: Config, name: str, params: dict[str, Any] | None = None,
+        connect: str | None = None, timeout: float = 5.0) -> dict[str, Any]:
+    """:func:`query` as a plain dict (what ``dgmem graph`` prints), without ``ok``."""
+    answer = msgspec.to_builtins(query(cfg, name, params, connect, timeout),
+                                 builtin_types=(bytes,))
+    answer.pop("ok", None)
+    return answer

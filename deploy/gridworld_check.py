@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from common.config import Config, load_config
-from common.rollout import Segment
+from common.messages import Segment
 from services.actor.sim.gridworld import FourRooms
 from services.learner.learner import Learner
 from services.learner.metrics import EpisodeResult, summarize
@@ -69,9 +69,9 @@ def rnd_explore(cfg: Config, encoder, seed: int) -> np.ndarray:
     """State-visit counts of PPO + RND curiosity under the didactic protocol."""
     g, lc = cfg.gridworld, cfg.learner
     torch.manual_seed(seed)
-    learner = Learner(lc, encoder.dim, 4, cfg.memory.beta, seed)
-    rnd = RND(encoder.dim, seed=seed)
     envs = [FourRooms(g.size, tuple(g.spawn), g.cell_size) for _ in range(cfg.train.actors)]
+    learner = Learner(lc, encoder.dim, len(envs[0].action_names), cfg.learner.beta, seed)
+    rnd = RND(encoder.dim, seed=seed)
     feats = encoder.encode([envs[0].image_of(s) for s in range(envs[0].n_states)])
     counts = np.zeros(envs[0].n_states, np.int64)
     counts[envs[0].state] += len(envs)
@@ -111,7 +111,7 @@ def rnd_explore(cfg: Config, encoder, seed: int) -> np.ndarray:
                     starts=np.array([x[5] for x in b], bool), dones=np.zeros(T, bool),
                     truncs=np.array([x[5] for x in b[1:]] + [last_episode_step], bool),
                     versions=np.full(T, learner.c.version, np.int64),
-                    h0=h0s[i][0].numpy().copy(), bootstrap=float(b[-1][3])))
+                    h0=h0s[i][0].numpy().copy(), bootstrap=float(b[-1][3]), actor=f"rnd{i}"))
             learner.update(segs)
             rnd.fit(np.concatenate([s.obs for s in segs]))
             bufs = [[] for _ in envs]

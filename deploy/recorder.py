@@ -31,6 +31,7 @@ import json
 import logging
 import math
 import sys
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -42,7 +43,8 @@ from mcap.writer import Writer
 from common import keys, wire
 from common.config import Config, load_config
 from common.errors import InvalidInput
-from common.service import BadInput, StopFlag, run_main
+from common.messages import MESSAGES, Message, Obs, describe
+from common.service import BadInput, run_main, stop_on_signals
 
 log = logging.getLogger("dgmem.recorder")
 
@@ -112,25 +114,26 @@ DGMEM_KINDS: dict[str, tuple[str, tuple[str, ...]]] = {
 
 
 def json_schema(kind: str) -> dict[str, Any]:
-    """The JSON schema of one dgmem channel, written from ``common.wire.SCHEMAS``."""
+    """The JSON schema of one dgmem channel, written from its declaration in
+    ``common.messages``."""
     title, leave_out = DGMEM_KINDS[kind]
-    where, fields = wire.SCHEMAS[kind]
-    props = {f.name: {**_KIND_JSON[f.kind], "description": f.doc}
-             for f in fields if f.name not in leave_out}
-    required = [f.name for f in fields if f.name not in leave_out and not f.optional]
+    cls = MESSAGES[kind]
+    fields = [f for f in describe(cls) if f.name not in leave_out]
+    props = {f.name: {**_KIND_JSON[f.kind], "description": f.doc} for f in fields}
+    required = [f.name for f in fields if not f.optional]
     if kind == "obs":
         props["image_format"] = {"type": "string", "description": "format of the image on "
                                  "/dgmem/<actor>/camera (the message whose sequence is seq)"}
         required.append("image_format")
-    return {"title": title, "description": f"dgmem wire message `{kind}` ({where})",
+    return {"title": title, "description": f"dgmem wire message `{kind}` ({cls.where})",
             "type": "object", "properties": props, "required": required}
 
 
-def _jsonable(kind: str, m: dict[str, Any]) -> dict[str, Any]:
+def _jsonable(kind: str, m: Message) -> dict[str, Any]:
     leave_out = DGMEM_KINDS[kind][1]
     out: dict[str, Any] = {}
-    for f in wire.SCHEMAS[kind][1]:
-        v = m.get(f.name)
+    for f in describe(MESSAGES[kind]):
+        v = getattr(m, f.name)
         if f.name in leave_out or v is None:
             continue
         if f.kind == "array":
@@ -139,6 +142,8 @@ def _jsonable(kind: str, m: dict[str, Any]) -> dict[str, Any]:
                  "data": base64.b64encode(a.tobytes()).decode("ascii")}
         elif f.kind == "bytes":
             v = base64.b64encode(v).decode("ascii")
+        elif f.kind == "map":
+            v = dict(v)
         out[f.name] = v
     return out
 
@@ -217,36 +222,37 @@ class McapRecorder:
             self.skipped[parts[0] if parts else "foreign"] += 1
             return False
         try:
-            m = wire.decode(kind, payload, self.max_bytes)
-            if kind in ("obs", "goal") and m["actor"] != parts[1]:
-                raise wire.WireError("bad_field", f"actor {m['actor']!r} differs from key {key}")
-            if kind == "metrics" and (m["role"], m["id"]) != (parts[1], parts[2]):
+            m: Any = wire.decode(MESSAGES[kind], payload, self.max_bytes)
+            if kind in ("obs", "goal") and m.actor != parts[1]:
+                raise wire.WireError("bad_field", f"actor {m.actor!r} differs from key {key}")
+            if kind == "metrics" and (m.role, m.id) != (parts[1], parts[2]):
                 raise wire.WireError("bad_field", f"role/id differ from key {key}")
         except wire.WireError as exc:
             self.bad.drop(key, exc.reason, str(exc))
             return False
-        pub_ns = round(m["t"] * 1e9) if "t" in m and m["t"] > 0 else recv_ns
+        t = getattr(m, "t", 0.0)
+        pub_ns = round(t * 1e9) if t > 0 else recv_ns
         if kind == "obs":
             self._write_obs(m, recv_ns, pub_ns)
         elif kind == "goal":
-            self._write(f"/dgmem/{m['actor']}/goal", "dgmem.Goal", _jsonable("goal", m),
+            self._write(f"/dgmem/{m.actor}/goal", "dgmem.Goal", _jsonable("goal", m),
                         recv_ns, pub_ns)
         elif kind == "graph":
             self._write(GRAPH_TOPIC, "dgmem.GraphChange", _jsonable("graph", m), recv_ns, pub_ns)
         else:
-            self._write(f"/dgmem/metrics/{m['role']}/{m['id']}", "dgmem.Metrics",
+            self._write(f"/dgmem/metrics/{m.role}/{m.id}", "dgmem.Metrics",
                         _jsonable("metrics", m), recv_ns, pub_ns)
         return True
 
-    def _write_obs(self, m: dict[str, Any], log_ns: int, pub_ns: int) -> None:
-        actor, seq, stamp = m["actor"], m["seq"], _stamp(m["t"])
-        fmt = image_format(m["image"])
+    def _write_obs(self, m: Obs, log_ns: int, pub_ns: int) -> None:
+        actor, seq, stamp = m.actor, m.seq, _stamp(m.t)
+        fmt = image_format(m.image)
         # the camera record first: replay pairs it with the /dgmem/obs record that follows
         self._write(f"/dgmem/{actor}/camera", "foxglove.CompressedImage",
                     {"timestamp": stamp, "frame_id": f"camera_{actor}",
-                     "data": base64.b64encode(m["image"]).decode("ascii"), "format": fmt},
+                     "data": base64.b64encode(m.image).decode("ascii"), "format": fmt},
                     log_ns, pub_ns, seq)
-        x, y, z, yaw = m["pose"]
+        x, y, z, yaw = m.pose
         self._write(f"/dgmem/{actor}/pose", "foxglove.PoseInFrame",
                     {"timestamp": stamp, "frame_id": f"odom_{actor}",
                      "pose": {"position": {"x": x, "y": y, "z": z},
@@ -274,7 +280,7 @@ class McapRecorder:
 
 
 def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str | None = None,
-        stop: StopFlag | None = None) -> McapRecorder:
+        stop: threading.Event | None = None) -> McapRecorder:
     """Record ``dgmem/<ns>/**`` into ``out`` until ``stop`` (SIGINT/SIGTERM by default) is set.
 
     Prints ``recording <key> to <out>`` on stdout once the subscriber is declared (the
@@ -284,7 +290,7 @@ def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str
 
     ns = namespace or cfg.transport.namespace
     keys.check_name(ns, "namespace")
-    stop = stop if stop is not None else StopFlag()
+    stop = stop if stop is not None else stop_on_signals(threading.Event())
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with open_client(cfg.transport, connect) as session:
@@ -296,7 +302,7 @@ def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str
             sub = channel_subscriber(session, keys.everything(ns), cfg.transport.queue_size)
             print(f"recording {keys.everything(ns)} to {out}", flush=True)
             try:
-                while not stop:
+                while not stop.is_set():
                     if not _drain(sub, rec, 1024):
                         time.sleep(0.002)
                 # what was queued at the stop (bounded: publishers may still be sending)

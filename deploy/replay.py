@@ -2,9 +2,9 @@
 
 Reads the ``/dgmem/obs`` records of a file written by ``deploy.recorder`` (each joined with
 its image on ``/dgmem/<actor>/camera``: the camera message written just before it, whose MCAP
-sequence is the observation's ``seq``), validates each one as the wire message it was, and
-feeds it to a fresh in-process DGMem exactly as the memory service's coach does
-(``services/memory/coach.py``: the actor's feature when it sent one, scored on its image).
+sequence is the observation's ``seq``), validates each one as the wire message it was (an
+:class:`~common.messages.Obs`), and feeds it to a fresh DGMem through the memory service's own
+ingest path, :meth:`Coach.ingest` (the actor's feature when it sent one, scored on its image).
 
 Order: the order the recorder received them, which is the order the memory service ingested
 them. Per actor that is ``seq`` order, since each actor publishes reliably on one key and
@@ -30,6 +30,8 @@ from mcap.reader import make_reader
 from common import wire
 from common.config import Config, save_config
 from common.errors import InvalidInput
+from common.messages import Obs
+from common.robot import ACTION_NAMES
 from deploy.recorder import OBS_TOPIC
 
 CAMERA_SCHEMA = "foxglove.CompressedImage"
@@ -57,10 +59,10 @@ def _to_wire(rec: dict[str, Any], image: bytes) -> bytes:
                          use_bin_type=True)
 
 
-def read_observations(path: str | Path) -> Iterator[dict[str, Any]]:
-    """The validated ``obs`` messages of a recording, in recorded order (``common.wire``
-    fields; ``image`` is b"" when its camera record is missing). :class:`InvalidRecording`
-    on a file that is not a complete dgmem recording."""
+def read_observations(path: str | Path) -> Iterator[Obs]:
+    """The validated ``obs`` messages of a recording, in recorded order (``image`` is b""
+    when its camera record is missing). :class:`InvalidRecording` on a file that is not a
+    complete dgmem recording."""
     path = Path(path)
     try:
         with path.open("rb") as f:
@@ -69,7 +71,7 @@ def read_observations(path: str | Path) -> Iterator[dict[str, Any]]:
         raise InvalidRecording(f"cannot read recording {str(path)!r}: {exc.strerror}") from None
 
 
-def _read(path: Path, f: IO[bytes]) -> Iterator[dict[str, Any]]:
+def _read(path: Path, f: IO[bytes]) -> Iterator[Obs]:
     try:
         reader = make_reader(f, validate_crcs=True)
     except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damaged input
@@ -107,7 +109,7 @@ def _read(path: Path, f: IO[bytes]) -> Iterator[dict[str, Any]]:
             seq, b64 = pending.pop(str(data.get("actor")), (-1, ""))
             image = base64.b64decode(b64, validate=True) if seq == message.sequence else b""
             try:
-                yield wire.decode("obs", _to_wire(data, image), 1 << 62)
+                yield wire.decode(Obs, _to_wire(data, image), 1 << 62)
             except wire.WireError as exc:
                 raise InvalidRecording(f"{path}: message {index} on {OBS_TOPIC} is not a "
                                        f"valid observation ({exc})") from None
@@ -121,18 +123,18 @@ def _read(path: Path, f: IO[bytes]) -> Iterator[dict[str, Any]]:
                                f"({type(exc).__name__}: {exc})") from None
 
 
-def replay(path: str | Path, cfg: Config, run_dir: str | Path) -> dict[str, Any]:
-    """Feed a recording's observations to a fresh DGMem in ``run_dir`` (its graph.db).
+def replay(path: str | Path, cfg: Config, run_dir: str | Path,
+           n_actions: int = len(ACTION_NAMES)) -> dict[str, Any]:
+    """Feed a recording's observations to a fresh DGMem in ``run_dir`` (its graph.db), through
+    the memory service's ingest path (:meth:`Coach.ingest`, so goals, rewards and the graph
+    evolve as they did in the service).
 
     Returns ``nodes``, ``edges``, ``observations`` (fed), ``rejected`` (by error: input DGMem
     declined, as the memory service would drop it), ``actors``, ``restarts`` (an actor's seq
     went back), ``gaps`` (seq skipped), ``recording``, ``graph`` and ``wall_s``."""
     # DGMem and its encoders are heavy imports; keep them out of the recorder's import path.
-    from services.memory.dgmem import DGMem
-    from services.memory.encoders import make_encoder
-    from services.memory.images import as_rgb
-    from services.memory.scorers import make_scorer
-    from services.memory.store import SqliteStore
+    from services.memory.coach import Coach
+    from services.memory.runs import open_memory
 
     run_dir = Path(run_dir)
     db = run_dir / "graph.db"
@@ -143,28 +145,21 @@ def replay(path: str | Path, cfg: Config, run_dir: str | Path) -> dict[str, Any]
     first = next(obs, None)       # reads the summary: a bad file fails before graph.db exists
     run_dir.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run_dir / "config.toml")
-    enc = make_encoder(cfg.memory)
-    mem = DGMem(cfg.memory, enc, make_scorer(cfg.memory),
-                SqliteStore(db, enc.name, enc.dim, cfg.memory.commit_interval_s))
+    mem = open_memory(cfg, run_dir, scene=cfg.sim.preset, n_actions=n_actions)
+    coach = Coach.from_config(mem, cfg)
     t0 = time.monotonic()
     fed, rejected, restarts, gaps = 0, Counter[str](), 0, 0
     last: dict[str, int] = {}
     try:
         for m in itertools.chain([first] if first is not None else [], obs):
-            prev = last.get(m["actor"])
-            if prev is not None and m["seq"] <= prev:
+            prev = last.get(m.actor)
+            if prev is not None and m.seq <= prev:
                 restarts += 1
-            elif prev is not None and m["seq"] > prev + 1:
+            elif prev is not None and m.seq > prev + 1:
                 gaps += 1
-            last[m["actor"]] = m["seq"]
+            last[m.actor] = m.seq
             try:
-                # as services/memory/coach.py ingests: the actor's feature when it sent one
-                # (scored on the image), else the image itself
-                feature, image, score = m["feature"], m["image"], None
-                if feature is not None and image and mem.scorer is not None:
-                    score = float(mem.scorer.score([as_rgb(image)])[0])
-                mem.observe(m["actor"], feature if feature is not None else image, m["pose"],
-                            None if m["prev_action"] < 0 else m["prev_action"], score=score)
+                coach.ingest(m)
                 fed += 1
             except InvalidInput as exc:
                 rejected[type(exc).__name__] += 1

@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
+import threading
 
 import zenoh
 
 from common.config import load_config
 from common.errors import DgmemError
-from common.service import StopFlag
+from common.service import stop_on_signals
 from common.transport import port_in_use, router_config
 
 
@@ -28,11 +28,11 @@ def main() -> int:
         endpoint = args.listen or cfg.transport.router
         if port_in_use(endpoint):
             raise DgmemError(f"cannot listen on {endpoint}: the port is in use")
-        stop = StopFlag()
+        stop = stop_on_signals(threading.Event())
         with zenoh.open(router_config(cfg.transport, endpoint)):
             print(f"router listening on {endpoint}", flush=True)
-            while not stop:
-                time.sleep(0.1)
+            while not stop.wait(0.1):
+                pass
     except DgmemError as exc:
         sys.stderr.write(f"dgmem: error: {exc}\n")
         return 2

@@ -1,12 +1,17 @@
-"""``dgmem train``: the whole learning loop in one process, for small work and tests.
+"""``dgmem train``: the stack minus the network, in one process.
 
-The same pieces as the distributed stack — :class:`ActorCore` on each robot, the memory's
-:class:`Coach` over one DGMem, the :class:`Learner`, weights as safetensors blobs — called in a
-loop instead of across Zenoh. One code path for the learning logic, whatever carries the data.
+The same three service objects as ``dgmem up`` — :class:`ActorService` per robot,
+:class:`MemoryService`, :class:`LearnerService` — over an in-process :class:`LocalBus`, stepped
+in turn: every actor one step, then the memory, then the learner. Every message goes through
+the same codec and validation as on Zenoh, so the learning cadence (segments per update,
+imitation batches per update, weights per version) has one code path, and a result measured
+here carries over to the stack. What differs is only timing: here an actor always acts with the
+newest weights and goal; in the stack they may lag.
 
 The run directory holds what ``dgmem eval`` needs and what a restart resumes from:
-``config.toml`` (resolved), ``graph.db`` (DGMem, SQLite), ``policy.safetensors`` (weights and
-version), ``checkpoint.pt`` (model, optimiser, counters), ``summary.json`` and ``train_log.jsonl``.
+``config.toml`` (resolved), ``scene.txt``, ``graph.db`` (DGMem, SQLite), ``policy.safetensors``
+(weights and version), ``checkpoint.pt`` (model, optimiser, counters), ``summary.json`` and
+``train_log.jsonl`` (one row per PPO update).
 """
 
 from __future__ import annotations
@@ -21,21 +26,16 @@ from typing import Callable
 import numpy as np
 import torch
 
-from common.config import Config, save_config
-from common.records import StepRecord
+from common.bus import LocalBus
+from common.config import Config, save_config, with_overrides
 from common.robot import Robot
 from services.actor.core import ActorCore
-from services.learner.checkpoint import atomic_write, restore_learner, save_checkpoint
-from services.learner.learner import Learner
+from services.actor.service import ActorService
+from services.learner.checkpoint import atomic_write
 from services.learner.policy import build_policy
-from services.learner.weights import encode_weights
-from services.memory.coach import Coach
-from services.memory.dgmem import DGMem
-from services.memory.encoders import make_encoder
-from services.memory.scorers import make_scorer
-from services.memory.store import SqliteStore
-
-GRIDWORLD = "gridworld"
+from services.learner.service import LearnerService
+from services.memory.runs import GRIDWORLD, open_memory
+from services.memory.service import MemoryService
 
 
 @dataclass
@@ -47,28 +47,32 @@ class World:
     """
 
     robots: list[Robot]
-    n_actions: int
     coverage: Callable[[], float]
     visit: Callable[[int], None]
     reset: Callable[[int], None] | None = None
     visits: np.ndarray | None = None        # per-state visit counts (GridWorld)
+
+    @property
+    def n_actions(self) -> int:
+        """The robots' number of actions (every robot of a world shares one action set)."""
+        return len(self.robots[0].action_names)
 
 
 def make_world(cfg: Config, scene: str, actors: int, seed: int) -> World:
     if scene == GRIDWORLD:
         from services.actor.sim.gridworld import FourRooms
         g = cfg.gridworld
-        robots = [FourRooms(g.size, tuple(g.spawn), g.cell_size) for _ in range(actors)]
-        counts = np.zeros(robots[0].n_states, np.int64)
-        counts[robots[0].state] += len(robots)
+        grids = [FourRooms(g.size, tuple(g.spawn), g.cell_size) for _ in range(actors)]
+        counts = np.zeros(grids[0].n_states, np.int64)
+        counts[grids[0].state] += len(grids)
 
         def visit(i: int) -> None:
-            counts[robots[i].state] += 1
+            counts[grids[i].state] += 1
 
         def reset(i: int) -> None:
-            robots[i].place(robots[i].spawn[0] * g.size + robots[i].spawn[1])
+            grids[i].place(grids[i].spawn[0] * g.size + grids[i].spawn[1])
 
-        return World(robots, 4, lambda: float((counts > 0).mean()), visit, reset, counts)
+        return World(list(grids), lambda: float((counts > 0).mean()), visit, reset, counts)
     from services.actor.sim.groundtruth import Coverage, GroundTruth
     from services.actor.sim.world import make_robot
     robots = []
@@ -82,30 +86,66 @@ def make_world(cfg: Config, scene: str, actors: int, seed: int) -> World:
     s = cfg.sim
     gt = GroundTruth(robots[0].scene, s.occupancy_res, s.robot_radius, s.robot_height)
     cov = Coverage(gt, s.coverage_cell)
-    return World(robots, 3, lambda: cov.value,
-                 lambda i: cov.visit(robots[i].x, robots[i].y))  # type: ignore[attr-defined]
+    return World(list(robots), lambda: cov.value,
+                 lambda i: cov.visit(robots[i].x, robots[i].y))
 
 
-def memory_config(cfg: Config, scene: str):
-    """The memory section, with the GridWorld's own encoder when training there."""
-    import dataclasses
-    if scene == GRIDWORLD:
-        return dataclasses.replace(cfg.memory, encoder=cfg.gridworld.encoder)
-    return cfg.memory
+class Trainer:
+    """The three services over one :class:`LocalBus`, stepped in turn (one round = one step
+    of every actor, then the memory, then the learner)."""
 
+    def __init__(self, cfg: Config, run_dir: Path, world: World, scene: str) -> None:
+        self.cfg, self.world = cfg, world
+        self.bus = LocalBus()
+        lc, seed = cfg.learner, cfg.train.seed
+        mem = open_memory(cfg, run_dir, scene=scene, n_actions=world.n_actions)
+        enc = mem.encoder
+        self.actors: list[ActorService] = []
+        try:
+            self.memory = MemoryService(cfg, self.bus, run_dir, mem=mem,
+                                        n_actions=world.n_actions)
+            # actors before the learner: they receive its first broadcast like every later one
+            for i, robot in enumerate(world.robots):
+                core = ActorCore(enc, build_policy(enc.dim, world.n_actions, lc.fc_sizes,
+                                                   lc.gru_size), seed=seed + i)
+                self.actors.append(ActorService(cfg, self.bus, robot, f"actor{i}", core,
+                                                after_step=lambda i=i: world.visit(i)))
+            self.learner = LearnerService(cfg, self.bus, run_dir, feature_dim=enc.dim,
+                                          n_actions=world.n_actions)
+        except BaseException:
+            mem.close()
+            raise
 
-def open_memory(cfg: Config, scene: str, run_dir: Path) -> DGMem:
-    mc = memory_config(cfg, scene)
-    encoder = make_encoder(mc)
-    store = SqliteStore(run_dir / "graph.db", encoder.name, encoder.dim, mc.commit_interval_s)
-    return DGMem(mc, encoder, make_scorer(mc), store, n_actions=4 if scene == GRIDWORLD else 3)
+    def round(self) -> bool:
+        """One step of every actor, then the memory and the learner; True when the learner
+        made a PPO update in this round."""
+        for a in self.actors:
+            a.step()
+        while self.memory.step():
+            pass
+        updates = self.learner.learner.c.updates
+        self.learner.step()
+        return self.learner.learner.c.updates != updates
 
+    def reset_episode(self, episode: int) -> None:
+        """The didactic protocol: every robot back at the fixed spawn as a fresh actor, so no
+        edge joins the end of one episode to the start of the next."""
+        assert self.world.reset is not None
+        for i, a in enumerate(self.actors):
+            self.world.reset(i)
+            a.rename(f"actor{i}-e{episode}")
 
-def save_weights(run_dir: Path, learner: Learner, encoder_name: str) -> bytes:
-    blob = encode_weights(learner.net, learner.c.version, feature_dim=learner.feature_dim,
-                          n_actions=learner.n_actions, gru_size=learner.net.gru_size)
-    atomic_write(run_dir / "policy.safetensors", blob)
-    return blob
+    @property
+    def env_steps(self) -> int:
+        return sum(a.steps for a in self.actors)
+
+    def close(self) -> None:
+        try:
+            for a in self.actors:
+                a.close()
+            self.learner.close()
+        finally:
+            self.memory.close()
 
 
 def train(cfg: Config, run_dir: Path, scene: str, steps: int,
@@ -114,109 +154,66 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
     """Train for ``steps`` environment steps (all actors); resume from ``run_dir`` if it holds
     a checkpoint. Returns the summary also written to ``run_dir/summary.json``."""
     run_dir.mkdir(parents=True, exist_ok=True)
+    cfg = with_overrides(cfg, train={"steps": steps})     # the run's length: the lr schedule's
     save_config(cfg, run_dir / "config.toml")
     (run_dir / "scene.txt").write_text(scene + "\n")
     torch.set_num_threads(1)
-    seed = cfg.train.seed
-    world = make_world(cfg, scene, cfg.train.actors, seed)
-    mem = open_memory(cfg, scene, run_dir)
+    world = make_world(cfg, scene, cfg.train.actors, cfg.train.seed)
     try:
-        summary = _loop(cfg, run_dir, world, mem, steps, seed, log, episode_steps)
+        trainer = Trainer(cfg, run_dir, world, scene)
+        try:
+            summary = _loop(cfg, run_dir, trainer, steps, log, episode_steps)
+        finally:
+            trainer.close()
+        st = trainer.memory.mem.stats()
+        summary.update(nodes=st["nodes"], edges=st["edges"])
+        atomic_write(run_dir / "summary.json", (json.dumps(summary, indent=1) + "\n").encode())
         if on_world is not None:
             on_world(world)
         return summary
     finally:
-        mem.close()
         for r in world.robots:
             r.close()
 
 
-def _loop(cfg: Config, run_dir: Path, world: World, mem: DGMem, steps: int, seed: int,
-          log: Callable[[str], None], episode_steps: int = 0) -> dict[str, object]:
-    lc = cfg.learner
-    enc = mem.encoder
-    coach = Coach(mem, lc.nsteps, cfg.train.goal_timeout, lc.gru_size, seed)
-    learner = Learner(lc, enc.dim, world.n_actions, cfg.memory.beta, seed)
-    ckpt = run_dir / "checkpoint.pt"
-    if ckpt.exists():
-        restore_learner(learner, ckpt)
-        log(f"resumed from {ckpt} at version {learner.c.version}, {learner.c.env_steps} steps")
-    cores = [ActorCore(enc, build_policy(enc.dim, world.n_actions, lc.fc_sizes, lc.gru_size),
-                       seed=seed + i) for i in range(len(world.robots))]
-    blob = save_weights(run_dir, learner, enc.name)
-    for c in cores:
-        c.apply_weights(blob)
-    names = [f"actor{i}" for i in range(len(world.robots))]
-    obs = [r.observe() for r in world.robots]
-    prev = [-1] * len(obs)
-    seq = [0] * len(obs)
-    pending = []
-    env_steps = 0
-    rewards: list[float] = []
+def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[str], None],
+          episode_steps: int) -> dict[str, object]:
+    lr, mem, coach = tr.learner.learner, tr.memory.mem, tr.memory.coach
+    if lr.c.updates:
+        log(f"resumed from {tr.learner.ckpt} at version {lr.c.version}, "
+            f"{lr.c.env_steps} steps")
     t0 = time.time()
-    log_f = open(run_dir / "train_log.jsonl", "a")
-    try:
-        rounds = 0
-        while env_steps < steps:
-            if episode_steps and rounds and rounds % episode_steps == 0 and world.reset:
-                # didactic protocol: back to the fixed spawn as a fresh actor, so no edge joins
-                # the end of one episode to the start of the next
-                for i in range(len(world.robots)):
-                    world.reset(i)
-                    obs[i] = world.robots[i].observe()
-                    names[i] = f"actor{i}-e{rounds // episode_steps}"
-                    prev[i], seq[i] = -1, 0
+    rounds = 0
+    reward_mark = tr.memory.reward_mark()
+    with open(run_dir / "train_log.jsonl", "a") as log_f:
+        while tr.env_steps < steps:
+            if episode_steps and rounds and rounds % episode_steps == 0 and tr.world.reset:
+                tr.reset_episode(rounds // episode_steps)
             rounds += 1
-            for i, robot in enumerate(world.robots):
-                o = obs[i]
-                d = cores[i].decide(o.image)
-                rec = StepRecord(names[i], seq[i], (o.pose.x, o.pose.y, o.pose.z, o.pose.yaw),
-                                 prev[i], o.collided, d.action, d.logp, d.value, d.version,
-                                 d.episode, d.subgoal, d.start, d.hidden, d.feature, o.image)
-                out = coach.ingest(rec)
-                rewards.append(out.reward)
-                for g in out.goals:
-                    cores[i].set_goal(g)
-                pending.extend(out.segments)
-                obs[i] = robot.act(d.action).observation
-                prev[i], seq[i] = d.action, seq[i] + 1
-                world.visit(i)
-                env_steps += 1
-            if len(pending) >= len(world.robots):
-                il = [b for b in (coach.imitation(lc.il_batch_size)
-                                  for _ in range(cfg.train.imitation_batches)) if b is not None]
-                stats = learner.update(pending, il)
-                pending = []
-                blob = save_weights(run_dir, learner, enc.name)
-                for c in cores:
-                    c.apply_weights(blob)
-                st = mem.stats()
-                row = {"env_steps": env_steps, "version": learner.c.version,
-                       "nodes": st["nodes"], "edges": st["edges"],
-                       "coverage": round(world.coverage(), 4),
-                       "success_rate": round(coach.success_rate(), 3),
-                       "reward_mean": round(float(np.mean(rewards)) if rewards else 0.0, 4),
-                       "steps_per_s": round(env_steps / max(1e-9, time.time() - t0), 1),
-                       **{k: round(v, 4) for k, v in stats.items()
-                          if k != "version" and math.isfinite(v)}}
-                rewards = []
-                log_f.write(json.dumps(row) + "\n")
-                log_f.flush()
-                log(f"step {env_steps}: v{int(row['version'])} nodes {row['nodes']} edges "
-                    f"{row['edges']} coverage {row['coverage']:.3f} success "
-                    f"{row['success_rate']:.2f}")
-                if learner.c.updates % max(1, cfg.train.checkpoint_every) == 0:
-                    save_checkpoint(run_dir / "checkpoint.pt", learner.state_dict())
-    finally:
-        log_f.close()
-    save_checkpoint(run_dir / "checkpoint.pt", learner.state_dict())
-    save_weights(run_dir, learner, enc.name)
+            if not tr.round():
+                continue
+            stats = tr.learner.last_stats or {}
+            reward_mean = tr.memory.reward_mean_since(reward_mark)
+            reward_mark = tr.memory.reward_mark()
+            st = mem.stats()
+            row = {"env_steps": tr.env_steps, "version": lr.c.version,
+                   "nodes": st["nodes"], "edges": st["edges"],
+                   "coverage": round(tr.world.coverage(), 4),
+                   "success_rate": round(coach.success_rate(), 3),
+                   "reward_mean": round(reward_mean, 4),
+                   "steps_per_s": round(tr.env_steps / max(1e-9, time.time() - t0), 1),
+                   "imitation_batches": tr.learner.imitation_per_update[-1],
+                   **{k: round(v, 4) for k, v in stats.items()
+                      if k != "version" and math.isfinite(v)}}
+            log_f.write(json.dumps(row) + "\n")
+            log_f.flush()
+            log(f"step {tr.env_steps}: v{int(row['version'])} nodes {row['nodes']} edges "
+                f"{row['edges']} coverage {row['coverage']:.3f} success "
+                f"{row['success_rate']:.2f}")
     mem.flush()
-    st = mem.stats()
-    summary = {"env_steps": env_steps, "wall_s": round(time.time() - t0, 1),
-               "steps_per_s": round(env_steps / max(1e-9, time.time() - t0), 1),
-               "nodes": st["nodes"], "edges": st["edges"], "coverage": round(world.coverage(), 4),
-               "policy_version": learner.c.version, "success_rate": round(coach.success_rate(), 3),
-               "dropped_stale": learner.c.dropped_stale, "encoder": enc.name}
-    atomic_write(run_dir / "summary.json", (json.dumps(summary, indent=1) + "\n").encode())
-    return summary
+    wall = time.time() - t0
+    return {"env_steps": tr.env_steps, "wall_s": round(wall, 1),
+            "steps_per_s": round(tr.env_steps / max(1e-9, wall), 1),
+            "nodes": 0, "edges": 0, "coverage": round(tr.world.coverage(), 4),
+            "policy_version": lr.c.version, "success_rate": round(coach.success_rate(), 3),
+            "dropped_stale": lr.c.dropped_stale, "encoder": mem.encoder.name}

@@ -17,14 +17,15 @@ import numpy as np
 import torch
 
 from common.config import Config
-from common.rollout import ImitationBatch, Segment
+from common.messages import ImitationBatch, Segment
+from common.robot import ACTION_NAMES
 from services.learner.imitation import batch_tensors
 from services.learner.learner import Learner
 
 
 def _segments(rng: np.random.Generator, B: int, T: int, D: int, H: int) -> list[Segment]:
     segs = []
-    for _ in range(B):
+    for b in range(B):
         starts = rng.random(T) < 0.02
         starts[0] = True
         segs.append(Segment(
@@ -34,20 +35,20 @@ def _segments(rng: np.random.Generator, B: int, T: int, D: int, H: int) -> list[
             values=rng.standard_normal(T).astype(np.float32),
             rewards=rng.standard_normal(T).astype(np.float32), starts=starts,
             dones=rng.random(T) < 0.01, truncs=np.zeros(T, bool), versions=np.zeros(T, np.int64),
-            h0=np.zeros(H, np.float32)))
+            h0=np.zeros(H, np.float32), actor=f"bench{b}"))
     return segs
 
 
 def _il_batch(rng: np.random.Generator, B: int, T: int, D: int) -> ImitationBatch:
-    return ImitationBatch(rng.standard_normal((B, T, D)).astype(np.float32),
-                          rng.standard_normal((B, D)).astype(np.float32),
-                          rng.integers(3, size=(B, T)), np.ones((B, T), bool))
+    return ImitationBatch(obs=rng.standard_normal((B, T, D)).astype(np.float32),
+                          goal=rng.standard_normal((B, D)).astype(np.float32),
+                          actions=rng.integers(3, size=(B, T)), mask=np.ones((B, T), bool))
 
 
 def run(cfg: Config, feature_dim: int, actors: int, rounds: int, threads: int) -> dict[str, object]:
     torch.set_num_threads(threads)
     lc = dataclasses.replace(cfg.learner, il_every=1)
-    learner = Learner(lc, feature_dim, 3, cfg.memory.beta, seed=0)
+    learner = Learner(lc, feature_dim, len(ACTION_NAMES), cfg.learner.beta, seed=0)
     net = learner.net
     rng = np.random.default_rng(0)
     T, H = lc.nsteps, lc.gru_size

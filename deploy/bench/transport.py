@@ -25,8 +25,13 @@ import zenoh
 
 from common import wire
 from common.config import Config
-from common.transport import channel_subscriber, client_config, free_port, reliable_publisher, \
-    router_config
+from common.messages import Obs
+from common.transport import (
+    channel_subscriber,
+    client_config,
+    free_port,
+    router_config,
+)
 
 NS = "bench"
 
@@ -41,10 +46,10 @@ def _obs_payload(rng: np.random.Generator, seq: int, jpeg: bytes, dim: int, hidd
         _ARRAYS[(dim, hidden)] = (rng.standard_normal(dim).astype(np.float32),
                                   np.zeros(hidden, np.float32))
     feature, h = _ARRAYS[(dim, hidden)]
-    return wire.encode("obs", actor="a0", seq=seq, t=time.time(), image=jpeg, width=64, height=64,
-                       pose=[0.1, 0.2, 0.0, 0.3], prev_action=0, collided=False, action=1,
-                       logp=-1.0, value=0.5, version=1, episode=1, subgoal=3, start=False,
-                       hidden=h, feature=feature)
+    return wire.encode(Obs(actor="a0", seq=seq, t=time.time(), image=jpeg, width=64, height=64,
+                           pose=[0.1, 0.2, 0.0, 0.3], prev_action=0, collided=False, action=1,
+                           logp=-1.0, value=0.5, version=1, episode=1, subgoal=3, start=False,
+                           hidden=h, feature=feature))
 
 
 PUBLISHER = r'''
@@ -98,7 +103,7 @@ def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str
             while got < n:
                 s = sub.recv()
                 if encode:
-                    wire.decode("obs", s.payload.to_bytes(), max_bytes)
+                    wire.decode(Obs, s.payload.to_bytes(), max_bytes)
                 else:
                     b = s.payload.to_bytes()
                     if len(b) > limit:            # the one check a bare receiver would make
@@ -117,36 +122,36 @@ def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str
 
 
 ACTOR = r'''
-import sys, time, torch, zenoh
-from common import wire
+import sys, time, torch
+from common import keys
 from common.config import load_config
-from common.transport import client_config
+from common.transport import ZenohBus
 from services.actor.core import ActorCore
-from services.actor.service import _drain_weights
-from services.actor.weights_rx import WeightsReceiver
+from services.actor.service import WeightsSync
 from services.learner.policy import PolicyNet
 endpoint, ident, dim = sys.argv[1], sys.argv[2], int(sys.argv[3])
 cfg = load_config()
-torch.set_num_threads(1)          # as services/actor/service.py does: 8 processes share the cores
+torch.set_num_threads(1)          # as the actor service does: 8 processes share the cores
 class Enc:
     name, dim = "bench", dim
 core = ActorCore(Enc(), PolicyNet(dim, 3, cfg.learner.fc_sizes, cfg.learner.gru_size))
-with zenoh.open(client_config(cfg.transport, endpoint)) as s:
-    ann = s.declare_subscriber("dgmem/bench/weights/announce", zenoh.handlers.FifoChannel(64))
-    chunks = s.declare_subscriber("dgmem/bench/weights/chunk", zenoh.handlers.FifoChannel(1024))
-    ack = s.declare_publisher(f"dgmem/bench/ack/{ident}")
-    rx = WeightsReceiver()
+with ZenohBus.open(cfg.transport, endpoint) as bus:
+    sync = WeightsSync(bus, "bench")         # the actor service's own weight handling
+    ack = bus.publisher(keys.metrics("bench", "ack", ident))
     print("ready", flush=True)
     while True:
-        # an actor drains its queues once per env step; here there are no steps, so wait on
-        # the next chunk (blocking, no busy polling that would starve the other processes)
-        rx.chunk(wire.decode("weights_chunk", chunks.recv().payload.to_bytes(), 32 << 20))
-        if _drain_weights(s, "bench", ann, chunks, rx, core):
+        # an actor drains its queues once per env step; here there are no steps, so poll
+        # gently (the other processes share the cores)
+        if sync.drain(core):
             ack.put(str(core.version).encode())
+        else:
+            time.sleep(0.0005)
 '''
 
 
 def _broadcast(cfg: Config, endpoint: str, n_actors: int, dim: int, rounds: int) -> float:
+    from common import keys
+    from common.transport import ZenohBus
     from services.learner.policy import PolicyNet
     from services.learner.service import Broadcast
     tcfg = cfg.transport
@@ -157,11 +162,11 @@ def _broadcast(cfg: Config, endpoint: str, n_actors: int, dim: int, rounds: int)
     try:
         for p in procs:
             assert p.stdout is not None and p.stdout.readline().strip() == "ready"
-        with zenoh.open(client_config(tcfg, endpoint)) as s:
-            acks = s.declare_subscriber("dgmem/bench/ack/*", zenoh.handlers.FifoChannel(256))
-            fetch = s.declare_queryable("dgmem/bench/weights/fetch", zenoh.handlers.FifoChannel(64))
-            announce = reliable_publisher(s, "dgmem/bench/weights/announce")
-            chunk_pub = reliable_publisher(s, "dgmem/bench/weights/chunk")
+        with ZenohBus.open(tcfg, endpoint) as bus:
+            acks = bus.subscribe(keys.metrics_all("bench"), 256)
+            fetch = bus.queryable(keys.weights_fetch("bench"), 64)
+            announce = bus.publisher(keys.weights_announce("bench"))
+            chunk_pub = bus.publisher(keys.weights_chunks("bench"))
             time.sleep(0.5)
             for version in range(1, rounds + 1):
                 b = Broadcast(net, version, tcfg)   # the learner service's own broadcast
@@ -175,7 +180,7 @@ def _broadcast(cfg: Config, endpoint: str, n_actors: int, dim: int, rounds: int)
                         q = fetch.try_recv()
                     a = acks.try_recv()
                     while a is not None:
-                        if int(a.payload.to_bytes()) == version:
+                        if int(a.payload) == version:
                             done += 1
                         a = acks.try_recv()
                     if time.perf_counter() - t0 > 30:

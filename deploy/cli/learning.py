@@ -94,8 +94,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 def cmd_gridworld(args: argparse.Namespace) -> int:
     if args.pairs < 0:
         raise InvalidInput(f"--pairs must be >= 0 (0: all pairs), got {args.pairs}")
-    cfg = config_from(args)
-    from deploy.gridworld_check import run
+    from deploy.gridworld_check import load_gridworld_config, run
+    cfg = load_gridworld_config(args.config, args.set)
     r = run(cfg, Path(args.out) if args.out else None, args.pairs, args.seed,
             log=(lambda m: None) if args.json else print)
     if not args.json:

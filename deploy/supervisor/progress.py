@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from common import wire
+from common.messages import Metrics
 
 if TYPE_CHECKING:
     import zenoh
@@ -40,8 +41,8 @@ class Progress:
         s = sub.try_recv()
         while s is not None:
             try:
-                m = wire.decode("metrics", s.payload.to_bytes())
-                self.add(m["role"], m["id"], m["values"])
+                m = wire.decode(Metrics, s.payload.to_bytes())
+                self.add(m.role, m.id, dict(m.values))
             except wire.WireError:
                 pass
             s = sub.try_recv()

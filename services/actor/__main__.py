@@ -1,8 +1,9 @@
 """``python -m services.actor``: one actor (a simulated robot, or a real one over Zenoh)."""
 
+import threading
 from pathlib import Path
 
-from common.service import base_parser, run_main, setup
+from common.service import base_parser, run_main, setup, stop_on_signals
 
 
 def main() -> int:
@@ -14,9 +15,9 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=0, help="stop after N steps (0: run until stopped)")
     args = p.parse_args()
     cfg = setup(args)
-    from services.actor.service import run
-    return run(cfg, Path(args.run_dir), args.connect, args.id, args.robot, args.robot_key,
-               args.seed, args.steps)
+    from services.actor.run import run_actor
+    return run_actor(cfg, Path(args.run_dir), args.connect, args.id, args.robot, args.robot_key,
+                     args.seed, args.steps, stop_on_signals(threading.Event()))
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from common.records import GoalUpdate
+from common.messages import Goal
 from services.learner.policy import PolicyNet
 from services.learner.weights import apply_weights
 
@@ -53,12 +53,12 @@ class ActorCore:
         self.goal_feature = np.zeros(encoder.dim, np.float32)
         self.gen = torch.Generator().manual_seed(seed)
 
-    def set_goal(self, g: GoalUpdate) -> None:
+    def set_goal(self, g: Goal) -> None:
         """A new goal episode or subgoal resets the GRU state before the next decision."""
         if g.episode != self.episode or g.subgoal != self.subgoal:
             self.start = True
         self.episode, self.goal, self.subgoal = g.episode, g.goal, g.subgoal
-        self.goal_feature = np.asarray(g.feature, np.float32)
+        self.goal_feature = np.array(g.feature, np.float32)      # writable: torch reads it
 
     def apply_weights(self, blob: bytes) -> int:
         """Load checked weights (a :class:`WeightsError` leaves the old ones in place)."""

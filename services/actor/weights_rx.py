@@ -10,44 +10,46 @@ from __future__ import annotations
 import hashlib
 import time
 
+from common.messages import WeightsAnnounce, WeightsChunk
+
 
 class WeightsReceiver:
     def __init__(self) -> None:
-        self.announced: dict | None = None
+        self.announced: WeightsAnnounce | None = None
         self.announced_at = 0.0
         self.parts: dict[int, dict[int, bytes]] = {}
         self.current = -1
 
-    def announce(self, m: dict) -> None:
-        if self.announced is None or m["version"] > self.announced["version"]:
+    def announce(self, m: WeightsAnnounce) -> None:
+        if self.announced is None or m.version > self.announced.version:
             self.announced = m
             self.announced_at = time.monotonic()
-            for v in [v for v in self.parts if v < m["version"]]:
+            for v in [v for v in self.parts if v < m.version]:
                 del self.parts[v]
 
-    def chunk(self, m: dict) -> None:
-        if m["version"] > self.current:
-            self.parts.setdefault(m["version"], {})[m["index"]] = m["data"]
+    def chunk(self, m: WeightsChunk) -> None:
+        if m.version > self.current:
+            self.parts.setdefault(m.version, {})[m.index] = m.data
 
     def ready(self) -> bytes | None:
         """The announced blob when complete and intact (once per version)."""
         a = self.announced
-        if a is None or a["version"] <= self.current:
+        if a is None or a.version <= self.current:
             return None
-        got = self.parts.get(a["version"], {})
-        if len(got) < a["chunks"]:
+        got = self.parts.get(a.version, {})
+        if len(got) < a.chunks:
             return None
-        blob = b"".join(got.get(i, b"") for i in range(a["chunks"]))
-        del self.parts[a["version"]]
-        if len(blob) != a["size"] or hashlib.sha256(blob).hexdigest() != a["sha256"]:
+        blob = b"".join(got.get(i, b"") for i in range(a.chunks))
+        del self.parts[a.version]
+        if len(blob) != a.size or hashlib.sha256(blob).hexdigest() != a.sha256:
             return None
-        self.current = a["version"]
+        self.current = a.version
         return blob
 
     def stalled(self, after_s: float = 2.0) -> bool:
         """An announced newer version has not completed for ``after_s``: fetch it instead."""
         a = self.announced
-        return a is not None and a["version"] > self.current and \
+        return a is not None and a.version > self.current and \
             time.monotonic() - self.announced_at > after_s
 
     def fetched(self, version: int) -> None:

@@ -1,15 +1,31 @@
-"""``python -m services.learner``: the learner service."""
+"""``python -m services.learner``: the learner service over Zenoh."""
 
+import threading
 from pathlib import Path
 
-from common.service import base_parser, run_main, setup
+from common.robot import ACTION_NAMES
+from common.service import base_parser, run_main, run_service, setup, stop_on_signals
 
 
 def main() -> int:
-    args = base_parser("python -m services.learner", "the PPO + imitation learner").parse_args()
+    p = base_parser("python -m services.learner", "the PPO + imitation learner")
+    p.add_argument("--n-actions", type=int, default=len(ACTION_NAMES),
+                   help="the robots' number of actions (default: the house robots' set)")
+    args = p.parse_args()
     cfg = setup(args)
-    from services.learner.service import run
-    return run(cfg, Path(args.run_dir), args.connect, args.id)
+    import torch
+
+    from common.transport import ZenohBus
+    from services.learner.service import LearnerService
+    from services.memory.encoders import make_encoder
+    from services.memory.runs import memory_config, run_scene
+    torch.set_num_threads(1)
+    run_dir = Path(args.run_dir)
+    feature_dim = make_encoder(memory_config(cfg, run_scene(cfg, run_dir))).dim
+    stop = stop_on_signals(threading.Event())
+    with ZenohBus.open(cfg.transport, args.connect) as bus:
+        return run_service(LearnerService(cfg, bus, run_dir, args.id, feature_dim=feature_dim,
+                                          n_actions=args.n_actions), stop, idle_s=0.005)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from common.rollout import ImitationBatch
+from common.messages import ImitationBatch
 from services.learner.policy import PolicyNet
 
 

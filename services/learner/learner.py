@@ -19,7 +19,7 @@ from typing import Any
 import torch
 
 from common.config import LearnerConfig
-from common.rollout import ImitationBatch, Segment
+from common.messages import ImitationBatch, Segment
 from services.learner.imitation import batch_tensors, il_logits, il_loss
 from services.learner.policy import PolicyNet, build_policy
 from services.learner.ppo import make_batch, ppo_loss
@@ -56,7 +56,11 @@ class Learner:
 
     # -- schedule -------------------------------------------------------------------------
     def lr_now(self) -> float:
-        frac = min(1.0, self.c.env_steps / max(1, self.cfg.total_steps))
+        """Linear decay from ``lr`` to ``lr_final`` over ``total_steps`` (a resolved config:
+        ``common.config.learner_config``); 0 is a run of unknown length: no schedule."""
+        if self.cfg.total_steps <= 0:
+            return self.cfg.lr
+        frac = min(1.0, self.c.env_steps / self.cfg.total_steps)
         return self.cfg.lr + (self.cfg.lr_final - self.cfg.lr) * frac
 
     def _set_lr(self) -> None:

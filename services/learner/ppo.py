@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from common.rollout import Segment
+from common.messages import Segment
 from services.learner.policy import PolicyNet
 from services.learner.rollout import gae
 

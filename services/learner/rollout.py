@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.rollout import Segment
+from common.messages import Segment
 
 
 def gae(seg: Segment, discount: float, lam: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,37 +1,41 @@
-"""The learner service: trains on the memory's segments and publishes weights (issue 5).
+"""The learner service: trains on the memory's segments and publishes versioned weights.
 
-Cadence: one PPO update as soon as a segment from every actor is waiting (``train.actors``
-segments; fewer after ``WAIT_S`` seconds, so a vanished actor never stalls learning), with
-the imitation batches received since the last update; each update is a new policy version,
-announced at once on ``weights/announce`` and published once in chunks on ``weights/chunk``
-(the router fans them out; never one unbounded message), float16 on the wire by default
-(``transport.weights_dtype``; the learner and ``policy.safetensors`` keep float32). The
-``weights/fetch`` queryable serves the latest version's chunks to late joiners and to actors
-that missed a chunk. A checkpoint is written every ``train.checkpoint_every`` updates and on
-exit; on start the learner resumes from it.
+Cadence, one code path for ``dgmem train`` and the stack: one PPO update on exactly
+``train.actors`` segments as soon as that many are waiting (fewer after
+``learner.segment_wait_s`` seconds, so a vanished actor never stalls learning), with the
+imitation batches received since the last update (the memory sends
+``train.imitation_batches`` per update; the newest that many are kept). Each update is a new
+policy version, announced at once on ``weights/announce`` and published once in chunks on
+``weights/chunk`` (the router fans them out; never one unbounded message), float16 on the wire
+by default (``transport.weights_dtype``; the learner and ``policy.safetensors`` keep float32).
+The ``weights/fetch`` queryable serves the latest version's chunks to late joiners and to
+actors that missed a chunk. A checkpoint is written every ``train.checkpoint_every`` updates
+and on close; on start the learner resumes from it. ``learner_log.jsonl`` in the run directory
+gets one row per update (version, env steps, segments and imitation batches trained on).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import time
+from collections import deque
 from pathlib import Path
+from typing import Callable
 
 import torch
-import zenoh
 
 from common import keys, wire
-from common.config import Config, TransportConfig
-from common.rollout import ImitationBatch, Segment
-from common.service import BadInput, Every, StopFlag
-from common.transport import channel_subscriber, open_client, reliable_publisher
+from common.bus import Bus, Query
+from common.config import Config, TransportConfig, learner_config
+from common.messages import ImitationBatch, Metrics, Segment, WeightsAnnounce, WeightsChunk
+from common.service import BadInput, Every
 from services.learner.checkpoint import atomic_write, restore_learner, save_checkpoint
 from services.learner.learner import Learner
 from services.learner.weights import encode_weights
 
 log = logging.getLogger("dgmem.learner")
-WAIT_S = 20.0
 
 
 def chunk(blob: bytes, size: int) -> list[bytes]:
@@ -48,120 +52,145 @@ class Broadcast:
         self.version = version
         self.blob = encode_weights(net, version, half=tcfg.weights_dtype == "float16", **meta)
         parts = chunk(self.blob, tcfg.chunk_bytes)
-        self.chunks = [wire.encode("weights_chunk", version=version, index=i, chunks=len(parts),
-                                   data=c) for i, c in enumerate(parts)]
-        self.announcement = wire.encode("weights", version=version, size=len(self.blob),
-                                        chunks=len(parts),
-                                        sha256=hashlib.sha256(self.blob).hexdigest())
+        self.chunks = [wire.encode(WeightsChunk(version=version, index=i, chunks=len(parts),
+                                                data=c)) for i, c in enumerate(parts)]
+        self.announcement = wire.encode(WeightsAnnounce(
+            version=version, size=len(self.blob), chunks=len(parts),
+            sha256=hashlib.sha256(self.blob).hexdigest()))
 
-    def publish(self, announce: zenoh.Publisher, chunk_pub: zenoh.Publisher | None) -> None:
+    def publish(self, announce, chunk_pub) -> None:  # noqa: ANN001 - bus publishers
         """Announce; with ``chunk_pub``, publish every chunk once (the router fans them out)."""
         announce.put(self.announcement)
         if chunk_pub is not None:
             for c in self.chunks:
                 chunk_pub.put(c)
 
-    def reply(self, query: zenoh.Query) -> None:
+    def reply(self, query: Query) -> None:
         """Serve every chunk to a ``weights/fetch`` query (a late joiner, a missed chunk)."""
         for c in self.chunks:
-            query.reply(query.key_expr, c)
-        query.drop()
+            query.reply(c)
+        query.finish()
 
 
-def run(cfg: Config, run_dir: Path, connect: str | None, ident: str = "main",
-        feature_dim: int | None = None) -> int:
-    ns = cfg.transport.namespace
-    stop = StopFlag()
-    torch.set_num_threads(1)
-    if feature_dim is None:
-        from services.memory.encoders import make_encoder
-        feature_dim = make_encoder(cfg.memory).dim
-    learner = Learner(cfg.learner, feature_dim, 3, cfg.memory.beta, cfg.train.seed)
-    ckpt = run_dir / "checkpoint.pt"
-    if ckpt.exists():
-        restore_learner(learner, ckpt)
-        log.info("resumed from %s at version %d", ckpt, learner.c.version)
-    bad = BadInput()
+class LearnerService:
+    """PPO + imitation behind a bus: construct, :meth:`step` in a loop, :meth:`close`."""
 
-    def publish_blob() -> Broadcast:
-        meta = {"feature_dim": feature_dim, "n_actions": 3, "gru_size": learner.net.gru_size}
-        atomic_write(run_dir / "policy.safetensors",      # on disk: full float32
-                     encode_weights(learner.net, learner.c.version, **meta))
-        return Broadcast(learner.net, learner.c.version, cfg.transport, **meta)
+    def __init__(self, cfg: Config, bus: Bus, run_dir: Path, ident: str = "main", *,
+                 feature_dim: int, n_actions: int,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg, self.bus, self.run_dir, self.ident, self.clock = cfg, bus, run_dir, ident, clock
+        ns = cfg.transport.namespace
+        self.feature_dim, self.n_actions = int(feature_dim), int(n_actions)
+        self.learner = Learner(learner_config(cfg), feature_dim, n_actions, cfg.learner.beta,
+                               cfg.train.seed)
+        self.ckpt = run_dir / "checkpoint.pt"
+        if self.ckpt.exists():
+            restore_learner(self.learner, self.ckpt)
+            log.info("resumed from %s at version %d", self.ckpt, self.learner.c.version)
+        self.bad = BadInput()
+        self.segments_per_update = max(1, int(cfg.train.actors))
+        self.wait_s = float(cfg.learner.segment_wait_s)
+        self.segments: list[Segment] = []
+        self.imitation: deque[ImitationBatch] = deque(maxlen=max(1, cfg.train.imitation_batches))
+        self.imitation_per_update: list[int] = []    # batches each update trained on
+        self.last_stats: dict[str, float] | None = None
+        self._first_wait: float | None = None
+        self._token = bus.token(keys.alive(ns, "learner", ident))
+        self._seg_sub = bus.subscribe(keys.rollout(ns), 1024)
+        self._il_sub = bus.subscribe(keys.imitation(ns), 1024)
+        self._fetch = bus.queryable(keys.weights_fetch(ns), 64)
+        self._announce = bus.publisher(keys.weights_announce(ns))
+        self._chunks = bus.publisher(keys.weights_chunks(ns))
+        self._metrics = bus.publisher(keys.metrics(ns, "learner", ident), reliable=False)
+        self._tick = Every(1.0)
+        self._reannounce = Every(2.0)       # late joiners learn the version without waiting
+        self.current = self._publish_blob()
+        self.current.publish(self._announce, self._chunks)
+        self._closed = False
 
-    with open_client(cfg.transport, connect) as session:
-        token = session.liveliness().declare_token(keys.alive(ns, "learner", ident))
-        seg_sub = channel_subscriber(session, keys.rollout(ns), 1024)
-        il_sub = channel_subscriber(session, keys.imitation(ns), 1024)
-        fetch = session.declare_queryable(keys.weights_fetch(ns), zenoh.handlers.FifoChannel(64))
-        announce = reliable_publisher(session, keys.weights_announce(ns))
-        chunk_pub = reliable_publisher(session, keys.weights_chunks(ns))
-        metrics_pub = session.declare_publisher(keys.metrics(ns, "learner", ident))
-        current = publish_blob()
-        current.publish(announce, chunk_pub)
-        segments: list[Segment] = []
-        imitation: list[ImitationBatch] = []
-        first_wait = None
-        tick = Every(1.0)
-        reannounce = Every(2.0)       # late joiners learn the version without waiting
-        try:
-            while not stop:
-                busy = False
-                s = seg_sub.try_recv()
-                while s is not None:
-                    busy = True
-                    try:
-                        m = wire.decode("rollout", s.payload.to_bytes(),
-                                        cfg.transport.max_message_bytes)
-                        segments.append(Segment(m["obs"], m["goal"], m["actions"], m["logp"],
-                                                m["values"], m["rewards"], m["starts"],
-                                                m["dones"], m["truncs"], m["versions"], m["h0"],
-                                                m["bootstrap"], m["actor"]))
-                        first_wait = first_wait or time.monotonic()
-                    except wire.WireError as exc:
-                        bad.drop(str(s.key_expr), exc.reason, str(exc))
-                    s = seg_sub.try_recv()
-                s = il_sub.try_recv()
-                while s is not None:
-                    busy = True
-                    try:
-                        m = wire.decode("imitation", s.payload.to_bytes(),
-                                        cfg.transport.max_message_bytes)
-                        imitation = (imitation + [ImitationBatch(m["obs"], m["goal"], m["actions"],
-                                                                 m["mask"])])[-8:]
-                    except wire.WireError as exc:
-                        bad.drop(str(s.key_expr), exc.reason, str(exc))
-                    s = il_sub.try_recv()
-                ready = len(segments) >= cfg.train.actors or (
-                    segments and first_wait and time.monotonic() - first_wait > WAIT_S)
-                if ready:
-                    stats = learner.update(segments, imitation)
-                    segments, imitation, first_wait = [], [], None
-                    current = publish_blob()
-                    current.publish(announce, chunk_pub)
-                    log.info("version %d: %s", learner.c.version,
-                             {k: round(v, 4) for k, v in stats.items()})
-                    if learner.c.updates % max(1, cfg.train.checkpoint_every) == 0:
-                        save_checkpoint(ckpt, learner.state_dict())
-                q = fetch.try_recv()
-                while q is not None:
-                    busy = True
-                    current.reply(q)
-                    q = fetch.try_recv()
-                if reannounce():
-                    current.publish(announce, None)   # late joiners then fetch
-                if tick():
-                    metrics_pub.put(wire.encode("metrics", role="learner", id=ident, t=time.time(),
-                                                values={"version": learner.c.version,
-                                                        "updates": learner.c.updates,
-                                                        "env_steps": learner.c.env_steps,
-                                                        "dropped_stale": learner.c.dropped_stale,
-                                                        "bad_messages": bad.total}))
-                if not busy:
-                    time.sleep(0.005)
-        finally:
-            save_checkpoint(ckpt, learner.state_dict())
-            fetch.undeclare()
-            token.undeclare()
-    log.info("learner stopped at version %d", learner.c.version)
-    return 0
+    def _publish_blob(self) -> Broadcast:
+        lr = self.learner
+        meta = {"feature_dim": self.feature_dim, "n_actions": self.n_actions,
+                "gru_size": lr.net.gru_size}
+        atomic_write(self.run_dir / "policy.safetensors",      # on disk: full float32
+                     encode_weights(lr.net, lr.c.version, **meta))
+        return Broadcast(lr.net, lr.c.version, self.cfg.transport, **meta)
+
+    def step(self) -> bool:
+        """Drain segments and imitation batches, update when enough are waiting, serve
+        fetches; True when there was work."""
+        busy = False
+        max_bytes = self.cfg.transport.max_message_bytes
+        s = self._il_sub.try_recv()           # first: a group's batches precede its last segment
+        while s is not None:
+            busy = True
+            try:
+                self.imitation.append(wire.decode(ImitationBatch, s.payload, max_bytes))
+            except wire.WireError as exc:
+                self.bad.drop(s.key, exc.reason, str(exc))
+            s = self._il_sub.try_recv()
+        s = self._seg_sub.try_recv()
+        while s is not None:
+            busy = True
+            try:
+                self.segments.append(wire.decode(Segment, s.payload, max_bytes))
+                if self._first_wait is None:
+                    self._first_wait = self.clock()
+            except wire.WireError as exc:
+                self.bad.drop(s.key, exc.reason, str(exc))
+            s = self._seg_sub.try_recv()
+        while len(self.segments) >= self.segments_per_update:
+            self._update(self.segments[:self.segments_per_update])
+            self.segments = self.segments[self.segments_per_update:]
+            busy = True
+        if (self.segments and self._first_wait is not None
+                and self.clock() - self._first_wait > self.wait_s):
+            self._update(self.segments)            # an actor went away: do not stall
+            self.segments = []
+        q = self._fetch.try_recv()
+        while q is not None:
+            busy = True
+            self.current.reply(q)
+            q = self._fetch.try_recv()
+        if self._reannounce():
+            self.current.publish(self._announce, None)   # late joiners then fetch
+        if self._tick():
+            c = self.learner.c
+            self._metrics.put(wire.encode(Metrics(
+                role="learner", id=self.ident, t=time.time(),
+                values={"version": c.version, "updates": c.updates, "env_steps": c.env_steps,
+                        "dropped_stale": c.dropped_stale, "bad_messages": self.bad.total})))
+        return busy
+
+    def _update(self, segments: list[Segment]) -> None:
+        il = list(self.imitation)
+        self.imitation.clear()
+        self.imitation_per_update.append(len(il))
+        self._first_wait = self.clock() if len(segments) < len(self.segments) else None
+        stats = self.learner.update(segments, il)
+        self.last_stats = stats
+        c = self.learner.c
+        with open(self.run_dir / "learner_log.jsonl", "a") as f:      # one row per update
+            f.write(json.dumps({"version": c.version, "updates": c.updates,
+                                "env_steps": c.env_steps, "segments": len(segments),
+                                "imitation_batches": len(il),
+                                "dropped_stale": c.dropped_stale}) + "\n")
+        self.current = self._publish_blob()
+        self.current.publish(self._announce, self._chunks)
+        log.info("version %d: %s", self.learner.c.version,
+                 {k: round(v, 4) for k, v in stats.items()})
+        if self.learner.c.updates % max(1, self.cfg.train.checkpoint_every) == 0:
+            save_checkpoint(self.ckpt, self.learner.state_dict())
+
+    def close(self) -> None:
+        """Write the checkpoint and the policy, leave the bus (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        save_checkpoint(self.ckpt, self.learner.state_dict())
+        self._publish_blob()
+        self._fetch.undeclare()
+        self._seg_sub.undeclare()
+        self._il_sub.undeclare()
+        self._token.undeclare()
+        log.info("learner stopped at version %d", self.learner.c.version)

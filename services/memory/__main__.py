@@ -1,15 +1,24 @@
-"""``python -m services.memory``: the memory service."""
+"""``python -m services.memory``: the memory service over Zenoh."""
 
+import threading
 from pathlib import Path
 
-from common.service import base_parser, run_main, setup
+from common.robot import ACTION_NAMES
+from common.service import base_parser, run_main, run_service, setup, stop_on_signals
 
 
 def main() -> int:
-    args = base_parser("python -m services.memory", "the DGMem memory service").parse_args()
+    p = base_parser("python -m services.memory", "the DGMem memory service")
+    p.add_argument("--n-actions", type=int, default=len(ACTION_NAMES),
+                   help="the robots' number of actions (default: the house robots' set)")
+    args = p.parse_args()
     cfg = setup(args)
-    from services.memory.service import run
-    return run(cfg, Path(args.run_dir), args.connect, args.id)
+    from common.transport import ZenohBus
+    from services.memory.service import MemoryService
+    stop = stop_on_signals(threading.Event())
+    with ZenohBus.open(cfg.transport, args.connect) as bus:
+        return run_service(MemoryService(cfg, bus, Path(args.run_dir), args.id,
+                                         n_actions=args.n_actions), stop)
 
 
 if __name__ == "__main__":

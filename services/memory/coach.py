@@ -33,8 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.config import Config, default_config
-from common.records import GoalUpdate, StepRecord
-from common.rollout import ImitationBatch, Segment
+from common.messages import Goal, ImitationBatch, Obs, Segment
 from services.memory import exploration
 from services.memory.dgmem import DGMem, ObserveResult
 from services.memory.images import as_rgb
@@ -42,7 +41,7 @@ from services.memory.images import as_rgb
 
 @dataclass
 class _Pending:
-    rec: StepRecord
+    rec: Obs
     goal_feature: np.ndarray
 
 
@@ -69,7 +68,7 @@ class _ActorTrack:
 class CoachOutput:
     result: ObserveResult
     reward: float
-    goals: list[GoalUpdate]
+    goals: list[Goal]
     segments: list[Segment]
 
 
@@ -129,8 +128,9 @@ class Coach:
             return np.zeros(self.dim, np.float32)
         return self.mem.node_feature(node).astype(np.float32)
 
-    def _update(self, actor: str, tr: _ActorTrack) -> GoalUpdate:
-        return GoalUpdate(actor, tr.episode, tr.goal, tr.subgoal, self._feature(tr.subgoal))
+    def _update(self, actor: str, tr: _ActorTrack) -> Goal:
+        return Goal(actor=actor, episode=tr.episode, goal=tr.goal, subgoal=tr.subgoal,
+                    feature=self._feature(tr.subgoal))
 
     def _new_goal(self, actor: str, tr: _ActorTrack, ended: bool) -> bool:
         """Sample a goal by novelty (§III-C, Eq. 2); True when the episode changed."""
@@ -146,16 +146,17 @@ class Coach:
         return True
 
     # -- ingest -------------------------------------------------------------------------
-    def ingest(self, rec: StepRecord) -> CoachOutput:
+    def ingest(self, rec: Obs) -> CoachOutput:
         """Feed one step; returns what to send: goal updates and finished segments."""
         tr = self.tracks.setdefault(rec.actor, _ActorTrack(recent=deque(maxlen=self.hindsight_k)))
         obs = rec.feature if rec.feature is not None else rec.image
         score = None
-        if rec.feature is not None and rec.image is not None and self.mem.scorer is not None:
+        if rec.feature is not None and rec.image and self.mem.scorer is not None:
             score = float(self.mem.scorer.score([as_rgb(rec.image)])[0])
         res = self.mem.observe(rec.actor, obs, rec.pose,
-                               None if rec.prev_action < 0 else rec.prev_action, score=score)
-        goals: list[GoalUpdate] = []
+                               None if rec.prev_action < 0 else rec.prev_action, score=score,
+                               truth=rec.true_pose)
+        goals: list[Goal] = []
         segments: list[Segment] = []
         reward, ended = 0.0, False
         if tr.pending is not None and rec.seq == tr.last_seq + 1:
@@ -190,7 +191,7 @@ class Coach:
         tr.pending = _Pending(rec, self._feature(rec.subgoal))
         return CoachOutput(res, reward, goals, segments)
 
-    def _track_demo(self, tr: _ActorTrack, rec: StepRecord, res: ObserveResult) -> None:
+    def _track_demo(self, tr: _ActorTrack, rec: Obs, res: ObserveResult) -> None:
         """Directed demonstrations i -> j: the walk from the best match of i (the same restart
         rule as DGMem's trajectory buffer) to the arrival at j, extended while the actor stays
         at j and matches it better, so that the walk ends at j's own view (where the next
@@ -246,12 +247,11 @@ class Coach:
             self.demos[key] = (np.stack([x[0] for x in steps]),
                                np.array([x[1] for x in steps], np.int64), rank)
 
-    def _segment(self, last: StepRecord, tr: _ActorTrack, bootstrap: float) -> Segment:
+    def _segment(self, last: Obs, tr: _ActorTrack, bootstrap: float) -> Segment:
         items, tr.buf = tr.buf[:self.nsteps], tr.buf[self.nsteps:]
-        T = len(items)
         recs = [p.rec for p, *_ in items]
         feats = np.stack([r.feature if r.feature is not None else self.mem.encoder.encode(
-            [r.image])[0] for r in recs]).astype(np.float32)
+            [as_rgb(r.image)])[0] for r in recs]).astype(np.float32)
         return Segment(
             obs=feats, goal=np.stack([p.goal_feature for p, *_ in items]),
             actions=np.array([r.action for r in recs], np.int64),
@@ -262,7 +262,8 @@ class Coach:
             dones=np.array([x[2] for x in items], bool),
             truncs=np.array([x[3] for x in items], bool),
             versions=np.array([r.version for r in recs], np.int64),
-            h0=np.asarray(recs[0].hidden, np.float32).reshape(self.hidden),
+            h0=np.zeros(self.hidden, np.float32) if recs[0].hidden is None
+            else np.asarray(recs[0].hidden, np.float32).reshape(self.hidden),
             bootstrap=float(bootstrap), actor=last.actor)
 
     def imitation(self, batch_size: int) -> ImitationBatch | None:
@@ -287,7 +288,7 @@ class Coach:
         goal = np.stack([r[2] for r in rows]).astype(np.float32)
         for b, (f, a, _) in enumerate(rows):
             obs[b, :len(a)], actions[b, :len(a)], mask[b, :len(a)] = f, a, True
-        return ImitationBatch(obs, goal, actions, mask)
+        return ImitationBatch(obs=obs, goal=goal, actions=actions, mask=mask)
 
     def _demo_weights(self, keys: list[tuple[int, int]]) -> np.ndarray:
         """Sampling probabilities of the directed demonstrations: half uniform, half in

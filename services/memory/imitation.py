@@ -4,7 +4,7 @@ Each stored tau_ij is a demonstration of going from node i to node j: the policy
 observation k and the goal image (node j's feature) and should take action k. A batch is
 padded to its longest trajectory; ``mask`` marks the real steps (padded actions are 0, a valid
 index, so a consumer that gathers log-probabilities before masking never indexes out of range).
-:meth:`ImitationBatch.to_rollout` gives the learner's wire type, ``common.rollout``'s.
+:meth:`ImitationBatch.to_rollout` gives the learner's wire type, ``common.messages``'s.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.rollout import ImitationBatch as TrainingBatch
+from common.messages import ImitationBatch as TrainingBatch
 from services.memory.graph import Graph
 
 
@@ -28,8 +28,9 @@ class ImitationBatch(NamedTuple):
     edges: list[tuple[int, int]]  # (src, dst) node ids of each demonstration
 
     def to_rollout(self) -> TrainingBatch:
-        """The learner's :class:`common.rollout.ImitationBatch` (obs, goal, actions, mask)."""
-        return TrainingBatch(self.features, self.goal_features, self.actions, self.mask)
+        """The learner's :class:`common.messages.ImitationBatch` (obs, goal, actions, mask)."""
+        return TrainingBatch(obs=self.features, goal=self.goal_features, actions=self.actions,
+                             mask=self.mask)
 
 
 def sample_batch(graph: Graph, rng: np.random.Generator, batch_size: int,

@@ -1,10 +1,18 @@
-"""The memory service: DGMem behind Zenoh (issue 5; pure logic in ``coach.py``/``dgmem.py``).
+"""The memory service: DGMem and its coach behind a bus (the pure logic is ``coach.py`` and
+``dgmem.py``).
 
-Loop: drain the bounded observation queue, validate each message (``common.wire``), hand it to
-the :class:`Coach`, publish what comes back (goals to the actor, rollout segments and
-imitation batches to the learner, graph changes), answer graph queries, publish metrics once a
-second, notice processes that come and go (liveliness). Bad messages are logged once per
+Each :meth:`MemoryService.step` drains the bounded observation queue (each message decoded
+and validated into an :class:`~common.messages.Obs`), hands every observation to the
+:class:`Coach`, publishes what comes back (goals to the actor, rollout segments and imitation
+batches to the learner, graph changes), answers graph queries, notices processes that come
+and go (liveliness) and publishes metrics once a second. Bad messages are logged once per
 sender, counted and dropped; the graph is never touched by them.
+
+Imitation cadence (paper §III-D): ``train.imitation_batches`` batches for every
+``train.actors`` segments, i.e. for every PPO update the learner makes (it updates on that many
+segments), published before the segment that completes the group so they reach the learner
+with it. ``dgmem train`` and ``dgmem up`` run this same object, so both train on the same
+amount of imitation data per update.
 """
 
 from __future__ import annotations
@@ -12,208 +20,236 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
+from typing import Callable
 
-import msgpack
 import numpy as np
-import zenoh
 
 from common import keys, wire
+from common.bus import Bus
 from common.config import Config
 from common.errors import InvalidInput
-from common.records import StepRecord
-from common.service import BadInput, Every, StopFlag
-from common.transport import channel_subscriber, open_client, reliable_publisher
-from services.memory.coach import Coach
+from common.messages import (
+    QUERIES,
+    EdgeInfo,
+    EdgesReply,
+    GraphChange,
+    ImitationBatch,
+    LocalizeReply,
+    Metrics,
+    NodeInfo,
+    NodeReply,
+    NodesReply,
+    Obs,
+    QueryError,
+    Reply,
+    StatsReply,
+)
+from common.service import BadInput, Every
+from services.memory.coach import Coach, CoachOutput
 from services.memory.dgmem import DGMem
-from services.memory.encoders import make_encoder
 from services.memory.images import encode_jpeg
-from services.memory.scorers import make_scorer
-from services.memory.store import SqliteStore
+from services.memory.runs import open_memory
 
 log = logging.getLogger("dgmem.memory")
 
-
-def open_memory(cfg: Config, run_dir: Path) -> DGMem:
-    enc = make_encoder(cfg.memory)
-    store = SqliteStore(run_dir / "graph.db", enc.name, enc.dim, cfg.memory.commit_interval_s)
-    return DGMem(cfg.memory, enc, make_scorer(cfg.memory), store)
+DRAIN_PER_STEP = 256           # observations one step ingests at most (then queries get a turn)
 
 
 class QueryHandler:
-    """Graph queries (``dgmem graph ...``): a MessagePack map in, a MessagePack map out."""
+    """Graph queries (``dgmem graph ...``): typed parameters in, a typed reply out."""
 
     def __init__(self, mem: DGMem) -> None:
         self.mem = mem
 
-    def answer(self, name: str, params: dict) -> dict:
+    def answer(self, name: str, params: object) -> Reply:
         mem, g = self.mem, self.mem.graph
         if name == "stats":
             st = mem.stats()
-            st["rejected"] = dict(st.get("rejected", {}))
-            return st
+            return StatsReply(**{k: st[k] for k in (
+                "nodes", "edges", "edges_with_trajectory", "actors", "observations", "admitted",
+                "semantic_rejects", "pruned", "visual_index")},
+                rejected={str(k): int(v) for k, v in dict(st["rejected"]).items()})
         if name == "nodes":
-            n = g.n
-            return {"nodes": [{"id": i, "pose": [float(v) for v in g.poses[i]],
-                               "visits": int(g.visits[i])} for i in range(n)]}
+            return NodesReply(nodes=[NodeInfo(id=i, pose=[float(v) for v in g.poses[i]][:4],
+                                              visits=int(g.visits[i])) for i in range(g.n)])
         if name == "edges":
-            return {"edges": [{"a": int(a), "b": int(b), "count": int(e.count),
-                               "trajectory": 0 if e.traj is None else int(e.traj.length)}
-                              for (a, b), e in g.edges.items()]}
+            return EdgesReply(edges=[EdgeInfo(a=int(a), b=int(b), count=int(e.count),
+                                              trajectory=0 if e.traj is None
+                                              else int(e.traj.length))
+                                     for (a, b), e in g.edges.items()])
         if name == "node":
-            node = int(params.get("id", -1))
+            node = params.id  # type: ignore[attr-defined]
+            if node not in g:
+                raise InvalidInput(f"no node {node} (the graph has {g.n})")
             img = mem.node_image(node)
-            return {"id": node, "pose": [float(v) for v in mem.node_pose(node)],
-                    "visits": int(g.visits[node]),
-                    "jpeg": b"" if img is None else encode_jpeg(img, 95)}
+            return NodeReply(id=node, pose=[float(v) for v in mem.node_pose(node)][:4],
+                             visits=int(g.visits[node]),
+                             jpeg=b"" if img is None else encode_jpeg(img, 95))
         if name == "path":
-            # optional radius / min_cos / hops: the navigator's plan with shortcuts (DGMem.plan)
-            p = mem.plan(int(params.get("a", -1)), int(params.get("b", -1)),
-                         float(params.get("radius", 0.0)), float(params.get("min_cos", 1.0)),
-                         int(params.get("hops", 2)))
-            return {"path": p}
+            p = params  # the navigator's plan, with optional shortcuts (DGMem.plan)
+            path = mem.plan(p.a, p.b, p.radius, p.min_cos, p.hops)  # type: ignore[attr-defined]
+            return QUERIES["path"][1](path=None if path is None else [int(n) for n in path])
         if name == "localize":
-            loc = mem.localize_image(bytes(params.get("image", b"")))
-            return {"node": loc.node, "cos": None if np.isnan(loc.cos) else float(loc.cos)}
+            loc = mem.localize_image(params.image)  # type: ignore[attr-defined]
+            return LocalizeReply(node=loc.node,
+                                 cos=None if np.isnan(loc.cos) else float(loc.cos))
         raise InvalidInput(f"unknown query {name!r}")
 
-
-def run(cfg: Config, run_dir: Path, connect: str | None, ident: str = "main") -> int:
-    ns = cfg.transport.namespace
-    stop = StopFlag()
-    mem = open_memory(cfg, run_dir)
-    coach = Coach(mem, cfg.learner.nsteps, cfg.train.goal_timeout, cfg.learner.gru_size,
-                  cfg.train.seed)
-    bad = BadInput()
-    counts = {"obs": 0, "segments": 0, "imitation": 0, "goals": 0, "queries": 0}
-    with open_client(cfg.transport, connect) as session:
-        token = session.liveliness().declare_token(keys.alive(ns, "memory", ident))
-        alive = session.liveliness().declare_subscriber(keys.alive_all(ns),
-                                                        zenoh.handlers.FifoChannel(256),
-                                                        history=True)
-        obs_sub = channel_subscriber(session, keys.obs_all(ns), cfg.transport.queue_size)
-        queryables = {q: session.declare_queryable(keys.query(ns, q),
-                                                   zenoh.handlers.FifoChannel(64))
-                      for q in keys.QUERIES}
-        rollout_pub = reliable_publisher(session, keys.rollout(ns))
-        il_pub = reliable_publisher(session, keys.imitation(ns))
-        graph_pub = reliable_publisher(session, keys.graph_changes(ns))
-        metrics_pub = session.declare_publisher(keys.metrics(ns, "memory", ident))
-        goal_pubs: dict[str, zenoh.Publisher] = {}
-        handler = QueryHandler(mem)
-        live: set[str] = set()
-        tick = Every(1.0)
-        rewards: list[float] = []
-        log.info("memory service up: %d nodes loaded from %s", mem.graph.n, run_dir / "graph.db")
+    def reply_bytes(self, name: str, payload: bytes) -> bytes:
+        """The encoded reply to one query; a bad query is an ``ok: false`` reply, never an
+        exception (it must not stop the service)."""
         try:
-            while not stop:
-                busy = False
-                for _ in range(256):
-                    sample = obs_sub.try_recv()
-                    if sample is None:
-                        break
-                    busy = True
-                    sender = str(sample.key_expr)
-                    try:
-                        m = wire.decode("obs", sample.payload.to_bytes(),
-                                        cfg.transport.max_message_bytes)
-                        if f"{ns}/obs/{m['actor']}" not in sender:
-                            raise wire.WireError("bad_field", "actor id differs from its key")
-                        rec = StepRecord(m["actor"], m["seq"], tuple(m["pose"]), m["prev_action"],
-                                         m["collided"], m["action"], m["logp"], m["value"],
-                                         m["version"], m["episode"], m["subgoal"], m["start"],
-                                         m["hidden"] if m["hidden"] is not None
-                                         else np.zeros(cfg.learner.gru_size, np.float32),
-                                         m["feature"], m["image"])
-                        out = coach.ingest(rec)
-                    except wire.WireError as exc:
-                        bad.drop(sender, exc.reason, str(exc))
-                        continue
-                    except InvalidInput as exc:
-                        bad.drop(sender, type(exc).__name__, str(exc))
-                        continue
-                    counts["obs"] += 1
-                    rewards.append(out.reward)
-                    res = out.result
-                    if res.new_node:
-                        graph_pub.put(wire.encode(
-                            "graph", event="node", t=time.time(), node=res.node,
-                            pose=list(map(float, mem.node_pose(res.node)))[:4], a=-1, b=-1,
-                            count=0, nodes=mem.graph.n, edges=len(mem.graph.edges)))
-                    if res.edge is not None:
-                        e = mem.edge(*res.edge)
-                        graph_pub.put(wire.encode(
-                            "graph", event="edge", t=time.time(), node=-1, pose=[0.0] * 4,
-                            a=res.edge[0], b=res.edge[1], count=0 if e is None else e.count,
-                            nodes=mem.graph.n, edges=len(mem.graph.edges)))
-                    for g in out.goals:
-                        pub = goal_pubs.get(g.actor)
-                        if pub is None:
-                            pub = goal_pubs[g.actor] = reliable_publisher(session,
-                                                                          keys.goal(ns, g.actor))
-                        pub.put(wire.encode("goal", actor=g.actor, episode=g.episode,
-                                            goal=g.goal, subgoal=g.subgoal, feature=g.feature))
-                        counts["goals"] += 1
-                    for seg in out.segments:
-                        rollout_pub.put(wire.encode(
-                            "rollout", actor=seg.actor, obs=seg.obs, goal=seg.goal,
-                            actions=seg.actions, logp=seg.logp, values=seg.values,
-                            rewards=seg.rewards, starts=seg.starts, dones=seg.dones,
-                            truncs=seg.truncs, versions=seg.versions, h0=seg.h0,
-                            bootstrap=seg.bootstrap))
-                        counts["segments"] += 1
-                        for _b in range(cfg.train.imitation_batches):
-                            b = coach.imitation(cfg.learner.il_batch_size)
-                            if b is not None:
-                                il_pub.put(wire.encode("imitation", obs=b.obs, goal=b.goal,
-                                                       actions=b.actions, mask=b.mask))
-                                counts["imitation"] += 1
-                for name, q in queryables.items():
-                    query = q.try_recv()
-                    while query is not None:
-                        busy = True
-                        counts["queries"] += 1
-                        _reply(query, name, handler)
-                        query = q.try_recv()
-                ev = alive.try_recv()
-                while ev is not None:
-                    who = str(ev.key_expr)
-                    if ev.kind == zenoh.SampleKind.PUT:
-                        live.add(who)
-                    else:
-                        live.discard(who)
-                        log.warning("process gone: %s", who)
-                    ev = alive.try_recv()
-                if tick():
-                    st = mem.stats()
-                    metrics_pub.put(wire.encode("metrics", role="memory", id=ident, t=time.time(),
-                                                values={"nodes": st["nodes"], "edges": st["edges"],
-                                                        "observations": counts["obs"],
-                                                        "segments": counts["segments"],
-                                                        "success_rate": coach.success_rate(),
-                                                        "reward_mean": float(np.mean(rewards))
-                                                        if rewards else 0.0,
-                                                        "bad_messages": bad.total,
-                                                        "live_processes": len(live)}))
-                    rewards = []
-                if not busy:
-                    time.sleep(0.002)
-        finally:
-            mem.close()                       # commits the graph
-            for q in queryables.values():
-                q.undeclare()
-            token.undeclare()
-    log.info("memory service stopped: %s, bad %s", counts, dict(bad.counts))
-    return 0
+            answer: Reply = self.answer(name, wire.decode_query(name, payload))
+        except Exception as exc:  # noqa: BLE001 - any failure is the asker's answer
+            text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            answer = QueryError(error=text[:400])
+        return wire.encode(answer)
 
 
-def _reply(query: zenoh.Query, name: str, handler: QueryHandler) -> None:
-    try:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        params = msgpack.unpackb(payload, raw=False) if payload else {}
-        if not isinstance(params, dict):
-            raise InvalidInput("query parameters must be a map")
-        answer = {"ok": True, **handler.answer(name, params)}
-    except Exception as exc:  # a bad query must never stop the service
-        answer = {"ok": False, "error": str(exc).splitlines()[0] if str(exc) else type(exc).__name__}
-    query.reply(query.key_expr, msgpack.packb(answer, use_bin_type=True))
-    query.drop()                      # finalize: the asker stops waiting for more replies
+class MemoryService:
+    """DGMem behind a bus: construct with a config and a bus, call :meth:`step` in a loop,
+    then :meth:`close` (which commits the graph)."""
+
+    def __init__(self, cfg: Config, bus: Bus, run_dir: Path, ident: str = "main", *,
+                 scene: str | None = None, n_actions: int, mem: DGMem | None = None,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.cfg, self.bus, self.ident, self.clock = cfg, bus, ident, clock
+        self.ns = ns = cfg.transport.namespace
+        self.mem = mem if mem is not None else open_memory(cfg, run_dir, scene=scene,
+                                                           n_actions=n_actions)
+        self.coach = Coach.from_config(self.mem, cfg)
+        self.bad = BadInput()
+        self.counts = {"obs": 0, "segments": 0, "imitation": 0, "goals": 0, "queries": 0}
+        self.segments_per_update = max(1, int(cfg.train.actors))
+        self.live: set[str] = set()
+        self.reward_sum, self.reward_count = 0.0, 0     # over the service's life
+        self._metrics_mark = (0.0, 0)
+        self._tick = Every(1.0)
+        self._token = bus.token(keys.alive(ns, "memory", ident))
+        self._alive = bus.liveliness(keys.alive_all(ns), 256)
+        self._obs = bus.subscribe(keys.obs_all(ns), cfg.transport.queue_size)
+        self._queries = {q: bus.queryable(keys.query(ns, q), 64) for q in keys.QUERIES}
+        self._rollout = bus.publisher(keys.rollout(ns))
+        self._imitation = bus.publisher(keys.imitation(ns))
+        self._graph = bus.publisher(keys.graph_changes(ns))
+        self._metrics = bus.publisher(keys.metrics(ns, "memory", ident), reliable=False)
+        self._goals: dict[str, object] = {}
+        self._handler = QueryHandler(self.mem)
+        self._closed = False
+        log.info("memory service up: %d nodes loaded", self.mem.graph.n)
+
+    # -- one step ---------------------------------------------------------------------------
+    def step(self) -> bool:
+        """Drain inputs, feed the coach, emit outputs; True when there was work."""
+        busy = False
+        for _ in range(DRAIN_PER_STEP):
+            sample = self._obs.try_recv()
+            if sample is None:
+                break
+            busy = True
+            self._ingest(sample.key, sample.payload)
+        for name, q in self._queries.items():
+            query = q.try_recv()
+            while query is not None:
+                busy = True
+                self.counts["queries"] += 1
+                query.reply(self._handler.reply_bytes(name, query.payload))
+                query.finish()
+                query = q.try_recv()
+        ev = self._alive.try_recv()
+        while ev is not None:
+            if ev.alive:
+                self.live.add(ev.key)
+            else:
+                self.live.discard(ev.key)
+                log.warning("process gone: %s", ev.key)
+            ev = self._alive.try_recv()
+        if self._tick():
+            self._publish_metrics()
+        return busy
+
+    def _ingest(self, sender: str, payload: bytes) -> None:
+        try:
+            rec = wire.decode(Obs, payload, self.cfg.transport.max_message_bytes)
+            if sender != keys.obs(self.ns, rec.actor):
+                raise wire.WireError("bad_field", "actor id differs from its key")
+            out = self.coach.ingest(rec)
+        except wire.WireError as exc:
+            self.bad.drop(sender, exc.reason, str(exc))
+            return
+        except InvalidInput as exc:
+            self.bad.drop(sender, type(exc).__name__, str(exc))
+            return
+        self.counts["obs"] += 1
+        self.reward_sum += out.reward
+        self.reward_count += 1
+        self._emit(out)
+
+    def _emit(self, out: CoachOutput) -> None:
+        mem, res = self.mem, out.result
+        if res.new_node:
+            self._graph.put(wire.encode(GraphChange(
+                event="node", t=self.clock(), node=res.node,
+                pose=[float(v) for v in mem.node_pose(res.node)][:4], a=-1, b=-1, count=0,
+                nodes=mem.graph.n, edges=len(mem.graph.edges))))
+        if res.edge is not None:
+            e = mem.edge(*res.edge)
+            self._graph.put(wire.encode(GraphChange(
+                event="edge", t=self.clock(), node=-1, pose=[0.0] * 4, a=res.edge[0],
+                b=res.edge[1], count=0 if e is None else e.count, nodes=mem.graph.n,
+                edges=len(mem.graph.edges))))
+        for g in out.goals:
+            pub = self._goals.get(g.actor)
+            if pub is None:
+                pub = self._goals[g.actor] = self.bus.publisher(keys.goal(self.ns, g.actor))
+            pub.put(wire.encode(g))  # type: ignore[attr-defined]
+            self.counts["goals"] += 1
+        for seg in out.segments:
+            self.counts["segments"] += 1
+            if self.counts["segments"] % self.segments_per_update == 0:
+                for b in self.imitation_batches():
+                    self._imitation.put(wire.encode(b))
+                    self.counts["imitation"] += 1
+            self._rollout.put(wire.encode(seg))
+
+    def imitation_batches(self) -> list[ImitationBatch]:
+        """The imitation batches of one PPO update (none while DGMem has no trajectories)."""
+        out = []
+        for _ in range(self.cfg.train.imitation_batches):
+            b = self.coach.imitation(self.cfg.learner.il_batch_size)
+            if b is not None:
+                out.append(b)
+        return out
+
+    def _publish_metrics(self) -> None:
+        st = self.mem.stats()
+        self._metrics.put(wire.encode(Metrics(
+            role="memory", id=self.ident, t=self.clock(),
+            values={"nodes": st["nodes"], "edges": st["edges"],
+                    "observations": self.counts["obs"], "segments": self.counts["segments"],
+                    "imitation_batches": self.counts["imitation"],
+                    "success_rate": self.coach.success_rate(),
+                    "reward_mean": self.reward_mean_since(self._metrics_mark),
+                    "bad_messages": self.bad.total, "live_processes": len(self.live)})))
+        self._metrics_mark = self.reward_mark()
+
+    def reward_mark(self) -> tuple[float, int]:
+        return self.reward_sum, self.reward_count
+
+    def reward_mean_since(self, mark: tuple[float, int]) -> float:
+        """The mean reward of the transitions ingested since ``mark`` (0 when none)."""
+        n = self.reward_count - mark[1]
+        return (self.reward_sum - mark[0]) / n if n else 0.0
+
+    def close(self) -> None:
+        """Commit the graph and leave the bus (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.mem.close()
+        for q in self._queries.values():
+            q.undeclare()
+        self._obs.undeclare()
+        self._alive.undeclare()
+        self._token.undeclare()
+        log.info("memory service stopped: %s, bad %s", self.counts, dict(self.bad.counts))

@@ -30,6 +30,7 @@ from mcap.reader import make_reader
 from common import keys, wire
 from common.config import Config, load_config
 from common.errors import InvalidInput
+from common.messages import Goal, GraphChange, Metrics, Obs
 from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
 from common.transport import free_port, open_client, reliable_publisher, router_config
 from deploy.recorder import McapRecorder
@@ -69,10 +70,10 @@ def _walk(cfg: Config, seed: int) -> list[dict]:
 
 
 def _obs_message(actor: str, s: dict, feature: np.ndarray | None) -> bytes:
-    return wire.encode("obs", actor=actor, seq=s["seq"], t=time.time(), image=s["image"],
-                       width=64, height=64, pose=s["pose"], prev_action=s["prev_action"],
-                       collided=False, action=s["action"], logp=-1.1, value=0.0, version=0,
-                       episode=0, subgoal=-1, start=s["seq"] == 0, feature=feature)
+    return wire.encode(Obs(actor=actor, seq=s["seq"], t=time.time(), image=s["image"],
+                           width=64, height=64, pose=s["pose"], prev_action=s["prev_action"],
+                           collided=False, action=s["action"], logp=-1.1, value=0.0, version=0,
+                           episode=0, subgoal=-1, start=s["seq"] == 0, feature=feature))
 
 
 class _Lines:
@@ -149,17 +150,17 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
                         obs_pubs["a0"].put(b"\x93not a dgmem message")
                 for i in range(N_GOALS):
                     a = "a0" if i % 2 == 0 else "a1"
-                    goal_pubs[a].put(wire.encode("goal", actor=a, episode=i + 1, goal=i,
-                                                 subgoal=i, feature=np.ones(enc.dim)))
+                    goal_pubs[a].put(wire.encode(Goal(actor=a, episode=i + 1, goal=i,
+                                                      subgoal=i, feature=np.ones(enc.dim))))
                 for i in range(N_GRAPH):
-                    graph_pub.put(wire.encode("graph", event="node", t=time.time(), node=i,
-                                              pose=[float(i), 0.0, 0.0, 0.0], a=-1, b=-1,
-                                              count=0, nodes=i + 1, edges=0))
+                    graph_pub.put(wire.encode(GraphChange(
+                        event="node", t=time.time(), node=i, pose=[float(i), 0.0, 0.0, 0.0],
+                        a=-1, b=-1, count=0, nodes=i + 1, edges=0)))
                 for i in range(N_METRICS):
                     m = met_pubs[i % 2]
                     role, ident = ("actor", "a0") if i % 2 == 0 else ("memory", "main")
-                    m.put(wire.encode("metrics", role=role, id=ident, t=time.time(),
-                                      values={"steps": float(i)}))
+                    m.put(wire.encode(Metrics(role=role, id=ident, t=time.time(),
+                                              values={"steps": float(i)})))
                 time.sleep(1.5)                 # loopback delivery is milliseconds
             assert _stop(proc, signal.SIGINT) == 0, (tmp_path / "recorder.log").read_text()
             summary = lines.wait_for("recorded ", 5)

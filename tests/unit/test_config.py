@@ -180,8 +180,6 @@ def test_the_default_run_decays_the_learning_rate_to_lr_final(cfg):
     assert learner.lr_now() == pytest.approx(cfg.learner.lr_final)
 
 
-@pytest.mark.xfail(strict=True, reason="Learner.lr_now reads total_steps 0 as 'decayed at once' "
-                                       "until it treats 0 as no schedule")
 def test_an_open_ended_run_keeps_the_learning_rate(cfg):
     from services.learner.learner import Learner
     open_ended = with_overrides(cfg, train={"steps": 0})

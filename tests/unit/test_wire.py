@@ -1,46 +1,97 @@
-"""The wire protocol: round trips, every rejection path, and the docs kept in step."""
+"""The wire protocol: typed round trips, every rejection path, golden bytes, and the docs kept
+in step with the declarations."""
 
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
 
 import msgpack
 import numpy as np
 import pytest
 
-from common import keys, wire
+from common import keys, messages, wire
 from common.errors import InvalidInput
+from common.messages import (
+    MESSAGES,
+    QUERIES,
+    EdgeInfo,
+    EdgesReply,
+    Goal,
+    GraphChange,
+    ImitationBatch,
+    LocalizeQuery,
+    LocalizeReply,
+    Metrics,
+    NodeInfo,
+    NodeQuery,
+    NodeReply,
+    NodesReply,
+    NoParams,
+    Obs,
+    PathQuery,
+    PathReply,
+    QueryError,
+    Segment,
+    StatsReply,
+    WeightsAnnounce,
+    WeightsChunk,
+)
 from common.wire import WireError, decode, encode
 
 ROOT = Path(__file__).resolve().parents[2]
+GOLDEN = ROOT / "tests" / "fixtures" / "wire_golden.json"
 
 
-def _obs(**over):
+def _obs(**over) -> Obs:
     v = dict(actor="a0", seq=3, t=1.5, image=b"\xff\xd8jpeg", width=64, height=64,
              pose=[0.1, 0.2, 0.0, 0.3], prev_action=0, collided=False, action=2, logp=-1.1,
              value=0.4, version=7, episode=2, subgoal=5, start=True,
              hidden=np.zeros(8, np.float32), feature=np.ones(16, np.float32))
     v.update(over)
-    return v
+    return Obs(**v)
 
 
-def test_obs_round_trip():
-    m = decode("obs", encode("obs", **_obs()))
-    assert m["actor"] == "a0" and m["pose"] == [0.1, 0.2, 0.0, 0.3]
-    assert m["feature"].dtype == np.float32 and m["feature"].shape == (16,)
-    assert decode("obs", encode("obs", **_obs(feature=None)))["feature"] is None
-
-
-def test_rollout_round_trip_and_cross_checks():
-    T, D = 5, 4
+def _segment(T: int = 5, D: int = 4, **over) -> Segment:
     seg = dict(actor="a1", obs=np.zeros((T, D)), goal=np.zeros((T, D)), actions=np.arange(T) % 3,
                logp=np.zeros(T), values=np.zeros(T), rewards=np.ones(T), starts=np.zeros(T, bool),
                dones=np.zeros(T, bool), truncs=np.zeros(T, bool), versions=np.zeros(T, int),
                h0=np.zeros(8), bootstrap=0.5)
-    m = decode("rollout", encode("rollout", **seg))
-    assert m["actions"].dtype == np.int64 and m["rewards"].tolist() == [1.0] * T
+    seg.update(over)
+    return Segment(**seg)
+
+
+def test_obs_round_trip_gives_the_typed_record():
+    m = decode(Obs, encode(_obs()))
+    assert isinstance(m, Obs) and m.actor == "a0" and m.pose == [0.1, 0.2, 0.0, 0.3]
+    assert m.feature.dtype == np.float32 and m.feature.shape == (16,)
+    assert decode(Obs, encode(_obs(feature=None))).feature is None
+    assert decode(Obs, encode(_obs(true_pose=[1.0, 2.0, 0.0, 0.5]))).true_pose == \
+        [1.0, 2.0, 0.0, 0.5]
+
+
+def test_building_a_record_coerces_sequences_and_refuses_what_cannot_travel():
+    seg = _segment()          # float64 / int lists in: the declared dtypes out
+    assert seg.obs.dtype == np.float32 and seg.actions.dtype == np.int64
+    assert seg.starts.dtype == bool and len(seg) == 5
+    with pytest.raises(messages.Invalid) as e:
+        _segment(rewards=np.ones(6))
+    assert e.value.reason == "bad_shape"
+    with pytest.raises(messages.Invalid) as e:
+        _obs(hidden=np.full(3, np.nan, np.float32))
+    assert e.value.reason == "bad_number"
+    with pytest.raises(messages.Invalid):
+        _obs(feature=np.zeros((2, 2), np.float32))       # rank 2 where 1 is declared
+
+
+def test_rollout_round_trip_and_cross_checks():
+    m = decode(Segment, encode(_segment()))
+    assert m.actions.dtype == np.int64 and m.rewards.tolist() == [1.0] * 5
+    raw = msgpack.unpackb(encode(_segment()))
+    raw["rewards"] = msgpack.unpackb(encode(_segment(T=6)))["rewards"]
     with pytest.raises(WireError) as e:
-        decode("rollout", encode("rollout", **{**seg, "rewards": np.ones(T + 1)}))
+        decode(Segment, msgpack.packb(raw, use_bin_type=True))
     assert e.value.reason == "bad_shape"
 
 
@@ -53,32 +104,56 @@ def test_rollout_round_trip_and_cross_checks():
 ])
 def test_garbage_is_rejected_with_a_reason(payload, reason):
     with pytest.raises(WireError) as e:
-        decode("obs", payload)
+        decode(Obs, payload)
     assert e.value.reason == reason
+
+
+def test_a_valid_message_with_another_version_is_refused():
+    raw = msgpack.unpackb(encode(_obs()))
+    raw["v"] = 2
+    with pytest.raises(WireError) as e:
+        decode(Obs, msgpack.packb(raw, use_bin_type=True))
+    assert e.value.reason == "bad_version"
 
 
 def test_field_checks():
     def reason(**over):
-        raw = msgpack.unpackb(encode("obs", **_obs()))
+        raw = msgpack.unpackb(encode(_obs()))
         raw.update(over)
         with pytest.raises(WireError) as e:
-            decode("obs", msgpack.packb(raw, use_bin_type=True))
+            decode(Obs, msgpack.packb(raw, use_bin_type=True))
         return e.value.reason
     assert reason(pose=[0.0, float("nan"), 0.0, 0.0]) == "bad_number"
     assert reason(pose=[0.0, 0.0]) == "bad_number"
     assert reason(value=float("inf")) == "bad_number"
     assert reason(seq=-1) == "bad_field"
     assert reason(collided=1) == "bad_field"
+    assert reason(actor="a.b") == "bad_field"
+    assert reason(actor="") == "bad_field"
     assert reason(feature={"dtype": "float64", "shape": [2], "data": b"\0" * 16}) == "bad_array"
     assert reason(feature={"dtype": "float32", "shape": [3], "data": b"\0" * 8}) == "bad_array"
+    assert reason(feature={"dtype": "float32", "shape": [-1], "data": b"\0" * 8}) == "bad_array"
+    assert reason(hidden={"dtype": "int64", "shape": [1], "data": b"\0" * 8}) == "bad_array"
     nan = np.array([np.nan], np.float32).tobytes()
     assert reason(feature={"dtype": "float32", "shape": [1], "data": nan}) == "bad_number"
 
 
 def test_oversized_messages_are_dropped_before_parsing():
     with pytest.raises(WireError) as e:
-        decode("obs", b"\0" * 100, max_bytes=50)
+        decode(Obs, b"\0" * 100, max_bytes=50)
     assert e.value.reason == "oversized"
+
+
+def test_queries_take_typed_parameters_and_refuse_unknown_ones():
+    assert isinstance(wire.decode_query("stats", b""), NoParams)
+    p = wire.decode_query("path", msgpack.packb({"a": 1, "b": 2}))
+    assert (p.a, p.b, p.radius, p.min_cos, p.hops) == (1, 2, 0.0, 1.0, 2)
+    for bad in ({"a": 1}, {"a": 1, "b": 2, "drop": True}, {"a": -1, "b": 2}):
+        with pytest.raises(WireError):
+            wire.decode_query("path", msgpack.packb(bad))
+    with pytest.raises(WireError):
+        wire.decode_query("stats", msgpack.packb({"x": 1}))
+    assert set(QUERIES) == set(keys.QUERIES)
 
 
 def test_keys_live_under_one_namespace_and_names_are_checked():
@@ -95,56 +170,61 @@ def test_keys_live_under_one_namespace_and_names_are_checked():
 def test_protocol_doc_holds_the_generated_tables():
     doc = (ROOT / "docs" / "protocol.md").read_text()
     assert wire.protocol_markdown().strip() in doc, "run `dgmem protocol` into docs/protocol.md"
+    for tag in MESSAGES:
+        assert f"### `{tag}`" in doc
+    for name in QUERIES:
+        assert f"#### `{name}`" in doc
 
 
-@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-@pytest.mark.parametrize("shape", [(1,), (7,), (3, 5), (2, 3, 4)])
-def test_non_finite_values_anywhere_in_an_array_are_refused(bad, shape):
-    a = np.zeros(shape, np.float32)
-    a.flat[a.size // 2] = bad
-    T, D = (shape[0], int(np.prod(shape[1:]))) if len(shape) > 1 else (1, shape[0])
-    obs = a.reshape(T, D)
-    seg = dict(actor="a1", obs=obs, goal=np.zeros((T, D)), actions=np.zeros(T, int),
-               logp=np.zeros(T), values=np.zeros(T), rewards=np.zeros(T),
-               starts=np.zeros(T, bool), dones=np.zeros(T, bool), truncs=np.zeros(T, bool),
-               versions=np.zeros(T, int), h0=np.zeros(4), bootstrap=0.0)
-    with pytest.raises(WireError) as e:
-        decode("rollout", encode("rollout", **seg))
-    assert e.value.reason == "bad_number"
-    # large finite values are not mistaken for overflow
-    ok = np.full((T, D), 3e38, np.float32)
-    assert np.array_equal(decode("rollout", encode("rollout", **{**seg, "obs": ok}))["obs"], ok)
+# -- golden bytes: one encoded example of every message, query and reply ------------------------
+
+def golden_examples() -> dict[str, object]:
+    """Fixed examples whose encodings are checked in (a format change shows in review)."""
+    f = np.arange(4, dtype=np.float32) / 4
+    return {
+        "obs": _obs(true_pose=[1.0, 2.0, 0.0, 0.5]),
+        "goal": Goal(actor="a0", episode=3, goal=7, subgoal=4, feature=f),
+        "rollout": _segment(T=3, D=4),
+        "imitation": ImitationBatch(obs=np.zeros((2, 3, 4)), goal=np.ones((2, 4)),
+                                    actions=np.zeros((2, 3), int), mask=np.ones((2, 3), bool)),
+        "weights": WeightsAnnounce(version=5, size=100, chunks=1, sha256="ab" * 32),
+        "weights_chunk": WeightsChunk(version=5, index=0, chunks=1, data=b"\x01\x02"),
+        "graph": GraphChange(event="node", t=10.0, node=2, pose=[1.0, 0.0, 0.0, 0.0], a=-1, b=-1,
+                             count=0, nodes=3, edges=2),
+        "metrics": Metrics(role="memory", id="main", t=10.0, values={"nodes": 3.0}),
+        "query.stats": NoParams(),
+        "query.node": NodeQuery(id=2),
+        "query.path": PathQuery(a=0, b=3, radius=1.0, min_cos=0.5, hops=4),
+        "query.localize": LocalizeQuery(image=b"\xff\xd8"),
+        "reply.stats": StatsReply(nodes=3, edges=2, edges_with_trajectory=1, actors=1,
+                                  observations=10, admitted=3, semantic_rejects=0, pruned=0,
+                                  rejected={"InvalidPose": 1}, visual_index="exact"),
+        "reply.nodes": NodesReply(nodes=[NodeInfo(id=0, pose=[0.0] * 4, visits=2)]),
+        "reply.edges": EdgesReply(edges=[EdgeInfo(a=0, b=1, count=3, trajectory=4)]),
+        "reply.node": NodeReply(id=0, pose=[0.0] * 4, visits=2, jpeg=b""),
+        "reply.path": PathReply(path=[0, 2, 3]),
+        "reply.localize": LocalizeReply(node=None, cos=None),
+        "reply.error": QueryError(error="no node 99"),
+    }
 
 
-def test_scalar_bounds_refuse_nan_and_inf_with_their_reason():
-    for bad in (float("nan"), float("inf"), float("-inf")):
-        raw = msgpack.unpackb(encode("obs", **_obs()))
-        raw["t"] = bad
-        with pytest.raises(WireError) as e:
-            decode("obs", msgpack.packb(raw, use_bin_type=True))
-        assert e.value.reason == "bad_number"
-    raw = msgpack.unpackb(encode("obs", **_obs()))
-    raw["logp"] = 0.5                                  # a log-probability above 0
-    with pytest.raises(WireError):
-        decode("obs", msgpack.packb(raw, use_bin_type=True))
+def test_golden_bytes_decode_and_reencode_identically():
+    examples = golden_examples()
+    if os.environ.get("DGMEM_REGEN_GOLDEN"):
+        GOLDEN.write_text(json.dumps({k: encode(v).hex() for k, v in examples.items()},
+                                     indent=1) + "\n")
+    golden = json.loads(GOLDEN.read_text())
+    assert set(golden) == set(examples), "DGMEM_REGEN_GOLDEN=1 pytest tests/unit/test_wire.py"
+    for name, hexed in golden.items():
+        raw = bytes.fromhex(hexed)
+        m = decode(type(examples[name]), raw)
+        assert encode(m) == raw, f"{name}: the encoding changed (regenerate and review)"
+        assert encode(examples[name]) == raw, f"{name}: the example encodes differently"
 
 
-def test_the_encoder_names_a_missing_or_unknown_field_and_takes_numpy_values():
-    """encode() fills in the caller's values without copying them field by field: names are
-    checked up front, numpy scalars and sequences become wire values, arrays get the schema's
-    dtype."""
-    with pytest.raises(ValueError, match=r"obs\.seq is required"):
-        encode("obs", **{k: v for k, v in _obs().items() if k != "seq"})
-    with pytest.raises(ValueError, match="no field 'bogus'"):
-        encode("obs", **_obs(), bogus=1)
-    with pytest.raises(ValueError, match=r"obs\.actor is required"):
-        encode("obs", **_obs(actor=None))
-    m = decode("obs", encode("obs", **_obs(seq=np.int64(7), logp=np.float32(-0.5),
-                                            collided=np.bool_(True), pose=np.arange(4.0),
-                                            feature=[1.0, 2.0, 3.0], hidden=None)))
-    assert m["seq"] == 7 and type(m["seq"]) is int and m["logp"] == -0.5
-    assert m["collided"] is True and m["pose"] == [0.0, 1.0, 2.0, 3.0]
-    assert m["feature"].dtype == np.float32 and list(m["feature"]) == [1.0, 2.0, 3.0]
-    assert m["hidden"] is None
-    with pytest.raises(TypeError, match="cannot encode"):
-        encode("obs", **_obs(t=object()))
+def test_a_recording_of_the_previous_release_still_decodes():
+    """The obs messages in a 0.1.0 recording validate as today's typed records."""
+    from deploy.replay import read_observations
+    got = list(read_observations(ROOT / "tests/fixtures/v0_1_0/stack/recording.mcap"))
+    assert len(got) > 100 and all(isinstance(m, Obs) for m in got)
+    assert got[0].feature is not None and got[0].true_pose is None

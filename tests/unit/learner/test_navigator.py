@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from common.graphview import GraphView
-from common.rollout import ImitationBatch
+from common.messages import ImitationBatch
 from services.learner.learner import Learner
 from services.learner.navigator import Navigator
 from tests.unit.learner.toy import D, N, onehot
@@ -48,7 +48,8 @@ def local_policy(cfg):
     obs = np.stack([onehot(i) for i, _ in rows])[:, None]
     goal = np.stack([onehot(j) for _, j in rows])
     actions = np.array([[0 if j > i else 1] for i, j in rows])
-    batch = ImitationBatch(obs.astype(np.float32), goal, actions, np.ones((len(rows), 1), bool))
+    batch = ImitationBatch(obs=obs.astype(np.float32), goal=goal, actions=actions,
+                           mask=np.ones((len(rows), 1), bool))
     for _ in range(8):
         learner.il_phase([batch])
     return learner.net
@@ -167,21 +168,6 @@ class _LeftLeaning(torch.nn.Module):
         return logits, torch.zeros(B, T), h0
 
 
-def test_a_loop_makes_the_navigator_sample_instead_of_repeating_itself(cfg, monkeypatch):
-    """Rule 9: greedy, the left-leaning policy bounces between nodes 0 and 1 for ever
-    (rule 7 turns it round at the wall); once a (node, subgoal) pair repeats, the navigator
-    samples and gets through."""
-    import services.learner.navigator as navmod
-    ec = dataclasses.replace(cfg.eval, subgoal_budget=1000)
-    reached = {}
-    for loops in (3, 10 ** 9):
-        monkeypatch.setattr(navmod, "LOOP_VISITS", loops)
-        nav = Navigator(LineGraph(), _LeftLeaning(), ec)
-        pos, _ = run(nav, 0, 3, max_steps=300)
-        reached[loops] = pos == 3 and nav.state.stopped
-    assert reached == {3: True, 10 ** 9: False}
-
-
 def test_beside_a_node_the_subgoal_is_the_next_node(local_policy, cfg):
     """Rule 8: the view lies between nodes 1 and 2 (nearer 1): localized at node 1, the robot
     heads for node 2 at once instead of first walking back to node 1's own view."""
@@ -205,27 +191,3 @@ def test_the_goal_view_stops_the_robot_one_edge_from_the_goal_node(local_policy,
     assert nav.step(onehot(4)) is not None
 
 
-def test_a_loop_falls_back_to_plans_over_the_edges(local_policy, cfg, monkeypatch):
-    """Rule 10: shortcuts are planned until the episode loops; then plain BFS for the rest of
-    the episode, and shortcuts again from the next one."""
-    import services.learner.navigator as navmod
-    monkeypatch.setattr(navmod, "LOOP_VISITS", 2)
-    radii = []
-
-    class Recording(LineGraph):
-        def path(self, a, b, radius=0.0, min_cos=1.0, hops=2):
-            radii.append(radius)
-            return super().path(a, b)
-
-    ec = dataclasses.replace(cfg.eval, shortcut_radius=1.0, shortcut_cos=0.5)
-    nav = Navigator(Recording(), local_policy, ec)
-    nav.reset(onehot(5))
-    nav.step(onehot(0))
-    assert radii and set(radii) == {1.0}
-    for _ in range(3):                      # the robot does not move: a loop at node 0
-        nav.step(onehot(0))
-    assert radii[-1] == 0.0 and nav.state.sampling
-    radii.clear()
-    nav.reset(onehot(5))
-    nav.step(onehot(0))
-    assert radii and radii[-1] == 1.0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from common.rollout import ImitationBatch, Segment
+from common.messages import ImitationBatch, Segment
 from services.learner.checkpoint import restore_learner, save_checkpoint
 from services.learner.learner import Learner
 from services.learner.rollout import gae
@@ -16,7 +16,7 @@ from tests.unit.learner.toy import D, LineEnvs, N, collect, greedy_success, oneh
 
 
 def _learner(cfg, **over) -> Learner:
-    return Learner(dataclasses.replace(cfg.learner, **over), D, 3, cfg.memory.beta, seed=0)
+    return Learner(dataclasses.replace(cfg.learner, **over), D, 3, cfg.learner.beta, seed=0)
 
 
 def test_ppo_learns_the_tiny_goal_task(cfg):
@@ -55,7 +55,7 @@ def _expert_batch(seed: int = 0, rows: int = 64) -> ImitationBatch:
             mask[b, t] = True
             p += 1 if g > p else -1
             t += 1
-    return ImitationBatch(obs, goal, actions, mask)
+    return ImitationBatch(obs=obs, goal=goal, actions=actions, mask=mask)
 
 
 def test_imitation_alone_clones_scripted_trajectories(cfg):
@@ -131,7 +131,8 @@ def _segment(T=6, version=0, H=256):
                    actions=np.zeros(T, np.int64), logp=np.full(T, -1.1, np.float32),
                    values=np.zeros(T, np.float32), rewards=np.ones(T, np.float32),
                    starts=np.zeros(T, bool), dones=np.zeros(T, bool), truncs=np.zeros(T, bool),
-                   versions=np.full(T, version, np.int64), h0=np.zeros(H, np.float32))
+                   versions=np.full(T, version, np.int64), h0=np.zeros(H, np.float32),
+                   actor="a0")
 
 
 def test_stale_steps_are_dropped_and_counted(cfg):

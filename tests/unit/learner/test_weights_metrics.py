@@ -141,10 +141,11 @@ def test_broadcast_reassembles_on_an_actor(cfg, dtype):
     cast = Broadcast(a, 3, tcfg, feature_dim=16)
     assert len(cast.chunks) > 2
     rx = WeightsReceiver()
-    rx.announce(wire.decode("weights", cast.announcement))
+    from common.messages import WeightsAnnounce, WeightsChunk
+    rx.announce(wire.decode(WeightsAnnounce, cast.announcement))
     for c in reversed(cast.chunks):
         assert rx.ready() is None
-        rx.chunk(wire.decode("weights_chunk", c))
+        rx.chunk(wire.decode(WeightsChunk, c))
     assert apply_weights(rx.ready(), b) == 3
     exact = dtype == "float32"
     for k, v in a.state_dict().items():

@@ -53,3 +53,14 @@ def orthogonal_features(n: int, dim: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     q, _ = np.linalg.qr(rng.standard_normal((dim, dim)))
     return l2_normalise(q[:n].astype(np.float32))
+
+
+def step_obs(actor: str, seq: int, pose, prev_action: int, collided: bool, action: int,
+             logp: float, value: float, version: int, episode: int, subgoal: int, start: bool,
+             hidden, feature, image: bytes = b""):
+    """One actor step as the coach receives it (``common.messages.Obs``), positionally."""
+    from common.messages import Obs
+    return Obs(actor=actor, seq=seq, t=0.0, image=image, width=1, height=1, pose=list(pose),
+               prev_action=prev_action, collided=collided, action=action, logp=logp,
+               value=value, version=version, episode=episode, subgoal=subgoal, start=start,
+               hidden=hidden, feature=feature)

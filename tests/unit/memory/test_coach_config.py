@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from common.config import with_overrides
-from common.records import StepRecord
 from services.memory.coach import Coach
-from tests.unit.memory.conftest import feature_mem, orthogonal_features
+from tests.unit.memory.conftest import feature_mem, orthogonal_features, step_obs
 
 
 def _walk(coach: Coach, views: int) -> set[tuple[int, int]]:
@@ -15,7 +14,7 @@ def _walk(coach: Coach, views: int) -> set[tuple[int, int]]:
     demonstrations kept, as (start view, goal view)."""
     F = orthogonal_features(views, 16)
     for seq in range(views):
-        coach.ingest(StepRecord("a0", seq, (0.3 * seq, 0.0, 0.0, 0.0), -1 if seq == 0 else 0,
+        coach.ingest(step_obs("a0", seq, (0.3 * seq, 0.0, 0.0, 0.0), -1 if seq == 0 else 0,
                                 False, 0, -1.0, 0.0, 0, 0, -1, seq == 0,
                                 np.zeros(4, np.float32), F[seq]))
     return {(int(np.argmax(F @ f0)), int(np.argmax(F @ f1))) for f0, _, f1 in coach.steps}

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from common.errors import InvalidInput
-from common.rollout import ImitationBatch as TrainingBatch
+from common.messages import ImitationBatch as TrainingBatch
 from services.memory.errors import UnknownNode
-from tests.unit.memory.conftest import feature_mem, orthogonal_features
+from tests.unit.memory.conftest import feature_mem, orthogonal_features, step_obs
 
 ALPHA, C, R_SUCCESS = 0.2, 0.05, 1.0
 
@@ -159,14 +159,13 @@ def test_imitation_favours_the_edges_shortest_paths_share(cfg):
 def test_hindsight_demonstrations_follow_simple_walks_only(cfg):
     """From each of the last few views, its action toward the view reached now -- unless the
     walk since came back to a view it had seen (then the action was not progress)."""
-    from common.records import StepRecord
     from services.memory.coach import Coach
     mem = feature_mem(cfg)
     F = orthogonal_features(4, 16)
     coach = Coach(mem, 64, 50, 4, seed=0)
     walk = [(0, 0), (1, 1), (2, 2), (1, 0)]      # views A, B, C, B with the action taken at each
     for seq, (view, action) in enumerate(walk):
-        coach.ingest(StepRecord("a0", seq, (0.3 * seq, 0.0, 0.0, 0.0), -1 if seq == 0 else
+        coach.ingest(step_obs("a0", seq, (0.3 * seq, 0.0, 0.0, 0.0), -1 if seq == 0 else
                                 walk[seq - 1][1], False, action, -1.0, 0.0, 0, 0, -1,
                                 seq == 0, np.zeros(4, np.float32), F[view]))
     got = {(int(np.argmax(F @ f0)), a, int(np.argmax(F @ f1))) for f0, a, f1 in coach.steps}
@@ -246,8 +245,15 @@ def test_the_path_query_answers_the_plain_and_the_shortcut_plan(cfg):
         mem.graph.add_node(f, zig.poses[i], None)
     for a, b in zig.edges:
         mem.graph.add_edge(Edge(a, b))
+    from common import wire
+    from common.messages import PathQuery, PathReply, QueryError
     q = QueryHandler(mem)
-    assert q.answer("path", {"a": 0, "b": 3}) == {"path": [0, 1, 2, 3]}
-    assert q.answer("path", {"a": 0, "b": 3, "radius": 1.0, "min_cos": 0.5}) == {"path": [0, 2, 3]}
+    assert q.answer("path", PathQuery(a=0, b=3)).path == [0, 1, 2, 3]
+    assert q.answer("path", PathQuery(a=0, b=3, radius=1.0, min_cos=0.5)).path == [0, 2, 3]
     with pytest.raises(UnknownNode):
-        q.answer("path", {"a": 0, "b": 99, "radius": 1.0})
+        q.answer("path", PathQuery(a=0, b=99, radius=1.0))
+    # as it travels: encoded parameters in, an encoded typed reply out; a bad query is a reply
+    raw = q.reply_bytes("path", wire.encode(PathQuery(a=0, b=3, radius=1.0, min_cos=0.5)))
+    assert wire.decode(PathReply, raw).path == [0, 2, 3]
+    err = wire.decode(QueryError, q.reply_bytes("path", wire.encode(PathQuery(a=0, b=99))))
+    assert not err.ok and "99" in err.error
