@@ -121,7 +121,7 @@ def _kinds(cls: type) -> dict[str, str]:
 
 def _why(cls: type, payload: bytes, exc: Exception) -> WireError:
     """Classify a message msgspec refused (the slow path: only bad messages take it)."""
-    tag = getattr(cls.__struct_config__, "tag", None)
+    tag = getattr(getattr(cls, "__struct_config__", None), "tag", None)
     reason = getattr(exc.__cause__ or exc.__context__, "reason", None)
     try:
         raw = msgpack.unpackb(payload, raw=False, strict_map_key=False)

@@ -69,7 +69,8 @@ def rnd_explore(cfg: Config, encoder, seed: int) -> np.ndarray:
     """State-visit counts of PPO + RND curiosity under the didactic protocol."""
     g, lc = cfg.gridworld, cfg.learner
     torch.manual_seed(seed)
-    envs = [FourRooms(g.size, tuple(g.spawn), g.cell_size) for _ in range(cfg.train.actors)]
+    envs = [FourRooms(g.size, (g.spawn[0], g.spawn[1]), g.cell_size)
+            for _ in range(cfg.train.actors)]
     learner = Learner(lc, encoder.dim, len(envs[0].action_names), cfg.learner.beta, seed)
     rnd = RND(encoder.dim, seed=seed)
     feats = encoder.encode([envs[0].image_of(s) for s in range(envs[0].n_states)])

@@ -16,12 +16,13 @@ The run directory holds what ``dgmem eval`` needs and what a restart resumes fro
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, cast
 
 import numpy as np
 import torch
@@ -62,7 +63,7 @@ def make_world(cfg: Config, scene: str, actors: int, seed: int) -> World:
     if scene == GRIDWORLD:
         from services.actor.sim.gridworld import FourRooms
         g = cfg.gridworld
-        grids = [FourRooms(g.size, tuple(g.spawn), g.cell_size) for _ in range(actors)]
+        grids = [FourRooms(g.size, (g.spawn[0], g.spawn[1]), g.cell_size) for _ in range(actors)]
         counts = np.zeros(grids[0].n_states, np.int64)
         counts[grids[0].state] += len(grids)
 
@@ -72,7 +73,8 @@ def make_world(cfg: Config, scene: str, actors: int, seed: int) -> World:
         def reset(i: int) -> None:
             grids[i].place(grids[i].spawn[0] * g.size + grids[i].spawn[1])
 
-        return World(list(grids), lambda: float((counts > 0).mean()), visit, reset, counts)
+        return World(cast(list[Robot], grids), lambda: float((counts > 0).mean()), visit, reset,
+                     counts)
     from services.actor.sim.groundtruth import Coverage, GroundTruth
     from services.actor.sim.world import make_robot
     robots = []
@@ -109,7 +111,7 @@ class Trainer:
                 core = ActorCore(enc, build_policy(enc.dim, world.n_actions, lc.fc_sizes,
                                                    lc.gru_size), seed=seed + i)
                 self.actors.append(ActorService(cfg, self.bus, robot, f"actor{i}", core,
-                                                after_step=lambda i=i: world.visit(i)))
+                                                after_step=functools.partial(world.visit, i)))
             self.learner = LearnerService(cfg, self.bus, run_dir, feature_dim=enc.dim,
                                           n_actions=world.n_actions)
         except BaseException:
@@ -207,7 +209,7 @@ def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[st
                       if k != "version" and math.isfinite(v)}}
             log_f.write(json.dumps(row) + "\n")
             log_f.flush()
-            log(f"step {tr.env_steps}: v{int(row['version'])} nodes {row['nodes']} edges "
+            log(f"step {tr.env_steps}: v{lr.c.version} nodes {row['nodes']} edges "
                 f"{row['edges']} coverage {row['coverage']:.3f} success "
                 f"{row['success_rate']:.2f}")
     mem.flush()

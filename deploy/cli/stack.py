@@ -81,6 +81,9 @@ def cmd_actor(args: argparse.Namespace) -> int:
     if args.robot == "zenoh" and not args.robot_key:
         raise InvalidInput("--robot zenoh needs --robot-key PREFIX")
     check_name(args.id, "actor id")
-    from services.actor.service import run
-    return run(cfg, Path(args.run_dir), args.connect, args.id, args.robot, args.robot_key,
-               args.seed, args.steps)
+    import threading
+
+    from common.service import stop_on_signals
+    from services.actor.run import run_actor
+    return run_actor(cfg, Path(args.run_dir), args.connect, args.id, args.robot, args.robot_key,
+                     args.seed, args.steps, stop_on_signals(threading.Event()))

@@ -57,15 +57,20 @@ class WeightsSync:
     def drain(self, core: ActorCore) -> int:
         """Feed what arrived to the receiver; apply a complete version to ``core`` (1) or
         not (0; a refused blob leaves the old weights)."""
-        for sub, cls in ((self._ann, WeightsAnnounce), (self._chunks, WeightsChunk)):
-            s = sub.try_recv()
-            while s is not None:
-                try:
-                    m = wire.decode(cls, s.payload, WEIGHTS_MAX_BYTES)
-                    (self.rx.announce if cls is WeightsAnnounce else self.rx.chunk)(m)
-                except wire.WireError as exc:
-                    log.warning("bad %s message: %s", cls.__name__, exc)
-                s = sub.try_recv()
+        s = self._ann.try_recv()
+        while s is not None:
+            try:
+                self.rx.announce(wire.decode(WeightsAnnounce, s.payload, WEIGHTS_MAX_BYTES))
+            except wire.WireError as exc:
+                log.warning("bad weights announcement: %s", exc)
+            s = self._ann.try_recv()
+        s = self._chunks.try_recv()
+        while s is not None:
+            try:
+                self.rx.chunk(wire.decode(WeightsChunk, s.payload, WEIGHTS_MAX_BYTES))
+            except wire.WireError as exc:
+                log.warning("bad weights chunk: %s", exc)
+            s = self._chunks.try_recv()
         blob = self.rx.ready()
         if blob is None:
             blob = self._poll_fetch()

@@ -113,7 +113,7 @@ class LearnerService:
         meta = {"feature_dim": self.feature_dim, "n_actions": self.n_actions,
                 "gru_size": lr.net.gru_size}
         atomic_write(self.run_dir / "policy.safetensors",      # on disk: full float32
-                     encode_weights(lr.net, lr.c.version, **meta))
+                     encode_weights(lr.net, lr.c.version, half=False, **meta))
         return Broadcast(lr.net, lr.c.version, self.cfg.transport, **meta)
 
     def step(self) -> bool:

@@ -286,8 +286,8 @@ class Coach:
         actions = np.zeros((batch_size, t_max), np.int64)
         mask = np.zeros((batch_size, t_max), bool)
         goal = np.stack([r[2] for r in rows]).astype(np.float32)
-        for b, (f, a, _) in enumerate(rows):
-            obs[b, :len(a)], actions[b, :len(a)], mask[b, :len(a)] = f, a, True
+        for i, (f, a, _) in enumerate(rows):
+            obs[i, :len(a)], actions[i, :len(a)], mask[i, :len(a)] = f, a, True
         return ImitationBatch(obs=obs, goal=goal, actions=actions, mask=mask)
 
     def _demo_weights(self, keys: list[tuple[int, int]]) -> np.ndarray:

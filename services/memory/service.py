@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+import msgspec
 import numpy as np
 
 from common import keys, wire
@@ -29,7 +30,6 @@ from common.bus import Bus
 from common.config import Config
 from common.errors import InvalidInput
 from common.messages import (
-    QUERIES,
     EdgeInfo,
     EdgesReply,
     GraphChange,
@@ -40,6 +40,7 @@ from common.messages import (
     NodeReply,
     NodesReply,
     Obs,
+    PathReply,
     QueryError,
     Reply,
     StatsReply,
@@ -64,11 +65,7 @@ class QueryHandler:
     def answer(self, name: str, params: object) -> Reply:
         mem, g = self.mem, self.mem.graph
         if name == "stats":
-            st = mem.stats()
-            return StatsReply(**{k: st[k] for k in (
-                "nodes", "edges", "edges_with_trajectory", "actors", "observations", "admitted",
-                "semantic_rejects", "pruned", "visual_index")},
-                rejected={str(k): int(v) for k, v in dict(st["rejected"]).items()})
+            return msgspec.convert(mem.stats(), StatsReply)
         if name == "nodes":
             return NodesReply(nodes=[NodeInfo(id=i, pose=[float(v) for v in g.poses[i]][:4],
                                               visits=int(g.visits[i])) for i in range(g.n)])
@@ -88,7 +85,7 @@ class QueryHandler:
         if name == "path":
             p = params  # the navigator's plan, with optional shortcuts (DGMem.plan)
             path = mem.plan(p.a, p.b, p.radius, p.min_cos, p.hops)  # type: ignore[attr-defined]
-            return QUERIES["path"][1](path=None if path is None else [int(n) for n in path])
+            return PathReply(path=None if path is None else [int(n) for n in path])
         if name == "localize":
             loc = mem.localize_image(params.image)  # type: ignore[attr-defined]
             return LocalizeReply(node=loc.node,
@@ -187,7 +184,7 @@ class MemoryService:
 
     def _emit(self, out: CoachOutput) -> None:
         mem, res = self.mem, out.result
-        if res.new_node:
+        if res.new_node and res.node is not None:
             self._graph.put(wire.encode(GraphChange(
                 event="node", t=self.clock(), node=res.node,
                 pose=[float(v) for v in mem.node_pose(res.node)][:4], a=-1, b=-1, count=0,
@@ -225,7 +222,7 @@ class MemoryService:
         st = self.mem.stats()
         self._metrics.put(wire.encode(Metrics(
             role="memory", id=self.ident, t=self.clock(),
-            values={"nodes": st["nodes"], "edges": st["edges"],
+            values={"nodes": float(st["nodes"]), "edges": float(st["edges"]),  # type: ignore[arg-type]
                     "observations": self.counts["obs"], "segments": self.counts["segments"],
                     "imitation_batches": self.counts["imitation"],
                     "success_rate": self.coach.success_rate(),

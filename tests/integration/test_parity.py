@@ -1,0 +1,51 @@
+"""One training cadence: ``dgmem train`` (the services over the in-process bus) and
+``dgmem up`` (the same services as processes over Zenoh) train on the same data per update.
+
+Stack actors act on lagged policies, so the graphs and returns differ and are not compared;
+what must agree is the cadence: exactly ``train.imitation_batches`` imitation batches and
+``train.actors`` segments per PPO update, and the same number of updates within one.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common.transport import free_port
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+STEPS = 384           # 2 actors x 3 segments of 64 steps: 3 PPO updates
+SETS = ["learner.nsteps=64", "learner.fc_sizes=[32,32]", "learner.gru_size=16",
+        "train.imitation_batches=2", "train.seed=3"]
+
+
+def _run(args: list[str], timeout: float) -> None:
+    cmd = [sys.executable, "-m", "deploy.cli", *args]
+    for s in SETS:
+        cmd += ["--set", s]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, r.stderr[-3000:]
+
+
+def _log(run_dir: Path) -> list[dict]:
+    return [json.loads(x) for x in (run_dir / "learner_log.jsonl").read_text().splitlines()]
+
+
+def test_train_and_up_share_the_training_cadence(tmp_path):
+    _run(["train", "--scene", "studio", "--steps", str(STEPS), "--actors", "2",
+          "--run-dir", str(tmp_path / "train"), "--json"], 300)
+    port = free_port()
+    _run(["up", "--actors", "2", "--steps", str(STEPS), "--run-dir", str(tmp_path / "up"),
+          "--set", f"transport.router=tcp/127.0.0.1:{port}"], 300)
+    train, up = _log(tmp_path / "train"), _log(tmp_path / "up")
+    assert len(train) == STEPS // (2 * 64)
+    assert abs(len(up) - len(train)) <= 1, (train, up)
+    assert all(r["segments"] == 2 for r in train + up), (train, up)
+    # every update trains on exactly train.imitation_batches batches in both runs
+    assert [r["imitation_batches"] for r in train] == [2] * len(train)
+    assert [r["imitation_batches"] for r in up] == [2] * len(up), up
