@@ -8,7 +8,12 @@ read off the same episodes:
 
 - ``localize``: the robot's node and the goal's node are the graph nodes nearest to the true
   poses by geodesic distance on the occupancy grid (ties, e.g. nodes admitted while turning
-  in place, go to the node facing most nearly the same way), instead of visual matches;
+  in place, go to the node facing most nearly the same way), instead of visual matches. A
+  robot standing on its current subgoal's pose (within the expert's arrival tolerance) is
+  localized at the subgoal even when another node lies nearer: the navigator re-plans from
+  the node it localizes at once it sees the subgoal's view, and a neighbour whose plan leads
+  back to the same subgoal would hold it there for the rest of the episode (measured: 6 of
+  30 studio episodes held ~240 steps that way before this rule);
 - ``policy``: the ground-truth expert (``services/actor/sim/expert.py``) walks the robot to
   each subgoal node's true position and turns it to the node's view heading, instead of the
   learned policy. The navigator still chooses the subgoals, decides arrival and stops.
@@ -29,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.config import EvalConfig
+from common.errors import InvalidInput
 from common.graphview import GraphView
 from common.robot import TURN_LEFT, TURN_RIGHT, wrap_angle
 from services.learner.navigator import Navigator
@@ -47,11 +53,12 @@ CAUSES = ("wrong goal node", "never localized", "plan failed", "stopped off goal
 
 
 def parse_oracles(names: str | None) -> frozenset[str]:
-    """``"localize,policy"`` -> frozenset; ValueError naming an unknown oracle."""
+    """``"localize,policy"`` -> frozenset; :class:`InvalidInput` naming an unknown oracle (the
+    CLI's one-line error, exit code 2)."""
     out = frozenset(n.strip() for n in (names or "").split(",") if n.strip())
     bad = out - ORACLES
     if bad:
-        raise ValueError(f"unknown oracle {', '.join(sorted(bad))}: expected "
+        raise InvalidInput(f"unknown oracle {', '.join(sorted(bad))}: expected "
                          f"{', '.join(sorted(ORACLES))}")
     return out
 
@@ -132,17 +139,31 @@ class OracleNavigator(Navigator):
     the previous node) is skipped, as ground truth needs no guard against look-alikes."""
 
     def __init__(self, graph: GraphView, policy: PolicyNet, params: EvalConfig,
-                 truth: NodeTruth) -> None:
+                 truth: NodeTruth, arrive_m: float = EXPERT_TOL_M,
+                 arrive_rad: float = math.radians(15.0)) -> None:
+        """``arrive_m``, ``arrive_rad``: how near a subgoal's pose counts as standing on it
+        (the expert's arrival: its tolerance, and half a turn)."""
         super().__init__(graph, policy, params)
         self.truth = truth
+        self.arrive_m, self.arrive_rad = arrive_m, arrive_rad
         self.pose: tuple[float, float, float] | None = None
         self.goal_pose: tuple[float, float, float] | None = None
+
+    def _on_subgoal(self) -> bool:
+        sub = self.state.subgoal
+        if sub < 0 or self.pose is None:
+            return False
+        x, y, yaw = self.truth.pos[sub]
+        return math.hypot(self.pose[0] - x, self.pose[1] - y) <= self.arrive_m + 1e-9 and \
+            abs(wrap_angle(self.pose[2] - yaw)) <= self.arrive_rad + 1e-9
 
     def localize_goal(self, goal: np.ndarray) -> int:
         n = None if self.goal_pose is None else self.truth.nearest(*self.goal_pose)
         return super().localize_goal(goal) if n is None else n
 
     def localize(self, obs: np.ndarray) -> int:
+        if self._on_subgoal():
+            return self.state.subgoal
         n = None if self.pose is None else self.truth.nearest(*self.pose)
         return super().localize(obs) if n is None else n
 

@@ -67,5 +67,6 @@ def plot_failures(gt, nodes: np.ndarray, episodes: list[dict], out: Path,
     for p in panels[1:]:
         row = np.hstack([row, sep, p])
     out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), cv2.cvtColor(row, cv2.COLOR_RGB2BGR))
+    if not cv2.imwrite(str(out), cv2.cvtColor(row, cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write {out}")
     return out

@@ -165,7 +165,8 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
         getattr(mem, "nodes_truth", dict)(), np.asarray(g.poses[:g.n]), start)
     truth = NodeTruth(gt, positions)
     view = DGMemView(mem)
-    nav = OracleNavigator(view, policy, ec, truth) if "localize" in oracles \
+    nav = OracleNavigator(view, policy, ec, truth, arrive_rad=math.radians(sim.turn_deg) / 2) \
+        if "localize" in oracles \
         else Navigator(view, policy, ec)
     driver = ExpertDriver(Expert.from_ground_truth(gt, sim.move_step, sim.turn_deg),
                           positions) if "policy" in oracles else None
@@ -223,7 +224,13 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
     summary: dict[str, object] = dict(summarize(results))
     causes = {c: sum(e["cause"] == c for e in details) for c in CAUSES}
     tag = "+".join(sorted(oracles)) or "none"
-    plot = plot_failures(gt, positions, details, run_dir / "plots" / f"eval_failures_{tag}.png")
+    try:
+        plot = plot_failures(gt, positions, details,
+                             run_dir / "plots" / f"eval_failures_{tag}.png")
+    except OSError as exc:               # a read-only run directory still gets its figures
+        plot, plot_error = None, str(exc)
+    else:
+        plot_error = None
     note = {"node_truth": "the simulator's true pose of each node, recorded at admission",
             "estimate": "no node truth in this graph: stored pose estimates through the start "
                         "pose (exact only at odometry noise 0)",
@@ -234,7 +241,7 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
                            "note": note[source]},
         "by_range": _by_range(results, list(ec.distance_bins)),
         "failures": causes,
-        "failure_plot": str(plot) if plot else None,
+        "failure_plot": str(plot) if plot else plot_error,
         "per_episode": [{k: v for k, v in e.items() if k != "path_xy"} for e in details]})
     return summary
 

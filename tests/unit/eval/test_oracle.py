@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from common.errors import InvalidInput
 from common.robot import TURN_LEFT, TURN_RIGHT
 from deploy.eval_oracle import (
     EpisodeTrace,
@@ -128,5 +129,18 @@ def test_failure_causes_of_constructed_episodes():
 def test_oracle_names_are_checked():
     assert parse_oracles("localize,policy") == {"localize", "policy"}
     assert parse_oracles("") == frozenset()
-    with pytest.raises(ValueError, match="teleport"):
+    with pytest.raises(InvalidInput, match="teleport"):
         parse_oracles("localize,teleport")
+
+
+def test_a_robot_standing_on_its_subgoal_is_localized_there(cfg):
+    gt = _two_rooms()
+    feats = np.eye(3, dtype=np.float32)
+    nodes = np.array([[0.5, 0.5, 0.0], [0.62, 0.5, 0.0], [2.5, 1.5, 0.0]])
+    nav = OracleNavigator(_View(feats), PolicyNet(3, 3, [8], 8), cfg.eval, NodeTruth(gt, nodes))
+    nav.pose = (0.64, 0.5, 0.1)
+    assert nav.localize(feats[0]) == 1               # nearest by position
+    nav.state.subgoal = 0
+    assert nav.localize(feats[0]) == 0               # within 0.15 m and 15 degrees of node 0
+    nav.pose = (0.64, 0.5, 0.5)
+    assert nav.localize(feats[0]) == 1               # facing too far away from node 0's view
