@@ -49,7 +49,7 @@ STUCK_WINDOW = 100     # "stuck or looping": no new closest approach in this man
 EXPERT_TOL_M = 0.15    # the expert stops this close to a subgoal node's true position
 
 CAUSES = ("wrong goal node", "never localized", "plan failed", "stopped off goal",
-          "policy stuck or looping", "timeout")
+          "policy stuck or looping", "subgoals looping", "timeout")
 
 
 def parse_oracles(names: str | None) -> frozenset[str]:
@@ -222,6 +222,7 @@ class EpisodeTrace:
     loc_ok: list[bool] = field(default_factory=list)      # localized within LOC_TOL_M
     no_plan: list[bool] = field(default_factory=list)     # the graph had no path this step
     dist_to_goal: list[float] = field(default_factory=list)   # geodesic after each step
+    expert: bool = False                    # the expert walked (oracle ``policy``)
 
 
 def failure_cause(t: EpisodeTrace, window: int = STUCK_WINDOW) -> str | None:
@@ -234,7 +235,9 @@ def failure_cause(t: EpisodeTrace, window: int = STUCK_WINDOW) -> str | None:
     3. plan failed: the graph had no path at PLAN_FAIL_FRAC of the steps or more;
     4. stopped off goal: the navigator stopped, but not within the success distance;
     5. policy stuck or looping: the step limit came with no new closest approach to the goal
-       in the last ``window`` steps (walls, dithering, circles);
+       in the last ``window`` steps (walls, dithering, circles); when the expert walked, it
+       reached every subgoal it was given, so the same pattern is "subgoals looping": the
+       navigator's subgoals cycle (e.g. between two nodes at one place);
     6. timeout: the step limit came while the robot was still getting closer.
     """
     if t.success:
@@ -249,5 +252,5 @@ def failure_cause(t: EpisodeTrace, window: int = STUCK_WINDOW) -> str | None:
         return "stopped off goal"
     d = [x for x in t.dist_to_goal if math.isfinite(x)]
     if len(d) > window and min(d[-window:]) >= min(d[:-window]) - 1e-6:
-        return "policy stuck or looping"
+        return "subgoals looping" if t.expert else "policy stuck or looping"
     return "timeout"

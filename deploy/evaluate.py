@@ -183,7 +183,7 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
         dg = truth.distances(*goal[:2])
         goal_err = float(dg[nav.state.goal_node] - dg.min()) if np.isfinite(dg).any() \
             else math.inf
-        trace = EpisodeTrace(False, False, goal_err)
+        trace = EpisodeTrace(False, False, goal_err, expert=driver is not None)
         xy = [(robot.x, robot.y)]
         path, steps, stopped = 0.0, 0, False
         while steps < ec.max_steps:

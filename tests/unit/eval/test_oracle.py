@@ -122,6 +122,7 @@ def test_failure_causes_of_constructed_episodes():
     circling = [5.0 - 0.01 * k for k in range(200)] + \
         [3.5 + 0.5 * math.sin(k / 5) for k in range(300)]
     assert failure_cause(_trace(dist_to_goal=circling)) == "policy stuck or looping"
+    assert failure_cause(_trace(dist_to_goal=circling, expert=True)) == "subgoals looping"
     # still getting closer when time ran out
     assert failure_cause(_trace()) == "timeout"
 
