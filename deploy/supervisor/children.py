@@ -39,6 +39,11 @@ class Child:
     """When a scheduled restart is due; 0.0: none scheduled."""
     failures: list[float] = field(default_factory=list)
     """Times of its recent exits (the restart policy's window)."""
+    quota: int = 0
+    """Env steps it runs and then exits 0 (a simulated actor's share of ``--steps``);
+    0: until stopped."""
+    done: bool = False
+    """It ran its quota and exited 0: finished, not restarted."""
 
     def start(self) -> None:
         """Start it (again), appending to its log."""
@@ -102,11 +107,16 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
                           logs / "learner.log"))
     if "actors" in roles:
         prefix = opts.actor_prefix or ("actor" if set(roles) == set(ROLES) else host_prefix())
+        # with --steps and only simulated actors, each runs its share and stops: the run
+        # trains on exactly the steps asked for (a real robot's pace is its own: no quota)
+        split = opts.steps > 0 and not opts.robots and opts.actors > 0
         for i in range(opts.actors):
             ident = f"{prefix}{i}"
+            quota = opts.steps // opts.actors + (i < opts.steps % opts.actors) if split else 0
             kids.append(Child(ident, "actor", [py, "-m", "services.actor", *common, "--id", ident,
-                                               "--seed", str(cfg.train.seed + i)],
-                              logs / f"{ident}.log"))
+                                               "--seed", str(cfg.train.seed + i),
+                                               *(["--steps", str(quota)] if quota else [])],
+                              logs / f"{ident}.log", quota=quota))
         for k, spec in enumerate(opts.robots):
             ident = f"robot{k}"
             kids.append(Child(ident, "actor", [py, "-m", "services.actor", *common, "--id", ident,

@@ -58,7 +58,11 @@ class Restarter:
         child, its last exit code and its log) when one has failed too often; the caller
         then stops the stack. Children never started (``proc`` None) are left alone."""
         for k in kids:
-            if k.proc is None or k.alive():
+            if k.proc is None or k.done or k.alive():
+                continue
+            if k.quota and k.proc.returncode == 0 and k.next_start == 0.0:
+                k.done = True                    # ran its share of --steps: finished
+                log.info("%s finished its %d steps", k.name, k.quota)
                 continue
             if k.next_start == 0.0:              # just noticed: schedule a restart
                 code = k.proc.returncode

@@ -110,6 +110,10 @@ def _supervise(kids: list[Child], metrics: zenoh.Subscriber, alive: zenoh.Subscr
         status.update(progress, now, restarter.restarts)
         if max_steps and progress.env_steps() >= max_steps:
             break
+        quotas = [k for k in kids if k.quota]
+        if quotas and all(k.done for k in quotas):
+            progress.drain(metrics)              # their final metrics
+            break
         time.sleep(TICK_S)
     return failed
 

@@ -19,7 +19,7 @@ from common.transport import free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-STEPS = 384           # 2 actors x 3 segments of 64 steps: 3 PPO updates
+STEPS = 386           # 2 actors x (3 segments of 64 transitions + 1 observation): 3 updates
 SETS = ["learner.nsteps=64", "learner.fc_sizes=[32,32]", "learner.gru_size=16",
         "train.imitation_batches=2", "train.seed=3"]
 
@@ -43,7 +43,7 @@ def test_train_and_up_share_the_training_cadence(tmp_path):
     _run(["up", "--actors", "2", "--steps", str(STEPS), "--run-dir", str(tmp_path / "up"),
           "--set", f"transport.router=tcp/127.0.0.1:{port}"], 300)
     train, up = _log(tmp_path / "train"), _log(tmp_path / "up")
-    assert len(train) == STEPS // (2 * 64)
+    assert len(train) == 3
     assert abs(len(up) - len(train)) <= 1, (train, up)
     assert all(r["segments"] == 2 for r in train + up), (train, up)
     # every update trains on exactly train.imitation_batches batches in both runs

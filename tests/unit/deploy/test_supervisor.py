@@ -142,3 +142,28 @@ def test_counters_survive_a_restart_and_the_steady_rate_skips_start_up():
     hist = [{"t": 1.0, "steps": 0}, {"t": 2.0, "steps": 10}, {"t": 12.0, "steps": 110}]
     assert steady_steps_per_s(hist) == 10.0
     assert steady_steps_per_s(hist[:2]) is None
+
+
+def test_sim_actors_share_the_step_budget_and_finish_without_a_restart(cfg: Config,
+                                                                     tmp_path: Path):
+    """``dgmem up --steps 7`` with three simulated actors: quotas 3, 2, 2 (exactly 7 steps);
+    an actor that ran its quota and exited 0 is done, one that crashed is restarted."""
+    kids = build_children(cfg, UpOptions(run_dir=tmp_path, actors=3, steps=7), "tcp/x:1",
+                          {"actors"})
+    assert [k.quota for k in kids] == [3, 2, 2]
+    assert [k.argv[-2:] for k in kids] == [["--steps", "3"], ["--steps", "2"], ["--steps", "2"]]
+    with_robot = build_children(cfg, UpOptions(run_dir=tmp_path, actors=1, steps=7,
+                                               robots=("bot/a",)), "tcp/x:1", {"actors"})
+    assert all(k.quota == 0 for k in with_robot)          # a robot's pace is its own
+    r = Restarter()
+    finished, crashed = _Child("actor0"), _Child("actor1")
+    for k in (finished, crashed):
+        k.quota = 2
+        k.start()
+    finished.crash(0)
+    crashed.crash(1)
+    assert r.tend([finished, crashed], 10.0) is None
+    assert finished.done and finished.next_start == 0.0
+    assert not crashed.done and crashed.next_start == 11.0
+    r.tend([finished, crashed], 11.0)
+    assert (finished.starts, crashed.starts) == (1, 2)
