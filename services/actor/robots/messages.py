@@ -1,9 +1,10 @@
 """The native robot wire: MessagePack maps on PREFIX/camera, PREFIX/odom and PREFIX/cmd.
 
-One frozen dataclass per record, its ``encode``/``decode`` beside the fields (mcap's habit);
-``decode`` validates types, finiteness and sizes and raises :class:`BadRobotMessage` with a
-counter name. Unknown extra keys are ignored so a robot may send more than we read. The full
-contract, with examples, is ``docs/robots.md``.
+Declared as the stack's own messages are (``common/messages.py``): one ``msgspec.Struct`` per
+record, its bounds in the annotations, decoded and validated in one pass by msgspec.
+``decode`` raises :class:`BadRobotMessage` with a counter name. Unknown extra keys are ignored
+so a robot may send more than we read; there is no ``type`` tag (each topic carries one
+record kind). The full contract, with examples, is ``docs/robots.md``.
 
 ROS 2 messages are translated into these same records (``ros2.py``), so everything after the
 wire (validation, ordering, safety) is shared. For such records ``seq`` is the header stamp in
@@ -12,11 +13,11 @@ nanoseconds (-1 when the stamp is unset) and ``format`` may name a raw encoding 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import Any
+import re
+from typing import Annotated, Literal
 
 import msgpack
+import msgspec
 
 from common.robot import ACTION_NAMES
 from services.actor.robots.errors import BadRobotMessage
@@ -28,8 +29,21 @@ IMAGE_FORMATS = ("jpeg", "png")
 STOP = "stop"
 CMD_ACTIONS = (*ACTION_NAMES, STOP)
 
+_FMAX = 1.7976931348623157e308
+Num = Annotated[float, msgspec.Meta(ge=-_FMAX, le=_FMAX)]          # finite
+Seq = Annotated[int, msgspec.Meta(ge=-1)]      # -1: a ROS 2 header without a stamp
+Side = Annotated[int, msgspec.Meta(ge=1)]
 
-def _unpack(data: bytes, what: str) -> dict[str, Any]:
+
+def _reason(text: str) -> str:
+    if "missing required field" in text:
+        return "missing_field"
+    if re.search(r"Expected `float` [<>]= -?1\.7976931348623157e\+308", text):
+        return "not_finite"                          # the finite bound, not a range
+    return "bad_field"
+
+
+def _decode(cls: type, data: bytes, what: str):  # noqa: ANN202 - an instance of cls
     try:
         m = msgpack.unpackb(data, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types on garbage
@@ -40,130 +54,110 @@ def _unpack(data: bytes, what: str) -> dict[str, Any]:
     if v != SCHEMA_VERSION:
         raise BadRobotMessage("bad_version", f"{what}: schema version {v!r}, expected "
                                              f"{SCHEMA_VERSION}")
-    return m
+    if isinstance(m.get("seq"), int) and not isinstance(m.get("seq"), bool) and m["seq"] < 0:
+        raise BadRobotMessage("bad_field", f"{what}: seq must be an integer >= 0, got "
+                                           f"{m['seq']!r}")
+    try:
+        return _decoder(cls).decode(data)
+    except msgspec.ValidationError as exc:
+        raise BadRobotMessage(_reason(str(exc)), f"{what}: {exc}") from None
 
 
-def _field(m: dict[str, Any], key: str, what: str) -> Any:
-    if key not in m:
-        raise BadRobotMessage("missing_field", f"{what}: missing field {key!r}")
-    return m[key]
+_ENC = msgspec.msgpack.Encoder()
+_DECODERS: dict[type, msgspec.msgpack.Decoder] = {}
 
 
-def _int(m: dict[str, Any], key: str, what: str, lo: int = 0) -> int:
-    v = _field(m, key, what)
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise BadRobotMessage("bad_field", f"{what}: {key} must be an integer >= {lo}, got {v!r}")
-    return v
+def _decoder(cls: type) -> msgspec.msgpack.Decoder:
+    d = _DECODERS.get(cls)
+    if d is None:
+        d = _DECODERS[cls] = msgspec.msgpack.Decoder(cls)
+    return d
 
 
-def _num(m: dict[str, Any], key: str, what: str) -> float:
-    v = _field(m, key, what)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise BadRobotMessage("bad_field", f"{what}: {key} must be a number, got {v!r}")
-    if not math.isfinite(v):
-        raise BadRobotMessage("not_finite", f"{what}: {key} must be finite, got {v!r}")
-    return float(v)
+class _Record(msgspec.Struct, frozen=True):
+    def encode(self) -> bytes:
+        return _ENC.encode({"v": SCHEMA_VERSION, **msgspec.structs.asdict(self)})
 
 
-def _str(m: dict[str, Any], key: str, what: str, allowed: tuple[str, ...]) -> str:
-    v = _field(m, key, what)
-    if v not in allowed:
-        raise BadRobotMessage("bad_field", f"{what}: {key} must be one of {', '.join(allowed)}, "
-                                           f"got {v!r}")
-    return str(v)
-
-
-@dataclass(frozen=True)
-class CameraMsg:
+class CameraMsg(_Record, frozen=True):
     """PREFIX/camera, robot → actor: one compressed image."""
 
-    seq: int        #: increasing per stream; a big jump back means the robot restarted
-    t: float        #: capture time, seconds since the Unix epoch on the robot's clock
+    seq: Seq        #: increasing per stream; a big jump back means the robot restarted
+    t: Num          #: capture time, seconds since the Unix epoch on the robot's clock
     format: str     #: "jpeg" or "png" (raw encodings only from ROS 2 ``Image``)
-    width: int      #: pixels, as declared by the robot (checked against the decoded image)
-    height: int
-    data: bytes     #: the compressed image file
+    width: Side     #: pixels, as declared by the robot (checked against the decoded image)
+    height: Side
+    data: Annotated[bytes, msgspec.Meta(min_length=1)]     #: the compressed image file
 
     def encode(self) -> bytes:
-        return msgpack.packb({"v": SCHEMA_VERSION, "seq": self.seq, "t": self.t,
-                              "format": self.format, "width": self.width,
-                              "height": self.height, "data": bytes(self.data)})
+        return _ENC.encode({"v": SCHEMA_VERSION, "seq": self.seq, "t": self.t,
+                            "format": self.format, "width": self.width, "height": self.height,
+                            "data": bytes(self.data)})
 
     @classmethod
-    def decode(cls, data: bytes) -> "CameraMsg":
-        w = "camera"
-        m = _unpack(data, w)
-        blob = _field(m, "data", w)
-        if not isinstance(blob, (bytes, bytearray)) or not blob:
-            raise BadRobotMessage("bad_field", f"{w}: data must be non-empty bytes, "
-                                               f"got {type(blob).__name__}")
-        return cls(_int(m, "seq", w), _num(m, "t", w), _str(m, "format", w, IMAGE_FORMATS),
-                   _int(m, "width", w, 1), _int(m, "height", w, 1), bytes(blob))
+    def decode(cls, data: bytes) -> CameraMsg:
+        m = _decode(_NativeCamera, data, "camera")
+        return cls(m.seq, m.t, m.format, m.width, m.height, m.data)
 
 
-@dataclass(frozen=True)
-class OdomMsg:
+class _NativeCamera(CameraMsg, frozen=True):
+    """A native camera message: only the compressed formats travel on PREFIX/camera."""
+
+    format: Literal["jpeg", "png"]
+
+
+class OdomMsg(_Record, frozen=True):
     """PREFIX/odom, robot → actor: the robot's own pose estimate in its odometry frame."""
 
-    seq: int
-    t: float        #: measurement time, robot clock, seconds since the Unix epoch
-    x: float        #: metres
-    y: float
-    z: float
-    yaw: float      #: radians, counter-clockwise, x forward
-
-    def encode(self) -> bytes:
-        return msgpack.packb({"v": SCHEMA_VERSION, "seq": self.seq, "t": self.t, "x": self.x,
-                              "y": self.y, "z": self.z, "yaw": self.yaw})
+    seq: Seq
+    t: Num          #: measurement time, robot clock, seconds since the Unix epoch
+    x: Num          #: metres
+    y: Num
+    z: Num
+    yaw: Num        #: radians, counter-clockwise, x forward
 
     @classmethod
-    def decode(cls, data: bytes) -> "OdomMsg":
-        w = "odom"
-        m = _unpack(data, w)
-        return cls(_int(m, "seq", w), _num(m, "t", w), _num(m, "x", w), _num(m, "y", w),
-                   _num(m, "z", w), _num(m, "yaw", w))
+    def decode(cls, data: bytes) -> OdomMsg:
+        return _decode(cls, data, "odom")
 
 
-@dataclass(frozen=True)
-class ActionCmd:
+class ActionCmd(_Record, frozen=True):
     """PREFIX/cmd, actor → robot, discrete mode: one action of the paper's set, or stop."""
 
-    seq: int
-    t: float        #: send time, the actor's clock
+    seq: Seq
+    t: Num          #: send time, the actor's clock
     action: str     #: "move_ahead" | "turn_left" | "turn_right" | "stop"
 
-    def encode(self) -> bytes:
-        return msgpack.packb({"v": SCHEMA_VERSION, "seq": self.seq, "t": self.t,
-                              "action": self.action})
+
+class _NativeAction(ActionCmd, frozen=True):
+    action: Literal["move_ahead", "turn_left", "turn_right", "stop"]
 
 
-@dataclass(frozen=True)
-class VelocityCmd:
+class VelocityCmd(_Record, frozen=True):
     """PREFIX/cmd, actor → robot, velocity mode: drive at (linear, angular) for ``duration``
     seconds, then stop by yourself. A newer command replaces an unfinished one."""
 
-    seq: int
-    t: float
-    linear: float   #: m/s along the heading
-    angular: float  #: rad/s, counter-clockwise
-    duration: float  #: seconds, > 0
-
-    def encode(self) -> bytes:
-        return msgpack.packb({"v": SCHEMA_VERSION, "seq": self.seq, "t": self.t,
-                              "linear": self.linear, "angular": self.angular,
-                              "duration": self.duration})
+    seq: Seq
+    t: Num
+    linear: Num     #: m/s along the heading
+    angular: Num    #: rad/s, counter-clockwise
+    duration: Annotated[float, msgspec.Meta(ge=0.0, le=_FMAX)]   #: seconds, > 0
 
 
 def decode_cmd(data: bytes) -> ActionCmd | VelocityCmd:
     """Either command form; a map with ``action`` is discrete, one with ``linear`` velocity."""
-    w = "cmd"
-    m = _unpack(data, w)
-    seq, t = _int(m, "seq", w), _num(m, "t", w)
-    if "action" in m:
-        return ActionCmd(seq, t, _str(m, "action", w, CMD_ACTIONS))
-    if "linear" in m:
-        duration = _num(m, "duration", w)
-        if duration < 0:
-            raise BadRobotMessage("bad_field", f"{w}: duration must be >= 0, got {duration}")
-        return VelocityCmd(seq, t, _num(m, "linear", w), _num(m, "angular", w), duration)
-    raise BadRobotMessage("missing_field", f"{w}: needs 'action' or 'linear'/'angular'/'duration'")
+    try:
+        m = msgpack.unpackb(data, raw=False, strict_map_key=True)
+    except Exception:  # noqa: BLE001 - the decoder below says why
+        m = None
+    if isinstance(m, dict) and "action" in m:
+        a = _decode(_NativeAction, data, "cmd")
+        return ActionCmd(a.seq, a.t, a.action)
+    if isinstance(m, dict) and "linear" in m:
+        cmd = _decode(VelocityCmd, data, "cmd")
+        return cmd
+    if isinstance(m, dict) and m.get("v") == SCHEMA_VERSION:
+        raise BadRobotMessage("missing_field",
+                              "cmd: needs 'action' or 'linear'/'angular'/'duration'")
+    _decode(ActionCmd, data, "cmd")                # raises the msgpack/version reason
+    raise AssertionError("unreachable")  # pragma: no cover
