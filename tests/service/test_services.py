@@ -15,9 +15,20 @@ import pytest
 from common import keys, wire
 from common.bus import BusOverflow, LocalBus, key_matches
 from common.config import load_config, with_overrides
-from common.messages import (Goal, GraphChange, ImitationBatch, NoParams, Obs, PathQuery,
-                             PathReply, QueryError, Segment, StatsReply, WeightsAnnounce,
-                             WeightsChunk)
+from common.messages import (
+    Goal,
+    GraphChange,
+    ImitationBatch,
+    NoParams,
+    Obs,
+    PathQuery,
+    PathReply,
+    QueryError,
+    Segment,
+    StatsReply,
+    WeightsAnnounce,
+    WeightsChunk,
+)
 from services.actor.core import ActorCore
 from services.actor.service import ActorService
 from services.learner.policy import build_policy
