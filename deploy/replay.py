@@ -1,4 +1,4 @@
-"""``dgmem replay FILE.mcap``: rebuild a graph offline from a recording (issue 5, item 8).
+"""``dgmem replay FILE.mcap``: rebuild a graph offline from a recording.
 
 Reads the ``/dgmem/obs`` records of a file written by ``deploy.recorder`` (each joined with
 its image on ``/dgmem/<actor>/camera``: the camera message written just before it, whose MCAP
