@@ -224,13 +224,12 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
     summary: dict[str, object] = dict(summarize(results))
     causes = {c: sum(e["cause"] == c for e in details) for c in CAUSES}
     tag = "+".join(sorted(oracles)) or "none"
+    plot_error: str | None = None
     try:
         plot = plot_failures(gt, positions, details,
                              run_dir / "plots" / f"eval_failures_{tag}.png")
     except OSError as exc:               # a read-only run directory still gets its figures
         plot, plot_error = None, str(exc)
-    else:
-        plot_error = None
     note = {"node_truth": "the simulator's true pose of each node, recorded at admission",
             "estimate": "no node truth in this graph: stored pose estimates through the start "
                         "pose (exact only at odometry noise 0)",
