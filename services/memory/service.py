@@ -159,7 +159,7 @@ class MemoryService:
                 self.live.add(ev.key)
             else:
                 self.live.discard(ev.key)
-                log.warning("process gone: %s", ev.key)
+                log.info("process gone: %s", ev.key)
             ev = self._alive.try_recv()
         if self._tick():
             self._publish_metrics()
