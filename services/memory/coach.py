@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.config import Config, default_config
+from common.errors import InvalidInput
 from common.messages import Goal, ImitationBatch, Obs, Segment
 from services.memory import exploration
 from services.memory.dgmem import DGMem, ObserveResult
@@ -147,7 +148,14 @@ class Coach:
 
     # -- ingest -------------------------------------------------------------------------
     def ingest(self, rec: Obs) -> CoachOutput:
-        """Feed one step; returns what to send: goal updates and finished segments."""
+        """Feed one step; returns what to send: goal updates and finished segments.
+        :class:`InvalidInput` (nothing changed) for a record that does not fit this run."""
+        if rec.hidden is not None and rec.hidden.shape != (self.hidden,):
+            raise InvalidInput(f"obs.hidden has shape {rec.hidden.shape}, this run's GRU state "
+                               f"is ({self.hidden},)")
+        if rec.feature is not None and rec.feature.shape != (self.dim,):
+            raise InvalidInput(f"obs.feature has shape {rec.feature.shape}, this run's "
+                               f"encoder gives ({self.dim},)")
         tr = self.tracks.setdefault(rec.actor, _ActorTrack(recent=deque(maxlen=self.hindsight_k)))
         obs = rec.feature if rec.feature is not None else rec.image
         score = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 
 import msgpack
+import msgspec
 import numpy as np
 import pytest
 
@@ -96,10 +97,14 @@ def test_memory_service_ingests_answers_and_drops_bad_input(cfg, tmp_path):
         raw = msgpack.unpackb(wire.encode(_grid_obs("a0", 41, 0.0, feats[0])))
         raw["feature"]["data"] = np.full(len(feats[0]), np.nan, np.float32).tobytes()
         pub.put(msgpack.packb(raw, use_bin_type=True))
+        pub.put(wire.encode(msgspec.structs.replace(_grid_obs("a0", 42, 0.0, feats[0]),
+                                                    hidden=np.zeros(5, np.float32))))  # GRU size
+        pub.put(wire.encode(_grid_obs("a0", 43, 0.0, feats[0][:-1])))   # nor its encoder's
         while mem.step():
             pass
-        assert mem.counts["obs"] == 40 and mem.bad.total == 3
-        assert dict(mem.bad.counts) == {"malformed": 1, "bad_field": 1, "bad_number": 1}
+        assert mem.counts["obs"] == 40 and mem.bad.total == 5
+        assert dict(mem.bad.counts) == {"malformed": 1, "bad_field": 1, "bad_number": 1,
+                                        "InvalidInput": 2}
         assert mem.mem.graph.n > 5                     # features 1.2 m apart: new nodes
         changes = []
         while (s := graph.try_recv()) is not None:
