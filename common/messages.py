@@ -15,6 +15,7 @@ Arrays travel as ``{"dtype", "shape", "data"}`` with raw little-endian bytes; no
 unpickled. Query parameters and replies are untagged maps on ``query/<name>`` keys.
 """
 
+import contextvars
 import math
 import types
 import typing
@@ -52,7 +53,7 @@ def _finite(a: np.ndarray) -> bool:
         if len(_ZEROS) >= 64:
             _ZEROS.clear()
         z = _ZEROS[n] = np.zeros(n, np.float32)
-    return math.isfinite(a.reshape(-1).dot(z)) if n else True
+    return math.isfinite((a if a.ndim == 1 else a.reshape(-1)).dot(z)) if n else True
 
 
 # a NaN in the dot above is the refusal it tests for, not a fault to warn about
@@ -109,6 +110,11 @@ def ActorId(doc: str = "actor id (one key chunk: letters, digits, '-', '_')") ->
                                        description=doc)]
 
 
+#: set while ``common.wire`` decodes: arrays then came off the wire, and one of another dtype
+#: than declared is refused rather than converted (a sender's arrays are converted)
+RECEIVING: contextvars.ContextVar[bool] = contextvars.ContextVar("receiving", default=False)
+
+
 class Invalid(ValueError):
     """Raised by ``__post_init__``: ``reason`` is the short label the receiver counts."""
 
@@ -137,8 +143,8 @@ class _Checked(msgspec.Struct, kw_only=True):
             if a is None:
                 continue
             if a.__class__ is not np.ndarray or a.dtype != spec.dtype:
-                if a.__class__ is np.ndarray and not a.flags.writeable:
-                    # received (a read-only view of the message bytes): refuse, never convert
+                if RECEIVING.get():
+                    # received: refuse, never convert
                     raise Invalid("bad_array", f"{type(self).__name__}.{name} must have dtype "
                                                f"{spec.dtype}, got {a.dtype}")
                 try:

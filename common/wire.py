@@ -24,9 +24,9 @@ import numpy as np
 from common.errors import InvalidInput
 from common.messages import (
     FMAX,
-    MAX_DIM,
     MESSAGES,
     QUERIES,
+    RECEIVING,
     VERSION,
     Array,
     Invalid,
@@ -68,7 +68,8 @@ def _enc_hook(o: Any) -> Any:
 
 def _dec_hook(typ: type, obj: Any) -> Any:
     """An array as it travels: the dtype is one we send, the bytes exactly fill the shape,
-    every size is >= 0. The record's ``__post_init__`` then checks dtype, rank and values."""
+    every size is >= 0 (the message's size bounds the rest). The record's ``__post_init__``
+    then checks dtype, rank and values."""
     if typ is not np.ndarray:
         raise NotImplementedError(typ)
     try:
@@ -76,18 +77,20 @@ def _dec_hook(typ: type, obj: Any) -> Any:
             raise TypeError
         shape = obj["shape"]
         a = np.frombuffer(obj["data"], dtype=_DTYPES[obj["dtype"]])
-        if shape.__class__ is not list or len(shape) > 8 or a.size > MAX_DIM * 64:
+        if shape.__class__ is not list or len(shape) > 8:
             raise TypeError
-        if len(shape) != 1:
+        if len(shape) == 1:
+            if shape[0] != a.size:
+                raise ValueError
+        else:
             a = a.reshape(shape)
-        if a.shape != tuple(shape):
-            raise ValueError
+            if a.shape != tuple(shape):        # a -1 in the shape reshapes, but differs here
+                raise ValueError
     except (KeyError, TypeError, ValueError, AttributeError):
         raise Invalid("bad_array", "an array is a map of dtype (float32, int64 or bool), shape "
                                    "and data whose length matches the shape") from None
-    if not _LITTLE:  # pragma: no cover - big-endian hosts
-        a = a.astype(a.dtype.newbyteorder("="))
-    return a
+    # a copy the receiver owns (writable, as torch expects), not a view of the message bytes
+    return a.copy() if _LITTLE else a.astype(a.dtype.newbyteorder("="))
 
 
 _ENCODER = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
@@ -154,10 +157,13 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview, max_bytes: int
     """Parse and validate one ``cls`` record; :class:`WireError` otherwise."""
     if len(payload) > max_bytes:
         raise WireError("oversized", f"{len(payload)} bytes > limit {max_bytes}")
+    token = RECEIVING.set(True)
     try:
         msg = _decoder(cls).decode(payload)
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
         raise _why(cls, bytes(payload), exc) from None
+    finally:
+        RECEIVING.reset(token)
     if isinstance(msg, Message) and msg.v != VERSION:
         raise WireError("bad_version", f"schema version {msg.v!r}, expected {VERSION}")
     return msg

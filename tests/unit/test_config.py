@@ -113,7 +113,7 @@ def test_every_section_has_range_checks_and_the_defaults_pass():
     ("transport.namespace='a/b'", "transport.namespace must be 1-64 letters"),
     ("transport.router='localhost'", "transport.router must be a Zenoh endpoint"),
     ("transport.connect='10.0.0.2'", "transport.connect must be empty or a Zenoh endpoint"),
-    ("transport.chunk_bytes=4194304", "transport.chunk_bytes (4194304) must be below"),
+    ("transport.chunk_bytes=16777216", "transport.chunk_bytes (16777216) must be below"),
     ("transport.weights_dtype=bfloat16", "transport.weights_dtype must be one of"),
     ("robot.mode=ros1", "robot.mode must be one of"),
 ])
