@@ -228,3 +228,17 @@ def test_a_recording_of_the_previous_release_still_decodes():
     got = list(read_observations(ROOT / "tests/fixtures/v0_1_0/stack/recording.mcap"))
     assert len(got) > 100 and all(isinstance(m, Obs) for m in got)
     assert got[0].feature is not None and got[0].true_pose is None
+
+
+def test_the_largest_default_imitation_batch_fits_in_one_message():
+    """A batch of ``learner.il_batch_size`` edge walks of ``memory.max_traj_len`` steps of the
+    default encoder's features travels whole (it was once dropped as oversized)."""
+    from common.config import load_config
+    from services.memory.encoders import make_encoder
+    cfg = load_config()
+    B, T, D = cfg.learner.il_batch_size, cfg.memory.max_traj_len, make_encoder(cfg.memory).dim
+    b = ImitationBatch(obs=np.zeros((B, T, D), np.float32), goal=np.zeros((B, D), np.float32),
+                       actions=np.zeros((B, T), np.int64), mask=np.ones((B, T), bool))
+    raw = encode(b)
+    assert len(raw) < cfg.transport.max_message_bytes
+    assert decode(ImitationBatch, raw, cfg.transport.max_message_bytes).obs.shape == (B, T, D)
