@@ -31,6 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--seed", type=int, default=0, help="fixes the episodes")
     ev.add_argument("--goal-image", default=None, metavar="PNG",
                     help="navigate to this image (camera-sized) from each sampled start")
+    ev.add_argument("--oracle", default="", metavar="NAME[,NAME]",
+                    help="replace by ground truth: localize, policy (both: what the graph "
+                         "allows; docs/learning.md)")
     ev.add_argument("--json", action="store_true", help="last line only: one JSON object")
     ev.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                     help="override one config value of the run (e.g. eval.max_steps=300)")
@@ -78,9 +81,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise InvalidInput(f"--episodes must be >= 1, got {args.episodes}")
     if args.scene is not None and args.scene != "gridworld":
         scene_config(load_config(), args.scene, None)     # one-line error for a bad name
+    from deploy.eval_oracle import parse_oracles
     from deploy.evaluate import evaluate, read_goal_image
+    oracles = parse_oracles(args.oracle)              # a bad name: one line, exit 2
     goal = read_goal_image(args.goal_image) if args.goal_image else None
-    r = evaluate(Path(args.run_dir), args.episodes, args.scene, args.seed, args.set, goal)
+    r = evaluate(Path(args.run_dir), args.episodes, args.scene, args.seed, args.set, goal,
+                 oracles=oracles)
     if not args.json:
         print(f"{r['episodes']} episodes in {r['scene']}: success {r['success']:.3f} "
               f"SPL {r['spl']:.3f} DTS {r['dts']:.2f} m")
