@@ -16,7 +16,7 @@ def _walk(coach: Coach, views: int) -> set[tuple[int, int]]:
     for seq in range(views):
         coach.ingest(step_obs("a0", seq, (0.3 * seq, 0.0, 0.0, 0.0), -1 if seq == 0 else 0,
                                 False, 0, -1.0, 0.0, 0, 0, -1, seq == 0,
-                                np.zeros(4, np.float32), F[seq]))
+                                np.zeros(coach.hidden, np.float32), F[seq]))
     return {(int(np.argmax(F @ f0)), int(np.argmax(F @ f1))) for f0, _, f1 in coach.steps}
 
 
