@@ -15,9 +15,16 @@ measurements. Every threshold is an ``[eval]`` field.
 3. Plan a node path; the next node on it is the subgoal; the local policy pi(a | o, subgoal)
    acts, its GRU state reset whenever the subgoal changes.
 4. A subgoal is reached when the observation is localized at it or looks like it (cosine at
-   least ``reach_cos``); then the path is re-planned from there. If a subgoal takes longer
-   than ``subgoal_budget`` steps, or the robot localizes off the path, the navigator is lost
-   and re-plans from where it is.
+   least ``reach_cos``); then the path is re-planned from the subgoal itself, not from the
+   node the robot localizes at: a neighbour beside the subgoal (a few centimetres away, or
+   the same place facing elsewhere) often plans back through the subgoal, and re-planning
+   from it handed the robot the subgoal it had just reached, for the rest of the episode. If
+   a subgoal takes longer than ``subgoal_budget`` steps, or the robot localizes off the path,
+   the navigator is lost and re-plans from where it is. Off the path means: the subgoal is
+   neither among the next ``ON_PATH_HOPS`` nodes of the plan from where the robot localizes
+   nor within ``ON_PATH_HOPS`` steps of it, and that plan does not lead back through a
+   subgoal just reached (the robot is only behind). Nodes at one place facing different ways
+   plan differently, so a plan-only test flipped the subgoal at every turn.
 5. Stop when the view matches the goal image (cosine at least ``stop_cos``) and the robot is
    localized at the goal node, within ``stop_hops`` edges of it, or on the last leg (past the
    goal node, heading for the goal image itself): a goal view that is not a node of its own
@@ -62,6 +69,9 @@ from common.config import EvalConfig
 from common.graphview import GraphView
 from services.learner.policy import PolicyNet
 
+ON_PATH_HOPS = 2     # rule 4: a subgoal this many steps ahead (or away) is still on the path
+REACHED_KEPT = 3     # rule 4: the last subgoals reached, for "only behind"
+
 
 @dataclass
 class NavState:
@@ -99,6 +109,7 @@ class Navigator:
         self._rng = np.random.default_rng(0)
         self._episodes = 0
         self._seen: dict[tuple[int, int], int] = {}   # rule 9, per episode
+        self._reached: list[int] = []                 # rule 4: the last subgoals reached
         self._radius = params.shortcut_radius         # rule 10, per episode
         self._plans: dict[tuple[int, int], list[int] | None] = {}
 
@@ -167,13 +178,23 @@ class Navigator:
         s.subgoal = nxt
         s.steps_on_subgoal = 0
 
+    def _off_path(self, here: int) -> bool:
+        """Rule 4: localized at ``here``, is the robot off the way to its subgoal?"""
+        s = self.state
+        path = self._path(here, s.goal_node) or []
+        if s.subgoal in path[:ON_PATH_HOPS + 1]:
+            return False                                     # the subgoal is on here's plan
+        if len(path) > 1 and path[1] in self._reached:
+            return False                                     # only behind a subgoal reached
+        return self._hop(here, s.subgoal) > ON_PATH_HOPS     # nor near it
+
     def reset(self, goal_feature: np.ndarray) -> None:
         self.goal = np.asarray(goal_feature, np.float32)
         self.state = NavState(goal_node=self.localize_goal(self.goal))
         self.h = self.policy.initial_state(1, self.device)
         self._start = True
         self._last_obs, self._tried = None, set()
-        self._seen = {}
+        self._seen, self._reached = {}, []
         self._radius, self._plans = self.p.shortcut_radius, {}
         self._rng = np.random.default_rng(self._episodes)
         self._episodes += 1
@@ -193,18 +214,22 @@ class Navigator:
                 or self._hop(here, s.goal_node) <= self.p.stop_hops):
             s.stopped = True
             return None
-        at_subgoal = s.subgoal >= 0 and self._cos(obs, s.subgoal) >= self.p.reach_cos
-        if first or at_subgoal or (s.subgoal >= 0 and here == s.subgoal):
+        at_subgoal = s.subgoal >= 0 and (
+            here == s.subgoal or self._cos(obs, s.subgoal) >= self.p.reach_cos)
+        if first:
             self._plan(here)
+        elif at_subgoal:                                     # rule 4: on from the subgoal
+            self._reached = [s.subgoal, *self._reached[:REACHED_KEPT - 1]]
+            self._plan(s.subgoal)
         elif s.steps_on_subgoal >= self.p.subgoal_budget:
             s.replans += 1                                   # lost: re-plan from here
+            self._reached = []
             self._plan(here)
             s.sampling = True                                # rule 9: and try other moves
-        elif s.subgoal >= 0 and here != s.subgoal:
-            path = self._path(here, s.goal_node) or []
-            if s.subgoal not in path[:3]:                    # off the path: re-plan
-                s.replans += 1
-                self._plan(here)
+        elif s.subgoal >= 0 and self._off_path(here):
+            s.replans += 1
+            self._reached = []
+            self._plan(here)
         key = (here, s.subgoal)                              # rule 9: a loop means lost
         self._seen[key] = self._seen.get(key, 0) + 1
         if self._seen[key] > self.p.loop_visits:

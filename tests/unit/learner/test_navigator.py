@@ -191,3 +191,55 @@ def test_the_goal_view_stops_the_robot_one_edge_from_the_goal_node(local_policy,
     assert nav.step(onehot(4)) is not None
 
 
+
+
+class BesideLine(LineGraph):
+    """The line plus node N: beside node 1, joined to it alone (two nodes at one place)."""
+
+    def node_features(self):
+        ids, feats = super().node_features()
+        extra = onehot(1) * 0.96 + onehot(0) * 0.28         # like node 1, not quite
+        return np.append(ids, N), np.vstack([feats, extra / np.linalg.norm(extra)])
+
+    def path(self, a, b, radius=0.0, min_cos=1.0, hops=2):
+        if a == N:
+            rest = super().path(1, b)
+            return None if rest is None else [N, *rest]
+        if b == N:
+            rest = super().path(a, 1)
+            return None if rest is None else [*rest, N]
+        return super().path(a, b)
+
+
+def test_a_subgoal_that_looks_reached_is_planned_from_not_the_neighbour(cfg):
+    """Rule 4: localized at the node beside node 1 while the view already matches subgoal 2,
+    the navigator plans on from 2 (subgoal 3); planning from the neighbour handed back node 1
+    (then 2 again, for ever: the studio loop traced in docs/learning.md). Its plan runs back
+    through node 1, a subgoal just reached: the robot is behind, not off the path."""
+    nav = Navigator(BesideLine(), FixedPolicy([2.0, 0.0, 0.0]), cfg.eval)
+    nav.reset(onehot(5))
+    nav.step(onehot(0))
+    nav.step(onehot(1))
+    assert (nav.state.current, nav.state.subgoal) == (1, 2)
+    nav.localize = lambda obs: N                               # type: ignore[method-assign]
+    nav.step(onehot(2))                                        # sees subgoal 2, localized beside 1
+    assert nav.state.current == N and nav.state.subgoal == 3
+    nav.step(onehot(2))                                        # still beside 1: not off the path
+    assert nav.state.subgoal == 3 and nav.state.replans == 0
+
+
+def test_off_the_path_means_far_from_the_subgoal(cfg):
+    """Rule 4: a localization two steps from the subgoal whose own plan runs elsewhere keeps
+    the subgoal; one farther away re-plans."""
+    nav = Navigator(LineGraph(), FixedPolicy([2.0, 0.0, 0.0]), cfg.eval)
+    nav.reset(onehot(6))
+    nav.step(onehot(2))
+    assert nav.state.subgoal == 3
+    nav._plans[(1, 6)] = [1, 0, 6]           # as if node 1's plan took another way
+    nav.localize = lambda obs: 1              # type: ignore[method-assign]
+    nav.step(onehot(1))
+    assert nav.state.subgoal == 3 and nav.state.replans == 0
+    nav._plans[(0, 6)] = [0, 6]
+    nav.localize = lambda obs: 0              # type: ignore[method-assign]
+    nav.step(onehot(0))                       # three steps from subgoal 3: lost
+    assert nav.state.replans == 1 and nav.state.subgoal == 6
