@@ -32,16 +32,20 @@ def test_an_old_config_loads_with_one_deprecation_line(caplog):
     assert cfg.learner.beta == 0.1
 
 
-def test_an_old_run_directory_evaluates_to_the_same_figures(tmp_path):
+def test_an_old_run_directory_evaluates(tmp_path):
+    """Its graph, policy and config load and the same episodes run. (The figures themselves
+    are the navigator's: this release changed its rule 4 on purpose, docs/learning.md, so
+    ``eval_seed0_3ep.json``, what 0.1.0 printed, is kept for reference, not compared.)"""
     run = tmp_path / "run"
     shutil.copytree(FIXTURE / "run", run)
     r = _dgmem("eval", "--run-dir", str(run), "--episodes", "3", "--seed", "0", "--json")
     assert r.returncode == 0, r.stderr[-2000:]
     got = json.loads(r.stdout.strip().splitlines()[-1])
     want = json.loads((FIXTURE / "run" / "eval_seed0_3ep.json").read_text())
-    for k in ("episodes", "success", "spl", "mean_steps", "nodes"):
+    for k in ("episodes", "nodes", "scene"):
         assert got[k] == want[k], k
-    assert got["dts"] == pytest.approx(want["dts"], abs=1e-9)
+    assert set(got["by_range"]) == set(want["by_range"])
+    assert 0.0 <= got["spl"] <= got["success"] <= 1.0 and got["dts"] > 0
 
 
 def test_training_resumes_from_an_old_checkpoint(tmp_path):

@@ -7,6 +7,7 @@ Driver and test run on one host, so the driver's odometry stamps share the test'
 
 from __future__ import annotations
 
+import math
 import signal
 import subprocess
 import sys
@@ -108,7 +109,10 @@ def test_estop_halts_motion_within_one_command_period(wire, fast_cfg, router, ro
         robot.clear_estop()
         assert robot.wait_ready(3.0)
         obs = robot.act(TURN_LEFT).observation
-        assert not obs.collided and abs(obs.pose.yaw) > 0.5
+        # the adapter confirms a turn once odometry shows robot.min_turn_fraction of it (a
+        # loaded machine's driver may not finish the whole 30 degrees in its time slice)
+        want = cfg.robot.min_turn_fraction * math.radians(cfg.robot.turn_deg)
+        assert not obs.collided and abs(obs.pose.yaw) >= want, (obs.pose.yaw, want)
 
 
 def test_the_driver_halts_when_the_actor_goes_away(fast_robot, router, robot_key, start_driver,
