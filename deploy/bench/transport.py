@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 import zenoh
 
-from common import wire
+from common import keys, wire
 from common.config import Config
 from common.messages import Obs
 from common.transport import (
@@ -54,6 +54,7 @@ def _obs_payload(rng: np.random.Generator, seq: int, jpeg: bytes, dim: int, hidd
 
 PUBLISHER = r'''
 import sys, time, numpy as np, zenoh
+from common import keys
 from common.config import load_config
 from common.transport import client_config, reliable_publisher
 from deploy.bench.transport import _obs_payload
@@ -63,7 +64,7 @@ jpeg = open(jpeg_path, "rb").read()
 cfg = load_config()
 rng = np.random.default_rng(0)
 with zenoh.open(client_config(cfg.transport, endpoint)) as s:
-    key = "dgmem/bench/obs/a0"
+    key = keys.obs("bench", "a0")
     if mode == "wire":          # the actor service's own publisher
         pub = reliable_publisher(s, key)
     else:                       # bare zenoh-python, same reliability and congestion control
@@ -90,7 +91,7 @@ def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         with zenoh.open(client_config(tcfg, endpoint)) as sub_s:
-            sub = channel_subscriber(sub_s, f"dgmem/{NS}/obs/*", tcfg.queue_size)
+            sub = channel_subscriber(sub_s, keys.obs_all(NS), tcfg.queue_size)
             assert proc.stdout is not None and proc.stdin is not None
             if proc.stdout.readline().strip() != "ready":
                 raise RuntimeError("bench publisher did not start")
