@@ -3,8 +3,10 @@
 Cadence, one code path for ``dgmem train`` and the stack: one PPO update on exactly
 ``train.actors`` segments as soon as that many are waiting (fewer after
 ``learner.segment_wait_s`` seconds, so a vanished actor never stalls learning), with the
-imitation batches received since the last update (the memory sends
-``train.imitation_batches`` per update; the newest that many are kept). Each update is a new
+imitation batches the memory sent for that update (``train.imitation_batches`` for every
+``train.actors`` segments, published before the group's last segment; the learner takes
+them oldest first, draining its imitation queue again once a group is complete, so batches
+that arrived while it read the segments are not left for the next update). Each update is a new
 policy version, announced at once on ``weights/announce`` and published once in chunks on
 ``weights/chunk`` (the router fans them out; never one unbounded message), float16 on the wire
 by default (``transport.weights_dtype``; the learner and ``policy.safetensors`` keep float32).
@@ -91,7 +93,9 @@ class LearnerService:
         self.segments_per_update = max(1, int(cfg.train.actors))
         self.wait_s = float(cfg.learner.segment_wait_s)
         self.segments: list[Segment] = []
-        self.imitation: deque[ImitationBatch] = deque(maxlen=max(1, cfg.train.imitation_batches))
+        self.imitation_batches = int(cfg.train.imitation_batches)
+        # received, not yet trained on; bounded (a learner far behind keeps the newest groups)
+        self.imitation: deque[ImitationBatch] = deque(maxlen=max(1, 4 * self.imitation_batches))
         self.imitation_per_update: list[int] = []    # batches each update trained on
         self.last_stats: dict[str, float] | None = None
         self._first_wait: float | None = None
@@ -119,16 +123,8 @@ class LearnerService:
     def step(self) -> bool:
         """Drain segments and imitation batches, update when enough are waiting, serve
         fetches; True when there was work."""
-        busy = False
         max_bytes = self.cfg.transport.max_message_bytes
-        s = self._il_sub.try_recv()           # first: a group's batches precede its last segment
-        while s is not None:
-            busy = True
-            try:
-                self.imitation.append(wire.decode(ImitationBatch, s.payload, max_bytes))
-            except wire.WireError as exc:
-                self.bad.drop(s.key, exc.reason, str(exc))
-            s = self._il_sub.try_recv()
+        busy = self._drain_imitation()
         s = self._seg_sub.try_recv()
         while s is not None:
             busy = True
@@ -139,6 +135,10 @@ class LearnerService:
             except wire.WireError as exc:
                 self.bad.drop(s.key, exc.reason, str(exc))
             s = self._seg_sub.try_recv()
+        if len(self.segments) >= self.segments_per_update:
+            # a group's imitation batches were published before its last segment, so they are
+            # here now even if they arrived while the segments were being drained
+            self._drain_imitation()
         while len(self.segments) >= self.segments_per_update:
             self._update(self.segments[:self.segments_per_update])
             self.segments = self.segments[self.segments_per_update:]
@@ -162,9 +162,23 @@ class LearnerService:
                         "dropped_stale": c.dropped_stale, "bad_messages": self.bad.total})))
         return busy
 
+    def _drain_imitation(self) -> bool:
+        max_bytes = self.cfg.transport.max_message_bytes
+        busy = False
+        s = self._il_sub.try_recv()
+        while s is not None:
+            busy = True
+            try:
+                self.imitation.append(wire.decode(ImitationBatch, s.payload, max_bytes))
+            except wire.WireError as exc:
+                self.bad.drop(s.key, exc.reason, str(exc))
+            s = self._il_sub.try_recv()
+        return busy
+
     def _update(self, segments: list[Segment]) -> None:
-        il = list(self.imitation)
-        self.imitation.clear()
+        # the batches of this update: the oldest received (each group's come in order)
+        n = min(len(self.imitation), self.imitation_batches)
+        il = [self.imitation.popleft() for _ in range(n)]
         self.imitation_per_update.append(len(il))
         self._first_wait = self.clock() if len(segments) < len(self.segments) else None
         stats = self.learner.update(segments, il)
