@@ -32,6 +32,7 @@ from common.messages import (
     Invalid,
     Message,
     _Checked,
+    describe,
 )
 
 __all__ = ["VERSION", "WireError", "encode", "decode", "decode_query", "protocol_markdown"]
@@ -177,15 +178,12 @@ def decode_query(name: str, payload: bytes) -> _Checked:
 
 # -- docs/protocol.md ----------------------------------------------------------------------------
 
-def _type_text(hint: Any) -> tuple[str, str, bool]:
-    """(type, description, optional) of one field annotation, for the tables."""
+def _type_text(hint: Any) -> str:
+    """The type of one field annotation, with its bounds, for the tables."""
     meta = getattr(hint, "__metadata__", ())
-    desc = next((m.description for m in meta if isinstance(m, msgspec.Meta) and m.description),
-                "")
     arr = next((m for m in meta if isinstance(m, Array)), None)
     base = getattr(hint, "__origin__", hint) if meta else hint
     text = repr(base).replace("typing.", "")
-    optional = "None" in text
     if arr is not None:
         text = repr(arr)
     else:
@@ -209,20 +207,16 @@ def _type_text(hint: Any) -> tuple[str, str, bool]:
                 text += f" >= {bounds.ge:g}"
             if bounds.le is not None and abs(bounds.le) < FMAX:
                 text += f" <= {bounds.le:g}"
-    return text, desc, optional
+    return text
 
 
 def _field_rows(cls: type) -> list[str]:
+    """One table row per field: ``describe`` gives the name, doc and optionality, the
+    annotation the type with its bounds."""
     import typing
     hints = typing.get_type_hints(cls, include_extras=True)
-    rows = []
-    for f in msgspec.structs.fields(cls):
-        if f.name in ("v", "ok"):
-            continue
-        t, desc, optional = _type_text(hints[f.name])
-        opt = " (optional)" if optional or f.default is not msgspec.NODEFAULT else ""
-        rows.append(f"| `{f.name}` | {t}{opt} | {desc} |")
-    return rows
+    return [f"| `{f.name}` | {_type_text(hints[f.name])}{' (optional)' if f.optional else ''} "
+            f"| {f.doc} |" for f in describe(cls)]
 
 
 def protocol_markdown() -> str:

@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable
+from typing import Callable, TypeVar
 
 import cv2
 
 from common import keys, wire
-from common.bus import Bus, Replies
+from common.bus import Bus, Replies, Subscription
 from common.config import Config
 from common.errors import InvalidInput, RobotUnavailable
 from common.messages import Goal, Metrics, Obs, WeightsAnnounce, WeightsChunk
@@ -42,6 +42,21 @@ def encode_image(image, quality: int) -> bytes:  # noqa: ANN001 - an RGB uint8 a
     return jpg.tobytes()
 
 
+W = TypeVar("W", WeightsAnnounce, WeightsChunk, Goal)
+
+
+def _drain(sub: Subscription, cls: type[W], sink: Callable[[W], None]) -> None:
+    """Decode every waiting message of ``sub`` into ``sink``; a bad one is logged and dropped
+    (the actor keeps its goal and weights)."""
+    s = sub.try_recv()
+    while s is not None:
+        try:
+            sink(wire.decode(cls, s.payload, WEIGHTS_MAX_BYTES))
+        except wire.WireError as exc:
+            log.warning("bad %s message: %s", cls.__name__, exc)
+        s = sub.try_recv()
+
+
 class WeightsSync:
     """An actor's side of the weight broadcast: announcements and chunks drained from the bus
     into a :class:`WeightsReceiver`; a version stalled by a missed chunk (or announced before
@@ -57,20 +72,8 @@ class WeightsSync:
     def drain(self, core: ActorCore) -> int:
         """Feed what arrived to the receiver; apply a complete version to ``core`` (1) or
         not (0; a refused blob leaves the old weights)."""
-        s = self._ann.try_recv()
-        while s is not None:
-            try:
-                self.rx.announce(wire.decode(WeightsAnnounce, s.payload, WEIGHTS_MAX_BYTES))
-            except wire.WireError as exc:
-                log.warning("bad weights announcement: %s", exc)
-            s = self._ann.try_recv()
-        s = self._chunks.try_recv()
-        while s is not None:
-            try:
-                self.rx.chunk(wire.decode(WeightsChunk, s.payload, WEIGHTS_MAX_BYTES))
-            except wire.WireError as exc:
-                log.warning("bad weights chunk: %s", exc)
-            s = self._chunks.try_recv()
+        _drain(self._ann, WeightsAnnounce, self.rx.announce)
+        _drain(self._chunks, WeightsChunk, self.rx.chunk)
         blob = self.rx.ready()
         if blob is None:
             blob = self._poll_fetch()
@@ -201,15 +204,11 @@ class ActorService:
             return False
 
     def _drain_goals(self) -> None:
-        g = self._goal_sub.try_recv()
-        while g is not None:
-            try:
-                m = wire.decode(Goal, g.payload)
-                if m.feature.shape == (self.core.encoder.dim,) and m.actor == self.ident:
-                    self.core.set_goal(m)
-            except wire.WireError as exc:
-                log.warning("bad goal message: %s", exc)
-            g = self._goal_sub.try_recv()
+        _drain(self._goal_sub, Goal, self._take_goal)
+
+    def _take_goal(self, m: Goal) -> None:
+        if m.feature.shape == (self.core.encoder.dim,) and m.actor == self.ident:
+            self.core.set_goal(m)
 
     def _publish_metrics(self, final: bool = False) -> None:
         values = {"env_steps": self.steps, "version": self.core.version,

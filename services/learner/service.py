@@ -24,12 +24,12 @@ import logging
 import time
 from collections import deque
 from pathlib import Path
-from typing import Callable
+from typing import Callable, TypeVar
 
 import torch
 
 from common import keys, wire
-from common.bus import Bus, Query
+from common.bus import Bus, Query, Subscription
 from common.config import Config, TransportConfig, learner_config
 from common.messages import ImitationBatch, Metrics, Segment, WeightsAnnounce, WeightsChunk
 from common.service import BadInput, Every
@@ -38,6 +38,7 @@ from services.learner.learner import Learner
 from services.learner.weights import encode_weights
 
 log = logging.getLogger("dgmem.learner")
+M = TypeVar("M", Segment, ImitationBatch)
 
 
 def chunk(blob: bytes, size: int) -> list[bytes]:
@@ -123,18 +124,11 @@ class LearnerService:
     def step(self) -> bool:
         """Drain segments and imitation batches, update when enough are waiting, serve
         fetches; True when there was work."""
-        max_bytes = self.cfg.transport.max_message_bytes
         busy = self._drain_imitation()
-        s = self._seg_sub.try_recv()
-        while s is not None:
+        if self._drain(self._seg_sub, Segment, self.segments.append):
             busy = True
-            try:
-                self.segments.append(wire.decode(Segment, s.payload, max_bytes))
-                if self._first_wait is None:
-                    self._first_wait = self.clock()
-            except wire.WireError as exc:
-                self.bad.drop(s.key, exc.reason, str(exc))
-            s = self._seg_sub.try_recv()
+            if self.segments and self._first_wait is None:
+                self._first_wait = self.clock()
         if len(self.segments) >= self.segments_per_update:
             # a group's imitation batches were published before its last segment, so they are
             # here now even if they arrived while the segments were being drained
@@ -163,16 +157,21 @@ class LearnerService:
         return busy
 
     def _drain_imitation(self) -> bool:
+        return self._drain(self._il_sub, ImitationBatch, self.imitation.append)
+
+    def _drain(self, sub: Subscription, cls: type[M], sink: Callable[[M], None]) -> bool:
+        """Decode every waiting message of ``sub`` into ``sink``; bad ones are dropped and
+        counted. True when something arrived (a valid message or not)."""
         max_bytes = self.cfg.transport.max_message_bytes
         busy = False
-        s = self._il_sub.try_recv()
+        s = sub.try_recv()
         while s is not None:
             busy = True
             try:
-                self.imitation.append(wire.decode(ImitationBatch, s.payload, max_bytes))
+                sink(wire.decode(cls, s.payload, max_bytes))
             except wire.WireError as exc:
                 self.bad.drop(s.key, exc.reason, str(exc))
-            s = self._il_sub.try_recv()
+            s = sub.try_recv()
         return busy
 
     def _update(self, segments: list[Segment]) -> None:
