@@ -191,6 +191,28 @@ class EvalConfig:
     stop_hops: int = doc("the goal view stops the robot within this many edges of the goal node")
     loop_visits: int = doc("localized more often than this at one node toward one subgoal in "
                            "an episode: a loop (sample actions, plan over the edges)")
+    odometry: bool = doc("track the robot in the graph's frame from its odometry and its "
+                         "visual matches (services/learner/tracking.py); false: images only")
+    controller: str = doc("who walks each leg of the plan: policy (the learned local policy) "
+                          "or pose (steer to the subgoal node's pose; needs odometry)")
+    track_cos: float = doc("a view counts as a match for the frame fit at this cosine to its "
+                           "best node")
+    track_inlier_m: float = doc("matches agree on the frame within this distance, metres ...")
+    track_inlier_deg: float = doc("... and this heading, degrees")
+    track_min_inliers: int = doc("matches that must agree before the frame counts as known")
+    track_radius: float = doc("tracked, the robot localizes among nodes this close to its "
+                              "tracked position, metres")
+    reach_m: float = doc("controller pose: a subgoal is reached this close to its node's pose")
+    stop_m: float = doc("tracked, the goal view stops the robot only this close to the goal "
+                        "node's pose, metres")
+    approach_steps: int = doc("tracked, after the goal view is seen, moves ahead while it grows "
+                              "more alike, at most this many (0: stop at once)")
+    look_around: bool = doc("tracked, the robot first turns a full circle (matches for the "
+                            "frame fit; turning adds no path length)")
+    goal_tries: int = doc("tracked, a goal node whose surroundings never show the goal view "
+                          "is given up for the next most similar node this many times")
+    max_bumps: int = doc("controller pose: collisions on one subgoal before it re-plans over "
+                         "the edges alone")
 
 
 @dataclass(frozen=True)
@@ -675,8 +697,15 @@ def _validate_train(t: TrainConfig) -> list[str]:
 def _validate_eval(e: EvalConfig) -> list[str]:
     """[eval]: the navigator (paper §III-E) and the ImageNav episodes (paper §IV)."""
     c = _Checks("eval", e)
-    c.at_least(1, "top_k", "subgoal_budget", "max_steps", "episodes", "loop_visits")
-    c.at_least(0, "shortcut_hops", "local_hops", "stop_hops")
+    c.at_least(1, "top_k", "subgoal_budget", "max_steps", "episodes", "loop_visits",
+               "track_min_inliers", "goal_tries", "max_bumps")
+    c.within(-1.0, 1.0, "track_cos")
+    c.positive("track_inlier_m", "track_inlier_deg", "track_radius", "reach_m", "stop_m")
+    if e.controller not in ("policy", "pose"):
+        c.fail(f"eval.controller must be one of policy, pose, got {e.controller!r}")
+    if e.controller == "pose" and not e.odometry:
+        c.fail("eval.controller = pose needs eval.odometry = true (it steers by the tracked pose)")
+    c.at_least(0, "shortcut_hops", "local_hops", "stop_hops", "approach_steps")
     c.within(0.0, 2.0, "sim_margin", "local_margin")
     c.within(-1.0, 1.0, "reach_cos", "stop_cos", "shortcut_cos")
     c.at_least(0.0, "shortcut_radius")

@@ -25,3 +25,16 @@ class GraphView(Protocol):
         (``radius`` > 0) over the edges plus shortcuts to nodes within ``hops`` edges, ``radius``
         m in pose and ``min_cos`` in view (``services.memory.exploration.planning_path``)."""
         ...
+
+
+@runtime_checkable
+class PosedGraphView(GraphView, Protocol):
+    def node_poses(self) -> np.ndarray:
+        """[N, 4] float: each node's stored pose estimate (x, y, z, yaw) in the graph's frame,
+        in the order of :meth:`node_features` (the odometry-tracking navigator steers by it)."""
+        ...
+
+    def edge_waypoints(self, a: int, b: int) -> np.ndarray | None:
+        """[K, 2] positions (graph frame) along the best trajectory stored with edge (a, b),
+        ordered from a to b; None when a and b share no edge or it has no trajectory."""
+        ...

@@ -140,10 +140,10 @@ class OracleNavigator(Navigator):
 
     def __init__(self, graph: GraphView, policy: PolicyNet, params: EvalConfig,
                  truth: NodeTruth, arrive_m: float = EXPERT_TOL_M,
-                 arrive_rad: float = math.radians(15.0)) -> None:
+                 arrive_rad: float = math.radians(15.0), turn_deg: float = 30.0) -> None:
         """``arrive_m``, ``arrive_rad``: how near a subgoal's pose counts as standing on it
         (the expert's arrival: its tolerance, and half a turn)."""
-        super().__init__(graph, policy, params)
+        super().__init__(graph, policy, params, turn_deg=turn_deg)
         self.truth = truth
         self.arrive_m, self.arrive_rad = arrive_m, arrive_rad
         self.pose: tuple[float, float, float] | None = None
@@ -169,6 +169,9 @@ class OracleNavigator(Navigator):
 
     def _keep_local(self, obs: np.ndarray, here: int) -> int:
         return here
+
+    def _localize_near(self, obs: np.ndarray, where: tuple[float, float, float]) -> int:
+        return self.localize(obs)          # the truth, tracked or not
 
 
 @dataclass

@@ -49,6 +49,17 @@ class DGMemView:
              ) -> list[int] | None:
         return self.mem.plan(a, b, radius, min_cos, hops)
 
+    def node_poses(self) -> np.ndarray:
+        g = self.mem.graph
+        return np.asarray(g.poses[:g.n], np.float64)
+
+    def edge_waypoints(self, a: int, b: int) -> np.ndarray | None:
+        e = self.mem.graph.edge(a, b)
+        if e is None or e.traj is None:
+            return None
+        xy = np.asarray(e.traj.poses[:, :2], np.float64)
+        return xy if e.traj.src == a else xy[::-1]
+
 
 def load_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()
              ) -> tuple[Config, str, DGMem, PolicyNet]:
@@ -165,9 +176,10 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
         getattr(mem, "nodes_truth", dict)(), np.asarray(g.poses[:g.n]), start)
     truth = NodeTruth(gt, positions)
     view = DGMemView(mem)
-    nav = OracleNavigator(view, policy, ec, truth, arrive_rad=math.radians(sim.turn_deg) / 2) \
+    nav = OracleNavigator(view, policy, ec, truth, arrive_rad=math.radians(sim.turn_deg) / 2,
+                          turn_deg=sim.turn_deg) \
         if "localize" in oracles \
-        else Navigator(view, policy, ec)
+        else Navigator(view, policy, ec, turn_deg=sim.turn_deg)
     driver = ExpertDriver(Expert.from_ground_truth(gt, sim.move_step, sim.turn_deg),
                           positions) if "policy" in oracles else None
     enc = mem.encoder
@@ -190,7 +202,8 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
             pose = (robot.x, robot.y, robot.yaw)
             if isinstance(nav, OracleNavigator):
                 nav.pose = pose
-            a = nav.step(enc.encode([obs.image])[0])
+            odom = (obs.pose.x, obs.pose.y, obs.pose.yaw)
+            a = nav.step(enc.encode([obs.image])[0], odom, obs.collided)
             st = nav.state
             dn = truth.distances(robot.x, robot.y)
             trace.loc_ok.append(bool(np.isfinite(dn).any()

@@ -54,20 +54,50 @@ measurements. Every threshold is an ``[eval]`` field.
    alone until the next episode: a shortcut the local policy cannot walk is the likeliest
    cause.
 
-Observation localization is visual only: at evaluation time the robot starts anywhere, so its
-odometry frame says nothing about the graph's frame (paper §III-A, testing stage).
+With ``eval.odometry`` (houses; not in the paper) the robot's own odometry joins the images.
+The robot starts anywhere (paper §III-A, testing stage), so its odometry frame says nothing
+about the graph's at first; but every view it matches to a node is evidence for the transform
+between the two frames, and once enough matches agree (``services.learner.tracking``) the
+navigator knows where the robot is in the graph's frame:
+
+11. Tracked, localization is the best visual match among the nodes within ``track_radius`` of
+   the tracked position (rules 1-2 and 6 stay for the untracked start). With ``look_around``
+   the episode starts with a full turn in place: a dozen views from one spot for the frame fit,
+   at no path length.
+12. With ``controller = "pose"`` the legs are walked by steering: turn toward the subgoal
+   node's stored pose, move ahead, and count the subgoal reached within ``reach_m`` of it. A
+   collision turns the robot aside for one move (alternately left and right); after more
+   than ``max_bumps`` on one subgoal the learned policy (sampling, rule 9) walks the rest of
+   that leg: the straight line runs into furniture, and the policy sees it.
+   Legs along an edge follow the edge's stored trajectory (it was walked, so it clears the
+   furniture); a shortcut is steered straight. Steering re-plans off the path only when the
+   subgoal lies more than ``2 * track_radius`` away: nodes at one place facing different ways
+   plan differently, and re-planning whenever the localization flipped between them turned
+   the robot back and forth for the rest of an episode. Until the frame is known the learned
+   policy walks, as without odometry.
+13. Tracked, the goal view stops the robot only within ``stop_m`` of the goal node's pose (a
+   view from farther away that looks like the goal image stopped it short), and then it first
+   moves ahead while the view grows more like the goal image (at most ``approach_steps``
+   moves: the goal node, the view most like the image, is often a metre behind the goal
+   pose, looking the same way); at the goal node the robot turns in place looking for the
+   goal view; a full circle without it gives the goal node up for the next most similar node at
+   least ``track_inlier_m`` from those tried, ``goal_tries`` times in all, then stops. Goal
+   images are localized by images alone, and a look-alike goal node is the usual failure.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from common.config import EvalConfig
-from common.graphview import GraphView
+from common.graphview import GraphView, PosedGraphView
+from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
 from services.learner.policy import PolicyNet
+from services.learner.tracking import FrameTracker
 
 ON_PATH_HOPS = 2     # rule 4: a subgoal this many steps ahead (or away) is still on the path
 REACHED_KEPT = 3     # rule 4: the last subgoals reached, for "only behind"
@@ -83,15 +113,21 @@ class NavState:
     stopped: bool = False
     last_leg: bool = False       # past the goal node: heading for the goal image
     sampling: bool = False       # lost on this subgoal before: sample actions (rule 9)
+    tracked: bool = False        # rule 11: the frame is known this step
+    bumps: int = 0               # rule 12: collisions on this subgoal
+    goal_tries: int = 1          # rule 13: goal nodes tried this episode
 
 
 class Navigator:
     """Drives a :class:`PolicyNet` through a :class:`GraphView` toward a goal feature."""
 
     def __init__(self, graph: GraphView, policy: PolicyNet, params: EvalConfig,
-                 device: str = "cpu") -> None:
+                 device: str = "cpu", turn_deg: float = 30.0) -> None:
         """``params``: the ``[eval]`` config section, which holds every threshold of the rules in
-        the module docstring."""
+        the module docstring. ``turn_deg``: the robot's turn action (rules 11-13 turn in
+        place). ``params.odometry`` takes effect with a graph that gives node poses
+        (:class:`common.graphview.PosedGraphView`); without them the navigator uses images
+        only, as it does when :meth:`step` is given no odometry."""
         self.graph = graph
         self.policy = policy.eval()
         self.p = params
@@ -112,6 +148,24 @@ class Navigator:
         self._reached: list[int] = []                 # rule 4: the last subgoals reached
         self._radius = params.shortcut_radius         # rule 10, per episode
         self._plans: dict[tuple[int, int], list[int] | None] = {}
+        self.turn = math.radians(turn_deg)
+        self._circle = max(1, round(2 * math.pi / self.turn))   # turns in a full circle
+        self.poses: np.ndarray | None = None
+        if params.odometry and isinstance(graph, PosedGraphView):   # else images only
+            p = np.asarray(graph.node_poses(), np.float64)
+            self.poses = p[:, [0, 1, 3]]                          # x, y, yaw
+        self.tracker = FrameTracker(params.track_inlier_m, math.radians(params.track_inlier_deg),
+                                    params.track_min_inliers)
+        self.where: tuple[float, float, float] | None = None     # rule 11: tracked pose
+        self._look = 0               # rule 11: turns of the opening circle done
+        self._spin = 0               # rule 13: turns looking for the goal view
+        self._goals_tried: list[int] = []
+        self._detour: list[int] = []  # rule 12: moves queued after a collision
+        self._wps: list[tuple[float, float]] = []   # rule 12: the leg's trajectory
+        self._approach: list[float] = []            # rule 13: goal cosines while approaching
+        self._approach_cos = -1.0
+        self._last_action = -1
+        self._planned, self._last_key = False, (-1, -1)
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -177,6 +231,19 @@ class Navigator:
             s.sampling = False
         s.subgoal = nxt
         s.steps_on_subgoal = 0
+        s.bumps = 0
+        self._wps = self._waypoints(here, nxt)
+
+    def _waypoints(self, a: int, b: int) -> list[tuple[float, float]]:
+        """Rule 12: the positions along edge a-b's stored trajectory, from the one nearest
+        the robot on (none for a shortcut or without tracking: steer straight)."""
+        if b < 0 or self.where is None or not isinstance(self.graph, PosedGraphView):
+            return []
+        xy = self.graph.edge_waypoints(a, b)
+        if xy is None or len(xy) == 0:
+            return []
+        d = np.hypot(xy[:, 0] - self.where[0], xy[:, 1] - self.where[1])
+        return [(float(x), float(y)) for x, y in xy[int(np.argmin(d)):]]
 
     def _off_path(self, here: int) -> bool:
         """Rule 4: localized at ``here``, is the robot off the way to its subgoal?"""
@@ -198,45 +265,206 @@ class Navigator:
         self._radius, self._plans = self.p.shortcut_radius, {}
         self._rng = np.random.default_rng(self._episodes)
         self._episodes += 1
+        self.tracker.reset()
+        self.where, self._look, self._spin = None, 0, 0
+        self._goals_tried = [self.state.goal_node]
+        self._detour, self._last_action = [], -1
+        self._planned, self._last_key = False, (-1, -1)
+        self._approach, self._approach_cos = [], -1.0
+
+    # -- odometry (rules 11-13) -----------------------------------------------------------
+    def _track(self, obs: np.ndarray, odom: tuple[float, float, float] | None) -> None:
+        """Rule 11: add this view's best match to the frame fit; the tracked pose if known."""
+        self.where = None
+        if self.poses is None or odom is None:
+            return
+        sims = self.feats @ obs
+        best = int(np.argmax(sims))
+        if float(sims[best]) >= self.p.track_cos:
+            self.tracker.add(odom, tuple(self.poses[best]))      # type: ignore[arg-type]
+        if self.tracker.aligned:
+            self.where = self.tracker.to_graph(odom)
+
+    def _localize_near(self, obs: np.ndarray, where: tuple[float, float, float]) -> int:
+        """Rule 11: the best visual match within ``track_radius`` of the tracked position,
+        else the nearest node."""
+        assert self.poses is not None
+        d = np.hypot(self.poses[:, 0] - where[0], self.poses[:, 1] - where[1])
+        near = np.nonzero(d <= self.p.track_radius)[0]
+        if len(near) == 0:
+            return int(self.ids[int(np.argmin(d))])
+        sims = self.feats[near] @ obs
+        return int(self.ids[near[int(np.argmax(sims))]])
+
+    def _dist_to(self, node: int) -> float:
+        assert self.where is not None and self.poses is not None
+        x, y, _ = self.poses[self._index[node]]
+        return math.hypot(x - self.where[0], y - self.where[1])
+
+    def _steer(self, node: int) -> int | None:
+        """Rule 12: the move toward ``node``'s pose along the leg's waypoints, None once
+        within ``reach_m`` of the node."""
+        assert self.where is not None and self.poses is not None
+        x, y, _ = self.poses[self._index[node]]
+        if math.hypot(x - self.where[0], y - self.where[1]) <= self.p.reach_m:
+            return None
+        if node == self.state.subgoal:
+            while self._wps and math.hypot(self._wps[0][0] - self.where[0],
+                                           self._wps[0][1] - self.where[1]) <= self.p.reach_m:
+                self._wps.pop(0)
+            if self._wps:
+                x, y = self._wps[0]
+        dx, dy = x - self.where[0], y - self.where[1]
+        err = math.atan2(math.sin(math.atan2(dy, dx) - self.where[2]),
+                         math.cos(math.atan2(dy, dx) - self.where[2]))
+        if abs(err) <= self.turn / 2 + 1e-9:
+            return MOVE_AHEAD
+        return TURN_LEFT if err > 0 else TURN_RIGHT
+
+    def _next_goal(self) -> bool:
+        """Rule 13: give the goal node up for the next most similar one at least
+        ``track_inlier_m`` from those tried; False when none is left to try."""
+        s = self.state
+        if s.goal_tries >= self.p.goal_tries or self.poses is None:
+            return False
+        sims = self.feats @ self.goal
+        tried = self.poses[[self._index[n] for n in self._goals_tried], :2]
+        for k in np.argsort(-sims):
+            d = np.hypot(*(tried - self.poses[k, :2]).T)
+            if d.min() >= self.p.track_inlier_m:
+                s.goal_node = int(self.ids[k])
+                s.goal_tries += 1
+                self._goals_tried.append(s.goal_node)
+                self._plans, self._spin = {}, 0
+                return True
+        return False
 
     def _cos(self, obs: np.ndarray, node: int) -> float:
         return float(self.feats[self._index[node]] @ obs)
 
-    def step(self, obs_feature: np.ndarray) -> int | None:
-        """The next action toward the goal, or None to stop."""
+    def step(self, obs_feature: np.ndarray, odom: tuple[float, float, float] | None = None,
+             collided: bool = False) -> int | None:
+        """The next action toward the goal, or None to stop. ``odom``: the robot's odometry
+        pose (x, y, yaw) in its own frame, ``collided``: its last move was blocked (both used
+        with ``eval.odometry``, rules 11-13)."""
         s = self.state
         obs = np.asarray(obs_feature, np.float32)
-        here = self._keep_local(obs, self.localize(obs))
-        first = s.current < 0
+        self._track(obs, odom)
+        s.tracked = self.where is not None
+        if self.where is not None:
+            here = self._localize_near(obs, self.where)
+        else:
+            here = self._keep_local(obs, self.localize(obs))
         s.current = here
-        if float(self.goal @ obs) >= self.p.stop_cos and (
-                here == s.goal_node or s.last_leg
-                or self._hop(here, s.goal_node) <= self.p.stop_hops):
+        opening = (self.poses is not None and odom is not None and self.p.look_around
+                   and self._look < self._circle)
+        cos_goal = float(self.goal @ obs)
+        if self._approach:                                   # rule 13: on while it improves
+            if cos_goal > self._approach_cos and not collided \
+                    and len(self._approach) < self.p.approach_steps:
+                self._approach.append(cos_goal)
+                self._approach_cos = cos_goal
+                return self._done(MOVE_AHEAD, obs)
             s.stopped = True
             return None
+        if cos_goal >= self.p.stop_cos and (
+                self._dist_to(s.goal_node) <= self.p.stop_m if self.where is not None
+                else not opening and (here == s.goal_node or s.last_leg
+                                      or self._hop(here, s.goal_node) <= self.p.stop_hops)):
+            if self.where is None or self.p.approach_steps == 0:
+                s.stopped = True                             # rule 5
+                return None
+            self._approach, self._approach_cos = [cos_goal], cos_goal   # rule 13
+            return self._done(MOVE_AHEAD, obs)
+        if opening:
+            self._look += 1                                  # rule 11: the opening circle
+            return self._done(TURN_LEFT, obs)
+        pose_mode = self.p.controller == "pose" and s.tracked
+        first = not self._planned
         at_subgoal = s.subgoal >= 0 and (
-            here == s.subgoal or self._cos(obs, s.subgoal) >= self.p.reach_cos)
+            here == s.subgoal or self._cos(obs, s.subgoal) >= self.p.reach_cos
+            or (pose_mode and self._dist_to(s.subgoal) <= self.p.reach_m))
         if first:
             self._plan(here)
+            self._planned = True
         elif at_subgoal:                                     # rule 4: on from the subgoal
             self._reached = [s.subgoal, *self._reached[:REACHED_KEPT - 1]]
             self._plan(s.subgoal)
         elif s.steps_on_subgoal >= self.p.subgoal_budget:
             s.replans += 1                                   # lost: re-plan from here
             self._reached = []
+            if pose_mode and self._radius > 0:               # rule 12: a leg not walkable
+                self._radius, self._plans = 0.0, {}
             self._plan(here)
             s.sampling = True                                # rule 9: and try other moves
-        elif s.subgoal >= 0 and self._off_path(here):
+        elif s.subgoal >= 0 and (self._dist_to(s.subgoal) > 2 * self.p.track_radius
+                                 if pose_mode else self._off_path(here)):
             s.replans += 1
             self._reached = []
             self._plan(here)
         key = (here, s.subgoal)                              # rule 9: a loop means lost
-        self._seen[key] = self._seen.get(key, 0) + 1
+        if not pose_mode or key != self._last_key:           # steering: count arrivals only
+            self._seen[key] = self._seen.get(key, 0) + 1
+        self._last_key = key
         if self._seen[key] > self.p.loop_visits:
             if self._radius > 0:                             # rule 10: plan on the edges
                 self._radius, self._plans = 0.0, {}
                 self._plan(here)
             s.sampling = True
+        if pose_mode:
+            a = self._pose_action(collided)
+            if a is not None or s.stopped:
+                return a if a is None else self._done(a, obs)
+            s.sampling = True                # rule 12: blocked too often on this leg
+        return self._done(self._policy_action(obs), obs)
+
+    def _done(self, a: int, obs: np.ndarray) -> int:
+        self._tried.add(a)
+        self._last_obs = obs
+        self._last_action = a
+        self.state.steps_on_subgoal += 1
+        return a
+
+    def _pose_action(self, collided: bool) -> int | None:
+        """Rules 12-13: steer to the subgoal (or the goal node, then turn looking for the goal
+        view); None: stop (``state.stopped``: every goal node tried) or leave the leg to the
+        learned policy (blocked more than ``max_bumps`` times)."""
+        s = self.state
+        if collided and self._last_action == MOVE_AHEAD:
+            s.bumps += 1                     # aside, alternately left and right, and on
+            self._detour = [TURN_LEFT if s.bumps % 2 else TURN_RIGHT, MOVE_AHEAD]
+        elif collided:
+            self._detour = []
+        if s.bumps > self.p.max_bumps:
+            return None                      # the learned policy walks this leg
+        if self._detour:
+            return self._detour.pop(0)
+        if s.subgoal >= 0:
+            a = self._steer(s.subgoal)
+            if a is not None:
+                return a
+            self._reached = [s.subgoal, *self._reached[:REACHED_KEPT - 1]]
+            self._plan(s.subgoal)                            # arrived: on from it (rule 4)
+            if s.subgoal >= 0:
+                a = self._steer(s.subgoal)
+                if a is not None:
+                    return a
+        if s.subgoal < 0:
+            a = self._steer(s.goal_node)
+            if a is not None:
+                return a
+            self._spin += 1                                  # rule 13: look for the goal view
+            if self._spin <= self._circle:
+                return TURN_LEFT
+            if not self._next_goal():
+                s.stopped = True
+                return None
+            self._plan(s.current)
+            return self._pose_action(False)
+        return TURN_LEFT
+
+    def _policy_action(self, obs: np.ndarray) -> int:
+        s = self.state
         target = self.goal if s.subgoal < 0 else self.feats[self._index[s.subgoal]]
         start = torch.tensor([self._start], device=self.device)
         self._start = False
@@ -256,7 +484,4 @@ class Navigator:
             a = int(self._rng.choice(len(p), p=p / p.sum()))
         else:
             a = int(np.argmax(logits))
-        self._tried.add(a)
-        self._last_obs = obs
-        s.steps_on_subgoal += 1
         return a
