@@ -100,6 +100,10 @@ class MemoryConfig:
     jpeg_quality: int = doc("JPEG quality of stored node images")
     commit_interval_s: float = doc("longest wait of a graph change before its commit, seconds")
     ann_threshold: int = doc("node count above which visual search uses an HNSW index")
+    world_bound_m: float = doc("poses with |x|, |y| or |z| above this many metres are dropped "
+                               "(counted), never admitted")
+    max_pose_step_m: float = doc("an actor's pose moving more than this per step (metres) is an "
+                                 "odometry jump: that observation is dropped (counted)")
 
     @property
     def beta(self) -> float:
@@ -581,6 +585,9 @@ def _validate_memory(m: MemoryConfig) -> list[str]:
             errs.append(f"memory.{name} must be >= 0, got {getattr(m, name)}")
     if not 1 <= m.jpeg_quality <= 100:
         errs.append(f"memory.jpeg_quality must be in [1, 100], got {m.jpeg_quality}")
+    for name in ("world_bound_m", "max_pose_step_m"):
+        if not 0 < getattr(m, name) <= 1e9:
+            errs.append(f"memory.{name} must be in (0, 1e9] metres, got {getattr(m, name)}")
     return errs
 
 

@@ -33,10 +33,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.config import Config, default_config
-from common.errors import InvalidInput
 from common.messages import Goal, ImitationBatch, Obs, Segment
 from services.memory import exploration
 from services.memory.dgmem import DGMem, ObserveResult
+from services.memory.errors import BadPose, BadShape
 from services.memory.images import as_rgb
 
 
@@ -63,6 +63,7 @@ class _ActorTrack:
     link: tuple[int, int] | None = None         # the directed edge just arrived by
     link_steps: list[tuple[np.ndarray, int]] = field(default_factory=list)
     recent: deque = field(default_factory=deque)   # (feature, action); maxlen: coach.hindsight_k
+    seen: tuple[int, np.ndarray] | None = None     # (seq, pose) of the last pose received
 
 
 @dataclass
@@ -151,12 +152,14 @@ class Coach:
         """Feed one step; returns what to send: goal updates and finished segments.
         :class:`InvalidInput` (nothing changed) for a record that does not fit this run."""
         if rec.hidden is not None and rec.hidden.shape != (self.hidden,):
-            raise InvalidInput(f"obs.hidden has shape {rec.hidden.shape}, this run's GRU state "
-                               f"is ({self.hidden},)")
+            raise BadShape(f"obs.hidden has shape {rec.hidden.shape}, this run's GRU state "
+                           f"is ({self.hidden},)")
         if rec.feature is not None and rec.feature.shape != (self.dim,):
-            raise InvalidInput(f"obs.feature has shape {rec.feature.shape}, this run's "
-                               f"encoder gives ({self.dim},)")
+            raise BadShape(f"obs.feature has shape {rec.feature.shape}, this run's "
+                           f"encoder gives ({self.dim},)")
+        pose = self.mem.check_pose(rec.pose)
         tr = self.tracks.setdefault(rec.actor, _ActorTrack(recent=deque(maxlen=self.hindsight_k)))
+        self._check_step(tr, rec.seq, pose)
         obs = rec.feature if rec.feature is not None else rec.image
         score = None
         if rec.feature is not None and rec.image and self.mem.scorer is not None:
@@ -198,6 +201,21 @@ class Coach:
             goals.append(self._update(rec.actor, tr))
         tr.pending = _Pending(rec, self._feature(rec.subgoal))
         return CoachOutput(res, reward, goals, segments)
+
+    def _check_step(self, tr: _ActorTrack, seq: int, pose: np.ndarray) -> None:
+        """BadPose when ``pose`` is farther from the pose the actor sent before (dropped or
+        not) than ``memory.max_pose_step_m`` per step since: an odometry jump. Judged against
+        the previous *received* pose, so a frame that moved once (an odometry reset) costs one
+        observation, not every later one; a restarted actor (seq not increasing) starts anew."""
+        prev, tr.seen = tr.seen, (seq, pose)
+        if prev is None or seq <= prev[0]:
+            return
+        step = float(np.linalg.norm(pose[:3] - prev[1][:3]))
+        allowed = self.mem.cfg.max_pose_step_m * (seq - prev[0])
+        if step > allowed:
+            self.mem.rejected["pose_step"] += 1
+            raise BadPose(f"obs {seq} moved {step:.3g} m in {seq - prev[0]} step(s) "
+                          f"(memory.max_pose_step_m = {self.mem.cfg.max_pose_step_m:g})")
 
     def _track_demo(self, tr: _ActorTrack, rec: Obs, res: ObserveResult) -> None:
         """Directed demonstrations i -> j: the walk from the best match of i (the same restart

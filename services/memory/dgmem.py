@@ -106,6 +106,15 @@ class DGMem:
                 BadAction: "action"}.get(type(exc), "other")
         self.rejected[kind] += 1
 
+    def check_pose(self, pose: Pose | Sequence[float] | np.ndarray) -> np.ndarray:
+        """``pose`` as (x, y, z, yaw) within the world bound (``memory.world_bound_m``), else
+        BadPose, counted in ``stats()['rejected']``."""
+        try:
+            return as_pose(pose, self.cfg.world_bound_m)
+        except BadPose as exc:
+            self._reject(exc)
+            raise
+
     def _feature_of(self, obs: np.ndarray | bytes, score: float | None
                     ) -> tuple[np.ndarray, np.ndarray | None, float | None]:
         """(feature, RGB image or None, semantic score) of an image or a ready feature."""
@@ -135,8 +144,9 @@ class DGMem:
         nothing else, and is ignored for observations that admit no node.
         """
         try:
-            p = as_pose(pose)
-            t = None if truth is None else tuple(float(v) for v in as_pose(truth))
+            p = as_pose(pose, self.cfg.world_bound_m)
+            t = None if truth is None else tuple(float(v) for v in as_pose(
+                truth, self.cfg.world_bound_m))
             a = as_action(action, self.n_actions)
             score = as_score(score)
             f, img, score = self._feature_of(obs, score)
@@ -229,7 +239,7 @@ class DGMem:
         d_locate (§III-B); without: the most similar node's feature, accepted when -cos < d_s."""
         f, _, _ = self._feature_of(obs, 0.0)    # a given score skips the (unused) scorer
         if pose is not None:
-            p = as_pose(pose)
+            p = as_pose(pose, self.cfg.world_bound_m)
             nb = admission.neighbourhood(self.graph, f, p, self.radius)
             node, d = admission.best_match(nb, self.cfg.sim_alpha)
             if node is None or d >= self.cfg.d_locate:

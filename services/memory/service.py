@@ -175,7 +175,7 @@ class MemoryService:
             self.bad.drop(sender, exc.reason, str(exc))
             return
         except InvalidInput as exc:
-            self.bad.drop(sender, type(exc).__name__, str(exc))
+            self.bad.drop(sender, getattr(exc, "reason", type(exc).__name__), str(exc))
             return
         self.counts["obs"] += 1
         self.reward_sum += out.reward

@@ -20,9 +20,21 @@ from services.memory.errors import BadFeature, BadPose
 class BadAction(InvalidInput):
     """An action id outside the action set (paper §III-A)."""
 
+    reason = "bad_action"
 
-def as_pose(pose: Pose | Sequence[float] | np.ndarray) -> np.ndarray:
-    """(x, y, z, yaw) float64 from a :class:`Pose`, (x, y, yaw) or (x, y, z, yaw); else BadPose."""
+
+#: largest |yaw| accepted with a world bound, radians: headings are wrapped to [-pi, pi] by the
+#: simulator and ROS odometry; an unwrapped one may have turned many times, not 10^4 rad
+MAX_YAW_RAD = 1e4
+
+
+def as_pose(pose: Pose | Sequence[float] | np.ndarray, bound: float | None = None
+            ) -> np.ndarray:
+    """(x, y, z, yaw) float64 from a :class:`Pose`, (x, y, yaw) or (x, y, z, yaw); else BadPose.
+
+    With ``bound`` (``memory.world_bound_m``), a position with |x|, |y| or |z| above it, or a
+    heading with |yaw| above :data:`MAX_YAW_RAD`, is a BadPose too: finite but absurd values
+    would become nodes no distance or plot can handle."""
     if isinstance(pose, Pose):
         arr = np.array([pose.x, pose.y, pose.z, pose.yaw], dtype=np.float64)
     else:
@@ -37,6 +49,10 @@ def as_pose(pose: Pose | Sequence[float] | np.ndarray) -> np.ndarray:
                           f"{arr.size}: {pose!r}")
     if not np.all(np.isfinite(arr)):
         raise BadPose(f"pose must be finite, got {arr.tolist()}")
+    if bound is not None and (float(np.abs(arr[:3]).max()) > bound
+                              or abs(float(arr[3])) > MAX_YAW_RAD):
+        raise BadPose(f"pose {arr.tolist()} is outside the world bound (|x|, |y|, |z| <= "
+                      f"memory.world_bound_m = {bound:g} m, |yaw| <= {MAX_YAW_RAD:g} rad)")
     return arr
 
 

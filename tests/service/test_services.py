@@ -104,7 +104,7 @@ def test_memory_service_ingests_answers_and_drops_bad_input(cfg, tmp_path):
             pass
         assert mem.counts["obs"] == 40 and mem.bad.total == 5
         assert dict(mem.bad.counts) == {"malformed": 1, "bad_field": 1, "bad_number": 1,
-                                        "InvalidInput": 2}
+                                        "bad_shape": 2}
         assert mem.mem.graph.n > 5                     # features 1.2 m apart: new nodes
         changes = []
         while (s := graph.try_recv()) is not None:

@@ -1,0 +1,89 @@
+"""Hostile and malformed input against the real services over the in-process bus (issue 15,
+part 1): every bad message is counted by reason and dropped, the service keeps running and
+what it stored is unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common import keys, wire
+from common.bus import LocalBus
+from common.config import load_config, with_overrides
+from common.messages import Obs
+from services.memory.service import MemoryService
+
+NS = "default"
+
+
+@pytest.fixture
+def cfg():
+    return with_overrides(load_config(), learner={"nsteps": 16, "fc_sizes": [16], "gru_size": 8},
+                          train={"actors": 2, "imitation_batches": 2, "steps": 1000},
+                          memory={"encoder": "tiny"})
+
+
+@pytest.fixture
+def memory(cfg, tmp_path):
+    bus = LocalBus()
+    mem = MemoryService(cfg, bus, tmp_path, n_actions=3, scene="studio")
+    yield bus, mem
+    mem.close()
+
+
+def _unit(dim: int, seed: int) -> np.ndarray:
+    f = np.random.default_rng(seed).standard_normal(dim).astype(np.float32)
+    return f / np.linalg.norm(f)
+
+
+def _obs(actor: str, seq: int, pose, feature: np.ndarray, **kw) -> Obs:
+    o = dict(actor=actor, seq=seq, t=1.0, image=b"", width=8, height=8, pose=list(pose),
+             prev_action=-1 if seq == 0 else 0, collided=False, action=0, logp=-1.0,
+             value=0.0, version=0, episode=0, subgoal=-1, start=seq == 0,
+             hidden=np.zeros(8, np.float32), feature=feature)
+    o.update(kw)
+    return Obs(**o)  # type: ignore[arg-type]
+
+
+def _drain(mem: MemoryService) -> None:
+    while mem.step():
+        pass
+
+
+def test_a_finite_but_absurd_pose_is_a_counted_drop_not_a_node(memory):
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    pub = bus.publisher(keys.obs(NS, "a0"))
+    pub.put(wire.encode(_obs("a0", 0, [0.0, 0.0, 0.0, 0.0], _unit(dim, 0))))
+    _drain(mem)
+    n0 = mem.mem.graph.n
+    # outside the world bound (finite, so the wire admits it)
+    pub.put(wire.encode(_obs("a0", 1, [1e308, -1e308, 0.0, 0.0], _unit(dim, 1))))
+    pub.put(wire.encode(_obs("a0", 2, [0.0, 0.0, 5000.0, 0.0], _unit(dim, 2))))
+    pub.put(wire.encode(_obs("a0", 3, [0.0, 0.0, 0.0, 1e300], _unit(dim, 3))))
+    # inside the world but 40 m from the step before: an odometry jump
+    pub.put(wire.encode(_obs("a0", 4, [40.0, 0.0, 0.0, 0.0], _unit(dim, 4))))
+    # the same for the simulator's true pose, which is stored with a new node
+    pub.put(wire.encode(_obs("a0", 5, [0.0, 0.0, 0.0, 0.0], _unit(dim, 5),
+                             true_pose=[1e308, 0.0, 0.0, 0.0])))
+    _drain(mem)
+    assert mem.mem.graph.n == n0 and mem.counts["obs"] == 1
+    assert mem.bad.counts["bad_pose"] == 5
+    # the stream goes on: a plausible next step is admitted (a step of 1.2 m, one gap)
+    pub.put(wire.encode(_obs("a0", 6, [1.2, 0.0, 0.0, 0.0], _unit(dim, 6))))
+    _drain(mem)
+    assert mem.counts["obs"] == 2 and mem.mem.graph.n == n0 + 1
+    poses = mem.mem.graph.poses[:mem.mem.graph.n]
+    assert np.all(np.abs(poses[:, :3]) <= mem.cfg.memory.world_bound_m)
+
+
+def test_a_pose_jump_is_judged_against_the_pose_received_just_before(memory):
+    """An odometry reset (the frame moves once) costs one observation, not the actor."""
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    pub = bus.publisher(keys.obs(NS, "a0"))
+    for seq, x in enumerate([0.0, 1.2, 100.0, 101.2, 102.4]):
+        pub.put(wire.encode(_obs("a0", seq, [x, 0.0, 0.0, 0.0], _unit(dim, seq))))
+    _drain(mem)
+    assert mem.bad.counts["bad_pose"] == 1 and mem.counts["obs"] == 4
