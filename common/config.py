@@ -209,6 +209,8 @@ class EvalConfig:
     reach_m: float = doc("controller pose: a subgoal is reached this close to its node's pose")
     stop_m: float = doc("tracked, the goal view stops the robot only this close to the goal "
                         "node's pose, metres")
+    goal_cos: float = doc("tracked, standing at the goal's pose the view must match the goal "
+                          "image at this cosine, else the next most similar view is tried")
     approach_steps: int = doc("tracked, after the goal view is seen, moves ahead while it grows "
                               "more alike, at most this many (0: stop at once)")
     look_around: bool = doc("tracked, the robot first turns a full circle (matches for the "
@@ -706,7 +708,7 @@ def _validate_eval(e: EvalConfig) -> list[str]:
     c = _Checks("eval", e)
     c.at_least(1, "top_k", "subgoal_budget", "max_steps", "episodes", "loop_visits",
                "track_min_inliers", "goal_tries", "max_bumps")
-    c.within(-1.0, 1.0, "track_cos")
+    c.within(-1.0, 1.0, "track_cos", "goal_cos")
     c.positive("track_inlier_m", "track_inlier_deg", "track_radius", "reach_m", "stop_m")
     if e.controller not in ("policy", "pose"):
         c.fail(f"eval.controller must be one of policy, pose, got {e.controller!r}")

@@ -34,6 +34,12 @@ class PosedGraphView(GraphView, Protocol):
         in the order of :meth:`node_features` (the odometry-tracking navigator steers by it)."""
         ...
 
+    def view_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """(features [M, D] unit float32, poses [M, 4] x, y, z, yaw): every view the graph
+        keeps with a pose -- the nodes and each edge's stored trajectory -- for localizing a
+        goal image more finely than by nodes alone."""
+        ...
+
     def edge_waypoints(self, a: int, b: int) -> np.ndarray | None:
         """[K, 2] positions (graph frame) along the best trajectory stored with edge (a, b),
         ordered from a to b; None when a and b share no edge or it has no trajectory."""

@@ -53,6 +53,18 @@ class DGMemView:
         g = self.mem.graph
         return np.asarray(g.poses[:g.n], np.float64)
 
+    def view_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        g = self.mem.graph
+        feats = [np.asarray(g.features[:g.n], np.float32)]
+        poses = [np.asarray(g.poses[:g.n], np.float64)]
+        for e in g.edges.values():
+            if e.traj is not None:
+                feats.append(np.asarray(e.traj.features, np.float32))
+                poses.append(np.asarray(e.traj.poses, np.float64))
+        f = np.concatenate(feats)
+        f /= np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
+        return f, np.concatenate(poses)
+
     def edge_waypoints(self, a: int, b: int) -> np.ndarray | None:
         e = self.mem.graph.edge(a, b)
         if e is None or e.traj is None:

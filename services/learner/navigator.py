@@ -151,9 +151,16 @@ class Navigator:
         self.turn = math.radians(turn_deg)
         self._circle = max(1, round(2 * math.pi / self.turn))   # turns in a full circle
         self.poses: np.ndarray | None = None
+        self.frame_feats = np.zeros((0, self.feats.shape[1]), np.float32)
+        self.frame_poses = np.zeros((0, 3))
         if params.odometry and isinstance(graph, PosedGraphView):   # else images only
             p = np.asarray(graph.node_poses(), np.float64)
             self.poses = p[:, [0, 1, 3]]                          # x, y, yaw
+            ff, fp = graph.view_frames()
+            self.frame_feats = np.asarray(ff, np.float32)
+            self.frame_poses = np.asarray(fp, np.float64)[:, [0, 1, 3]]
+        self.goal_pose: tuple[float, float, float] | None = None  # rule 13, graph frame
+        self._goal_poses: list[tuple[float, float, float]] = []
         self.tracker = FrameTracker(params.track_inlier_m, math.radians(params.track_inlier_deg),
                                     params.track_min_inliers)
         self.where: tuple[float, float, float] | None = None     # rule 11: tracked pose
@@ -166,6 +173,7 @@ class Navigator:
         self._approach_cos = -1.0
         self._last_action = -1
         self._planned, self._last_key = False, (-1, -1)
+        self._obs = np.zeros(self.feats.shape[1], np.float32)
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -268,6 +276,9 @@ class Navigator:
         self.tracker.reset()
         self.where, self._look, self._spin = None, 0, 0
         self._goals_tried = [self.state.goal_node]
+        self.goal_pose, self._goal_poses = None, []
+        if len(self.frame_feats):                            # rule 13: the finest view
+            self._set_goal_pose(int(np.argmax(self.frame_feats @ self.goal)))
         self._detour, self._last_action = [], -1
         self._planned, self._last_key = False, (-1, -1)
         self._approach, self._approach_cos = [], -1.0
@@ -296,6 +307,13 @@ class Navigator:
         sims = self.feats[near] @ obs
         return int(self.ids[near[int(np.argmax(sims))]])
 
+    def _goal_dist(self) -> float:
+        """Tracked: metres to the goal pose (or the goal node's, without view frames)."""
+        assert self.where is not None
+        if self.goal_pose is None:
+            return self._dist_to(self.state.goal_node)
+        return math.hypot(self.goal_pose[0] - self.where[0], self.goal_pose[1] - self.where[1])
+
     def _dist_to(self, node: int) -> float:
         assert self.where is not None and self.poses is not None
         x, y, _ = self.poses[self._index[node]]
@@ -314,18 +332,47 @@ class Navigator:
                 self._wps.pop(0)
             if self._wps:
                 x, y = self._wps[0]
+        return self._toward(x, y)
+
+    def _toward(self, x: float, y: float) -> int:
+        """Rule 12: turn toward (x, y) until within half a turn of it, then move ahead."""
+        assert self.where is not None
         dx, dy = x - self.where[0], y - self.where[1]
-        err = math.atan2(math.sin(math.atan2(dy, dx) - self.where[2]),
-                         math.cos(math.atan2(dy, dx) - self.where[2]))
+        return self._turn_to(math.atan2(dy, dx)) or MOVE_AHEAD
+
+    def _turn_to(self, yaw: float) -> int | None:
+        """The turn toward heading ``yaw``; None within half a turn of it."""
+        assert self.where is not None
+        err = math.remainder(yaw - self.where[2], 2 * math.pi)
         if abs(err) <= self.turn / 2 + 1e-9:
-            return MOVE_AHEAD
+            return None
         return TURN_LEFT if err > 0 else TURN_RIGHT
 
+    def _set_goal_pose(self, frame: int) -> None:
+        """Rule 13: the goal is at view frame ``frame``'s pose; its node is the nearest."""
+        assert self.poses is not None
+        x, y, yaw = (float(v) for v in self.frame_poses[frame])
+        self.goal_pose = (x, y, yaw)
+        self._goal_poses.append(self.goal_pose)
+        d = np.hypot(self.poses[:, 0] - x, self.poses[:, 1] - y)
+        self.state.goal_node = int(self.ids[int(np.argmin(d))])
+        self._goals_tried.append(self.state.goal_node)
+        self._plans, self._spin = {}, 0
+
     def _next_goal(self) -> bool:
-        """Rule 13: give the goal node up for the next most similar one at least
-        ``track_inlier_m`` from those tried; False when none is left to try."""
+        """Rule 13: give the goal up for the next most similar view (frame, or node without
+        frames) at least ``track_inlier_m`` from those tried; False when none is left."""
         s = self.state
         if s.goal_tries >= self.p.goal_tries or self.poses is None:
+            return False
+        if self.goal_pose is not None:
+            tried_xy = np.asarray([g[:2] for g in self._goal_poses])
+            for k in np.argsort(-(self.frame_feats @ self.goal)):
+                d = np.hypot(*(tried_xy - self.frame_poses[k, :2]).T)
+                if d.min() >= self.p.track_inlier_m:
+                    s.goal_tries += 1
+                    self._set_goal_pose(int(k))
+                    return True
             return False
         sims = self.feats @ self.goal
         tried = self.poses[[self._index[n] for n in self._goals_tried], :2]
@@ -349,6 +396,7 @@ class Navigator:
         with ``eval.odometry``, rules 11-13)."""
         s = self.state
         obs = np.asarray(obs_feature, np.float32)
+        self._obs = obs
         self._track(obs, odom)
         s.tracked = self.where is not None
         if self.where is not None:
@@ -368,7 +416,7 @@ class Navigator:
             s.stopped = True
             return None
         if cos_goal >= self.p.stop_cos and (
-                self._dist_to(s.goal_node) <= self.p.stop_m if self.where is not None
+                self._goal_dist() <= self.p.stop_m if self.where is not None
                 else not opening and (here == s.goal_node or s.last_leg
                                       or self._hop(here, s.goal_node) <= self.p.stop_hops)):
             if self.where is None or self.p.approach_steps == 0:
@@ -449,6 +497,18 @@ class Navigator:
                 a = self._steer(s.subgoal)
                 if a is not None:
                     return a
+        if s.subgoal < 0 and self.goal_pose is not None:    # rule 13: to the goal's pose
+            gx, gy, gyaw = self.goal_pose
+            if math.hypot(gx - self.where[0], gy - self.where[1]) > self.p.reach_m:
+                return self._toward(gx, gy)
+            turn = self._turn_to(gyaw)
+            if turn is not None:
+                return turn
+            if float(self._obs @ self.goal) < self.p.goal_cos and self._next_goal():
+                self._plan(s.current)                        # not the goal's view: next one
+                return self._pose_action(False)
+            s.stopped = True
+            return None
         if s.subgoal < 0:
             a = self._steer(s.goal_node)
             if a is not None:
