@@ -104,6 +104,8 @@ class MemoryConfig:
                                "(counted), never admitted")
     max_pose_step_m: float = doc("an actor's pose moving more than this per step (metres) is an "
                                  "odometry jump: that observation is dropped (counted)")
+    max_image_pixels: int = doc("images whose header claims more pixels are dropped (counted) "
+                                "before decoding")
 
     @property
     def beta(self) -> float:
@@ -590,6 +592,8 @@ def _validate_memory(m: MemoryConfig) -> list[str]:
     for name in ("world_bound_m", "max_pose_step_m"):
         if not 0 < getattr(m, name) <= 1e9:
             errs.append(f"memory.{name} must be in (0, 1e9] metres, got {getattr(m, name)}")
+    if not 1 <= m.max_image_pixels <= 1 << 28:
+        errs.append(f"memory.max_image_pixels must be in [1, 2^28], got {m.max_image_pixels}")
     return errs
 
 

@@ -44,6 +44,7 @@ from services.memory.images import as_rgb
 class _Pending:
     rec: Obs
     goal_feature: np.ndarray
+    feature: np.ndarray          # the observation's feature as DGMem took it
 
 
 @dataclass
@@ -163,7 +164,8 @@ class Coach:
         obs = rec.feature if rec.feature is not None else rec.image
         score = None
         if rec.feature is not None and rec.image and self.mem.scorer is not None:
-            score = float(self.mem.scorer.score([as_rgb(rec.image)])[0])
+            score = float(self.mem.scorer.score([as_rgb(rec.image,
+                                                        self.mem.cfg.max_image_pixels)])[0])
         res = self.mem.observe(rec.actor, obs, rec.pose,
                                None if rec.prev_action < 0 else rec.prev_action, score=score,
                                truth=rec.true_pose)
@@ -199,7 +201,7 @@ class Coach:
         if changed or sub != tr.subgoal:
             tr.subgoal = sub
             goals.append(self._update(rec.actor, tr))
-        tr.pending = _Pending(rec, self._feature(rec.subgoal))
+        tr.pending = _Pending(rec, self._feature(rec.subgoal), res.feature)
         return CoachOutput(res, reward, goals, segments)
 
     def _check_step(self, tr: _ActorTrack, seq: int, pose: np.ndarray) -> None:
@@ -276,8 +278,10 @@ class Coach:
     def _segment(self, last: Obs, tr: _ActorTrack, bootstrap: float) -> Segment:
         items, tr.buf = tr.buf[:self.nsteps], tr.buf[self.nsteps:]
         recs = [p.rec for p, *_ in items]
-        feats = np.stack([r.feature if r.feature is not None else self.mem.encoder.encode(
-            [as_rgb(r.image)])[0] for r in recs]).astype(np.float32)
+        # the actor's feature as sent; without one, the memory's own encoding of the image
+        # (computed once, when DGMem observed it)
+        feats = np.stack([p.rec.feature if p.rec.feature is not None else p.feature
+                          for p, *_ in items]).astype(np.float32)
         return Segment(
             obs=feats, goal=np.stack([p.goal_feature for p, *_ in items]),
             actions=np.array([r.action for r in recs], np.int64),

@@ -102,8 +102,9 @@ class DGMem:
 
     # -- input --------------------------------------------------------------------------
     def _reject(self, exc: InvalidInput) -> None:
-        kind = {BadPose: "pose", BadFeature: "feature", BadImage: "image",
-                BadAction: "action"}.get(type(exc), "other")
+        kind = next((k for cls, k in ((BadPose, "pose"), (BadFeature, "feature"),
+                                      (BadImage, "image"), (BadAction, "action"))
+                     if isinstance(exc, cls)), "other")
         self.rejected[kind] += 1
 
     def check_pose(self, pose: Pose | Sequence[float] | np.ndarray) -> np.ndarray:
@@ -120,7 +121,7 @@ class DGMem:
         """(feature, RGB image or None, semantic score) of an image or a ready feature."""
         if isinstance(obs, np.ndarray) and obs.ndim == 1:
             return as_feature(obs, self.encoder.dim), None, score
-        img = as_rgb(obs)
+        img = as_rgb(obs, self.cfg.max_image_pixels)
         f = as_feature(self.encoder.encode([img])[0], self.encoder.dim)
         if score is None and self.scorer is not None:
             score = float(self.scorer.score([img])[0])

@@ -48,7 +48,7 @@ from common.messages import (
 from common.service import BadInput, Every
 from services.memory.coach import Coach, CoachOutput
 from services.memory.dgmem import DGMem
-from services.memory.images import encode_jpeg
+from services.memory.images import encode_jpeg, header
 from services.memory.runs import open_memory
 
 log = logging.getLogger("dgmem.memory")
@@ -170,6 +170,8 @@ class MemoryService:
             rec = wire.decode(Obs, payload, self.cfg.transport.max_message_bytes)
             if sender != keys.obs(self.ns, rec.actor):
                 raise wire.WireError("bad_field", "actor id differs from its key")
+            if rec.image:           # the header, before anything decodes it (a bomb)
+                header(rec.image, self.cfg.memory.max_image_pixels, (rec.width, rec.height))
             out = self.coach.ingest(rec)
         except wire.WireError as exc:
             self.bad.drop(sender, exc.reason, str(exc))

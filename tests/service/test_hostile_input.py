@@ -87,3 +87,66 @@ def test_a_pose_jump_is_judged_against_the_pose_received_just_before(memory):
         pub.put(wire.encode(_obs("a0", seq, [x, 0.0, 0.0, 0.0], _unit(dim, seq))))
     _drain(mem)
     assert mem.bad.counts["bad_pose"] == 1 and mem.counts["obs"] == 4
+
+
+def _jpeg(w: int, h: int, seed: int = 0) -> bytes:
+    import cv2
+    img = np.random.default_rng(seed).integers(0, 255, (h, w, 3), np.uint8)
+    return cv2.imencode(".jpg", img)[1].tobytes()
+
+
+def _claiming(jpeg: bytes, w: int, h: int) -> bytes:
+    """``jpeg`` with its start-of-frame header rewritten to claim ``w`` x ``h`` pixels."""
+    i = jpeg.index(b"\xff\xc0")
+    return jpeg[:i + 5] + h.to_bytes(2, "big") + w.to_bytes(2, "big") + jpeg[i + 9:]
+
+
+@pytest.fixture
+def no_bomb_decoding(monkeypatch):
+    """cv2.imdecode refuses any buffer whose header claims more than 8192 x 8192: the test
+    fails (an uncaught error) instead of allocating gigabytes when a bomb reaches a decoder."""
+    import cv2
+    real = cv2.imdecode
+
+    def guarded(buf, flags):
+        b = bytes(np.asarray(buf, np.uint8)[:4096])
+        i = b.find(b"\xff\xc0")
+        if i >= 0 and int.from_bytes(b[i + 5:i + 7], "big") * \
+                int.from_bytes(b[i + 7:i + 9], "big") > 8192 * 8192:
+            raise AssertionError("an image bomb reached cv2.imdecode")
+        return real(buf, flags)
+    monkeypatch.setattr(cv2, "imdecode", guarded)
+
+
+def test_image_headers_are_checked_before_decoding(memory, no_bomb_decoding):
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    pub = bus.publisher(keys.obs(NS, "a0"))
+    good = _jpeg(64, 64)
+    bomb = _claiming(good, 20000, 20000)           # a few kB claiming 400 Mpx
+    assert len(bomb) == len(good) < 20000
+    sent = [  # (image, width, height, feature): each is dropped
+        (bomb, 8000, 8000, None),                   # over memory.max_image_pixels
+        (bomb, 8000, 8000, _unit(dim, 0)),          # a feature does not excuse the image
+        (good, 32, 64, None),                       # width/height disagree with the header
+        (good, 64, 32, _unit(dim, 1)),
+        (b"GIF89a" + good[6:], 64, 64, None),       # neither JPEG nor PNG
+        (good[:2] + b"\x00" * 40, 64, 64, None),    # a JPEG without a frame header
+    ]
+    for seq, (img, w, h, f) in enumerate(sent):
+        pub.put(wire.encode(_obs("a0", seq, [0.0, 0.0, 0.0, 0.0], f, image=img, width=w,
+                                 height=h)))
+    _drain(mem)
+    assert mem.counts["obs"] == 0 and mem.mem.graph.n == 0
+    assert dict(mem.bad.counts) == {"image_too_large": 2, "size_mismatch": 2, "bad_image": 2}
+    # the same image with its true size goes in, encoded by the memory
+    pub.put(wire.encode(_obs("a0", 10, [0.0, 0.0, 0.0, 0.0], None, image=good, width=64,
+                             height=64)))
+    _drain(mem)
+    assert mem.counts["obs"] == 1 and mem.mem.graph.n == 1
+    # a localize query with a bomb is an ok=false reply, never a decode
+    from common.messages import LocalizeQuery, QueryError
+    r = bus.get(keys.query(NS, "localize"), wire.encode(LocalizeQuery(image=bomb)))
+    mem.step()
+    err = wire.decode(QueryError, r.poll()[0])
+    assert not err.ok and "pixels" in err.error

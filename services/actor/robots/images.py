@@ -4,48 +4,19 @@ Bad input is handled here (docs/robots.md, Bad input): an unknown or undecodable
 a declared size that disagrees with the decoded one is noted (the decoded one wins); an image
 of another size or aspect is centre-cropped to the expected aspect and resized; grey or RGBA
 images are converted. A file whose header claims more than ``max_side`` pixels a side is
-rejected *before* decoding, so a tiny file cannot make us allocate gigabytes.
+rejected *before* decoding (``common.imageheader.sniff``), so a tiny file cannot make us
+allocate gigabytes.
 """
 
 from __future__ import annotations
 
-import struct
-
 import cv2
 import numpy as np
 
+from common.imageheader import sniff
 from services.actor.robots.errors import BadRobotMessage
 from services.actor.robots.messages import CameraMsg
 from services.actor.robots.ros2 import RAW_ENCODINGS
-
-_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-# JPEG start-of-frame markers (baseline, progressive, ...); C4, C8 and CC are not frames
-_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
-
-
-def sniff(data: bytes) -> tuple[str, int, int] | None:
-    """(format, width, height) read from a PNG or JPEG header, or None if neither."""
-    if data[:8] == _PNG_MAGIC and len(data) >= 24 and data[12:16] == b"IHDR":
-        w, h = struct.unpack(">II", data[16:24])
-        return "png", w, h
-    if data[:2] == b"\xff\xd8":
-        i = 2
-        while i + 9 < len(data):
-            if data[i] != 0xFF:
-                return None
-            marker = data[i + 1]
-            if marker == 0xFF:  # fill byte
-                i += 1
-                continue
-            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # no length field
-                i += 2
-                continue
-            (length,) = struct.unpack(">H", data[i + 2:i + 4])
-            if marker in _SOF:
-                h, w = struct.unpack(">HH", data[i + 5:i + 9])
-                return "jpeg", w, h
-            i += 2 + length
-    return None
 
 
 def decode(msg: CameraMsg, max_side: int) -> tuple[np.ndarray, list[str]]:

@@ -61,7 +61,9 @@ def test_bad_features(fmem, feature, match):
 @pytest.mark.parametrize("image, match", [
     (np.zeros((0, 0, 3), np.uint8), "H, W > 0"), (np.zeros((64, 64), np.uint8), "HxWx3"),
     (np.zeros((64, 64, 4), np.uint8), "HxWx3"), (np.zeros((8, 8, 3), np.float32), "uint8"),
-    (b"", "empty image bytes"), (b"\x89PNG not really", "undecodable"),
+    (b"", "empty image bytes"), (b"\x89PNG not really", "neither JPEG nor PNG"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x08\x00\x00\x00\x08", "undecodable"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x01\x00\x00\x00\x01\x00\x00", "pixels"),
     ("a string", "HxWx3 uint8 array or encoded bytes")])
 def test_bad_images(cfg, encoder, scorer, image, match):
     mem = DGMem(cfg.memory, encoder, scorer)

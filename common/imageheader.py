@@ -1,0 +1,41 @@
+"""The size an encoded image claims, read from its header without decoding it.
+
+A few hundred bytes of JPEG or PNG can claim 20000 x 20000 pixels, and a decoder allocates
+what the header claims (1.2 GB for that one): every receiver of images (the robot adapter's
+camera, the memory service's ``obs`` and ``localize``) reads the header here first and refuses
+what is too large, or not JPEG or PNG, before any decoder sees it.
+"""
+
+from __future__ import annotations
+
+import struct
+
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+# JPEG start-of-frame markers (baseline, progressive, ...); C4, C8 and CC are not frames
+_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def sniff(data: bytes | bytearray | memoryview) -> tuple[str, int, int] | None:
+    """(format, width, height) read from a PNG or JPEG header, or None if neither."""
+    data = data if isinstance(data, bytes) else bytes(data)
+    if data[:8] == _PNG_MAGIC and len(data) >= 24 and data[12:16] == b"IHDR":
+        w, h = struct.unpack(">II", data[16:24])
+        return "png", w, h
+    if data[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 < len(data):
+            if data[i] != 0xFF:
+                return None
+            marker = data[i + 1]
+            if marker == 0xFF:  # fill byte
+                i += 1
+                continue
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # no length field
+                i += 2
+                continue
+            (length,) = struct.unpack(">H", data[i + 2:i + 4])
+            if marker in _SOF:
+                h, w = struct.unpack(">HH", data[i + 5:i + 9])
+                return "jpeg", w, h
+            i += 2 + length
+    return None
