@@ -27,6 +27,8 @@ import numpy as np
 
 VERSION = 1
 MAX_DIM = 1 << 20
+MAX_PAGE = 10_000                  # nodes or edges in one reply (docs/protocol.md, pagination)
+MAX_QUERY_BYTES = 1 << 20          # largest query parameters (a localize image)
 FMAX = 1.7976931348623157e308      # a float bound rejects NaN and +-inf as well
 
 _ZEROS: dict[int, np.ndarray] = {}
@@ -189,8 +191,9 @@ class Obs(Message, tag="obs"):
                    lo=-1, hi=15)
     collided: Bool("that action was blocked and the robot did not move")
     action: I("action the policy chose at this observation (executed next)", lo=0, hi=15)
-    logp: F("behaviour log-probability of `action`", hi=0.0)
-    value: F("behaviour value V(o, subgoal)")
+    logp: F("behaviour log-probability of `action` (no sampled action is less likely than "
+            "e^-50; the learner's ratio exp(logp' - logp) stays finite)", lo=-50.0, hi=0.0)
+    value: F("behaviour value V(o, subgoal)", lo=-1e6, hi=1e6)
     version: I("policy version that chose `action`", lo=0)
     episode: I("goal episode the actor acted in (from the last goal message; 0 before any)",
                lo=0)
@@ -402,9 +405,23 @@ class NodeInfo(msgspec.Struct, kw_only=True):
     visits: I("localizations at this node", lo=0)
 
 
+class PageQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
+    """One page of a long list (nodes by id, edges in the graph's order)."""
+
+    offset: I("first item of the page (0: from the start)", lo=0) = 0
+    limit: I("items in the page at most", lo=1, hi=MAX_PAGE) = MAX_PAGE
+
+
+def _Next(what: str) -> Any:
+    return Annotated[int | None, msgspec.Meta(
+        description=f"`offset` of the next page, or null after the last {what}")]
+
+
 class NodesReply(Reply, kw_only=True):
-    nodes: Annotated[list[NodeInfo], msgspec.Meta(description="every node: `id`, `pose`, "
-                                                              "`visits`")]
+    nodes: Annotated[list[NodeInfo], msgspec.Meta(
+        max_length=MAX_PAGE, description="the page's nodes by id: `id`, `pose`, `visits`")]
+    total: I("nodes in the graph", lo=0) = 0
+    next: _Next("node") = None
 
 
 class EdgeInfo(msgspec.Struct, kw_only=True):
@@ -415,8 +432,10 @@ class EdgeInfo(msgspec.Struct, kw_only=True):
 
 
 class EdgesReply(Reply, kw_only=True):
-    edges: Annotated[list[EdgeInfo], msgspec.Meta(description="every edge: `a`, `b`, `count`, "
-                                                              "`trajectory`")]
+    edges: Annotated[list[EdgeInfo], msgspec.Meta(
+        max_length=MAX_PAGE, description="the page's edges: `a`, `b`, `count`, `trajectory`")]
+    total: I("edges in the graph", lo=0) = 0
+    next: _Next("edge") = None
 
 
 class NodeQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
@@ -433,7 +452,7 @@ class NodeReply(Reply, kw_only=True):
 class PathQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
     a: I("start node", lo=0)
     b: I("goal node", lo=0)
-    radius: F("shortcut radius in m (0: plain BFS over edges)", lo=0.0) = 0.0
+    radius: F("shortcut radius in m (0: plain BFS over edges)", lo=0.0, hi=100.0) = 0.0
     min_cos: F("shortcut view agreement (cosine)", lo=-1.0, hi=1.0) = 1.0
     hops: I("shortcuts join nodes at most this many edges apart", lo=1, hi=64) = 2
 
@@ -444,7 +463,8 @@ class PathReply(Reply, kw_only=True):
 
 
 class LocalizeQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
-    image: B("a camera image, JPEG or PNG", 8 << 20)
+    image: B("a camera image, JPEG or PNG (its header's pixels at most "
+             "memory.max_image_pixels)", MAX_QUERY_BYTES - 64)
 
 
 class LocalizeReply(Reply, kw_only=True):
@@ -455,8 +475,10 @@ class LocalizeReply(Reply, kw_only=True):
 #: every graph query: name -> (parameters, reply, what it answers); keys `dgmem/<ns>/query/<name>`
 QUERIES: dict[str, tuple[type[_Checked], type[Reply], str]] = {
     "stats": (NoParams, StatsReply, "graph and ingest counters"),
-    "nodes": (NoParams, NodesReply, "every node with its pose estimate and visits"),
-    "edges": (NoParams, EdgesReply, "every edge with its count and trajectory length"),
+    "nodes": (PageQuery, NodesReply, "the nodes with their pose estimates and visits, a page "
+                                     "at a time"),
+    "edges": (PageQuery, EdgesReply, "the edges with their counts and trajectory lengths, a "
+                                     "page at a time"),
     "node": (NodeQuery, NodeReply, "one node, with its stored view"),
     "path": (PathQuery, PathReply, "the navigator's plan from a to b (shortcuts optional)"),
     "localize": (LocalizeQuery, LocalizeReply, "the node an image matches"),

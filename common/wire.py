@@ -24,6 +24,7 @@ import numpy as np
 from common.errors import InvalidInput
 from common.messages import (
     FMAX,
+    MAX_QUERY_BYTES,
     MESSAGES,
     QUERIES,
     RECEIVING,
@@ -173,7 +174,7 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview, max_bytes: int
 def decode_query(name: str, payload: bytes) -> _Checked:
     """The parameters of graph query ``name`` (an empty payload means no parameters)."""
     params_cls = QUERIES[name][0]
-    return decode(params_cls, payload or b"\x80", 1 << 20)
+    return decode(params_cls, payload or b"\x80", MAX_QUERY_BYTES)
 
 
 # -- docs/protocol.md ----------------------------------------------------------------------------

@@ -292,7 +292,8 @@ class Navigator:
         sims = self.feats @ obs
         best = int(np.argmax(sims))
         if float(sims[best]) >= self.p.track_cos:
-            self.tracker.add(odom, tuple(self.poses[best]))      # type: ignore[arg-type]
+            x, y, yaw = (float(v) for v in self.poses[best])
+            self.tracker.add(odom, (x, y, yaw))
         if self.tracker.aligned:
             self.where = self.tracker.to_graph(odom)
 
@@ -499,6 +500,7 @@ class Navigator:
                     return a
         if s.subgoal < 0 and self.goal_pose is not None:    # rule 13: to the goal's pose
             gx, gy, gyaw = self.goal_pose
+            assert self.where is not None                    # steering implies tracked
             if math.hypot(gx - self.where[0], gy - self.where[1]) > self.p.reach_m:
                 return self._toward(gx, gy)
             turn = self._turn_to(gyaw)

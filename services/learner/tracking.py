@@ -11,12 +11,15 @@ Each match (odometry pose o, pose p of the node the view looks most like) is one
 for the rigid transform T with T(o) = p (rotation by yaw_p - yaw_o, then the translation that
 maps o's position onto p's). A hypothesis's support is the number of matches that agree with
 it within ``inlier_m`` in position and ``inlier_rad`` in heading; the best supported one is
-refitted on its inliers (circular mean of the rotations, mean translation). Once a frame has been agreed it is kept
-(refitted on its own inliers) until a frame with ``SWITCH_RATIO`` times its support appears:
-two nearly tied frames half a metre apart otherwise swapped at every step, and a run of look-alike matches in a new room lowers the
-agreeing share without making the old frame wrong. This is RANSAC
+refitted on its inliers (circular mean of the rotations, mean translation). This is RANSAC
 with every match tried as the minimal sample: a few hundred matches per episode at most, so
 the exhaustive version is a few milliseconds of numpy.
+
+Once a frame has been agreed it is kept (refitted on its own inliers) until a frame with
+``SWITCH_RATIO`` times its support appears: two nearly tied frames half a metre apart
+otherwise swapped at every step, and a run of look-alike matches in a new room lowers the
+agreeing share without making the old frame wrong. A robot bumping a wall repeats one view;
+its matches replace each other instead of piling up, or their offset would outweigh the rest.
 
 Pure numpy: no graph, no policy. ``services.learner.navigator`` uses it when ``eval.odometry``
 is on.

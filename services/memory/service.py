@@ -17,6 +17,7 @@ amount of imitation data per update.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from pathlib import Path
@@ -54,6 +55,14 @@ from services.memory.runs import open_memory
 log = logging.getLogger("dgmem.memory")
 
 DRAIN_PER_STEP = 256           # observations one step ingests at most (then queries get a turn)
+QUERIES_PER_STEP = 16          # queries one step answers at most (then observations get a turn)
+
+
+def _page(params: object, total: int) -> tuple[int, int, int | None]:
+    """(first, end, next offset or None) of the page ``params`` (a PageQuery) asks for."""
+    lo = min(params.offset, total)  # type: ignore[attr-defined]
+    hi = min(lo + params.limit, total)  # type: ignore[attr-defined]
+    return lo, hi, hi if hi < total else None
 
 
 class QueryHandler:
@@ -67,13 +76,17 @@ class QueryHandler:
         if name == "stats":
             return msgspec.convert(mem.stats(), StatsReply)
         if name == "nodes":
+            lo, hi, nxt = _page(params, g.n)
             return NodesReply(nodes=[NodeInfo(id=i, pose=[float(v) for v in g.poses[i]][:4],
-                                              visits=int(g.visits[i])) for i in range(g.n)])
+                                              visits=int(g.visits[i])) for i in range(lo, hi)],
+                              total=g.n, next=nxt)
         if name == "edges":
+            lo, hi, nxt = _page(params, len(g.edges))
             return EdgesReply(edges=[EdgeInfo(a=int(a), b=int(b), count=int(e.count),
                                               trajectory=0 if e.traj is None
                                               else int(e.traj.length))
-                                     for (a, b), e in g.edges.items()])
+                                     for (a, b), e in itertools.islice(g.edges.items(), lo, hi)],
+                              total=len(g.edges), next=nxt)
         if name == "node":
             node = params.id  # type: ignore[attr-defined]
             if node not in g:
@@ -132,6 +145,7 @@ class MemoryService:
         self._metrics = bus.publisher(keys.metrics(ns, "memory", ident), reliable=False)
         self._goals: dict[str, object] = {}
         self._handler = QueryHandler(self.mem)
+        self._next_query = 0
         self._closed = False
         log.info("memory service up: %d nodes loaded", self.mem.graph.n)
 
@@ -145,14 +159,7 @@ class MemoryService:
                 break
             busy = True
             self._ingest(sample.key, sample.payload)
-        for name, q in self._queries.items():
-            query = q.try_recv()
-            while query is not None:
-                busy = True
-                self.counts["queries"] += 1
-                query.reply(self._handler.reply_bytes(name, query.payload))
-                query.finish()
-                query = q.try_recv()
+        busy = self._answer_queries() or busy
         ev = self._alive.try_recv()
         while ev is not None:
             if ev.alive:
@@ -164,6 +171,26 @@ class MemoryService:
         if self._tick():
             self._publish_metrics()
         return busy
+
+    def _answer_queries(self) -> bool:
+        """Answer at most QUERIES_PER_STEP waiting queries, taking the queryables in turn from
+        where the last step stopped (so a flood of one query starves neither the others nor
+        ingest); True when there were any."""
+        names = list(self._queries)
+        answered, idle = 0, 0
+        while answered < QUERIES_PER_STEP and idle < len(names):
+            name = names[self._next_query % len(names)]
+            self._next_query += 1
+            query = self._queries[name].try_recv()
+            if query is None:
+                idle += 1
+                continue
+            idle = 0
+            answered += 1
+            self.counts["queries"] += 1
+            query.reply(self._handler.reply_bytes(name, query.payload))
+            query.finish()
+        return answered > 0
 
     def _ingest(self, sender: str, payload: bytes) -> None:
         try:

@@ -150,3 +150,44 @@ def test_image_headers_are_checked_before_decoding(memory, no_bomb_decoding):
     mem.step()
     err = wire.decode(QueryError, r.poll()[0])
     assert not err.ok and "pixels" in err.error
+
+
+def test_nodes_and_edges_are_paginated(memory):
+    from common.messages import EdgesReply, NodesReply, PageQuery
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    pub = bus.publisher(keys.obs(NS, "a0"))
+    for seq in range(12):                   # 1.2 m apart, distinct views: a chain of nodes
+        pub.put(wire.encode(_obs("a0", seq, [1.2 * seq, 0.0, 0.0, 0.0], _unit(dim, seq))))
+    _drain(mem)
+    n, n_edges = mem.mem.graph.n, len(mem.mem.graph.edges)
+    assert n == 12 and n_edges >= 5
+
+    def ask(name, cls, **params):
+        r = bus.get(keys.query(NS, name), wire.encode(PageQuery(**params)))
+        mem.step()
+        return wire.decode(cls, r.poll()[0])
+    got, offset = [], 0
+    while offset is not None:
+        page = ask("nodes", NodesReply, offset=offset, limit=5)
+        assert len(page.nodes) <= 5 and page.total == n
+        got += [x.id for x in page.nodes]
+        offset = page.next
+    assert got == list(range(n))
+    first = ask("edges", EdgesReply, limit=2)
+    assert len(first.edges) == 2 and first.total == n_edges and first.next == 2
+    rest = ask("edges", EdgesReply, offset=2)
+    assert len(rest.edges) == n_edges - 2 and rest.next is None
+    assert ask("nodes", NodesReply, offset=100).nodes == []
+
+
+def test_a_long_query_queue_does_not_starve_ingest(memory):
+    """Each step answers a bounded number of queries, then ingests again."""
+    from common.messages import NoParams
+    from services.memory.service import QUERIES_PER_STEP
+    bus, mem = memory
+    replies = [bus.get(keys.query(NS, "stats"), wire.encode(NoParams())) for _ in range(60)]
+    mem.step()
+    assert sum(r.done for r in replies) == QUERIES_PER_STEP < 60
+    _drain(mem)
+    assert all(r.done for r in replies)

@@ -30,6 +30,7 @@ from common.messages import (
     NodesReply,
     NoParams,
     Obs,
+    PageQuery,
     PathQuery,
     PathReply,
     QueryError,
@@ -130,6 +131,8 @@ def test_field_checks():
     assert reason(collided=1) == "bad_field"
     assert reason(actor="a.b") == "bad_field"
     assert reason(actor="") == "bad_field"
+    assert reason(logp=-1e300) == "bad_number"     # the learner's ratio would overflow
+    assert reason(value=1e300) == "bad_number"
     assert reason(feature={"dtype": "float64", "shape": [2], "data": b"\0" * 16}) == "bad_array"
     assert reason(feature={"dtype": "float32", "shape": [3], "data": b"\0" * 8}) == "bad_array"
     assert reason(feature={"dtype": "float32", "shape": [-1], "data": b"\0" * 8}) == "bad_array"
@@ -154,6 +157,26 @@ def test_queries_take_typed_parameters_and_refuse_unknown_ones():
     with pytest.raises(WireError):
         wire.decode_query("stats", msgpack.packb({"x": 1}))
     assert set(QUERIES) == set(keys.QUERIES)
+
+
+def test_query_parameters_are_bounded():
+    """A query's work and payload have declared bounds (hops, radius, image size, page)."""
+    def refused(name, params):
+        with pytest.raises(WireError):
+            wire.decode_query(name, msgpack.packb(params))
+    refused("path", {"a": 0, "b": 1, "hops": 10 ** 9})
+    refused("path", {"a": 0, "b": 1, "radius": 1e300})
+    refused("localize", {"image": b"\xff\xd8" + b"\0" * messages.MAX_QUERY_BYTES})
+    for name in ("nodes", "edges"):
+        refused(name, {"limit": messages.MAX_PAGE + 1})
+        refused(name, {"limit": 0})
+        refused(name, {"offset": -1})
+        p = wire.decode_query(name, b"")
+        assert (p.offset, p.limit) == (0, messages.MAX_PAGE)
+    # the largest page of either fits the asker's reply limit
+    big = NodesReply(nodes=[NodeInfo(id=2 ** 40, pose=[-1e300] * 4, visits=2 ** 40)]
+                     * messages.MAX_PAGE, total=2 ** 40, next=2 ** 40)
+    assert len(encode(big)) < 16 << 20
 
 
 def test_keys_live_under_one_namespace_and_names_are_checked():
@@ -194,13 +217,15 @@ def golden_examples() -> dict[str, object]:
         "metrics": Metrics(role="memory", id="main", t=10.0, values={"nodes": 3.0}),
         "query.stats": NoParams(),
         "query.node": NodeQuery(id=2),
+        "query.nodes": PageQuery(offset=10, limit=5),
         "query.path": PathQuery(a=0, b=3, radius=1.0, min_cos=0.5, hops=4),
         "query.localize": LocalizeQuery(image=b"\xff\xd8"),
         "reply.stats": StatsReply(nodes=3, edges=2, edges_with_trajectory=1, actors=1,
                                   observations=10, admitted=3, semantic_rejects=0, pruned=0,
                                   rejected={"InvalidPose": 1}, visual_index="exact"),
-        "reply.nodes": NodesReply(nodes=[NodeInfo(id=0, pose=[0.0] * 4, visits=2)]),
-        "reply.edges": EdgesReply(edges=[EdgeInfo(a=0, b=1, count=3, trajectory=4)]),
+        "reply.nodes": NodesReply(nodes=[NodeInfo(id=0, pose=[0.0] * 4, visits=2)], total=3,
+                                  next=1),
+        "reply.edges": EdgesReply(edges=[EdgeInfo(a=0, b=1, count=3, trajectory=4)], total=1),
         "reply.node": NodeReply(id=0, pose=[0.0] * 4, visits=2, jpeg=b""),
         "reply.path": PathReply(path=[0, 2, 3]),
         "reply.localize": LocalizeReply(node=None, cos=None),
