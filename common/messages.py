@@ -395,8 +395,13 @@ class StatsReply(Reply, kw_only=True):
     semantic_rejects: I("views refused by the semantic score (C^o < d_c)", lo=0)
     pruned: I("edges pruned", lo=0)
     rejected: Annotated[dict[str, int], msgspec.Meta(
-        description="observations DGMem refused, by error name")]
+        description="observations DGMem refused, by kind (pose, pose_step, image, feature, "
+                    "action)")]
     visual_index: S("`exact` or `hnsw` (usearch, above memory.ann_threshold nodes)", 16)
+    dropped: Annotated[dict[str, int], msgspec.Meta(
+        description="messages the memory service dropped, by reason (the wire's, e.g. "
+                    "`malformed`, `bad_field`, and its own: `bad_pose`, `bad_shape`, "
+                    "`bad_image`, `image_too_large`, `size_mismatch`)")] = {}
 
 
 class NodeInfo(msgspec.Struct, kw_only=True):

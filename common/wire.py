@@ -24,6 +24,7 @@ import numpy as np
 from common.errors import InvalidInput
 from common.messages import (
     FMAX,
+    MAX_PAGE,
     MAX_QUERY_BYTES,
     MESSAGES,
     QUERIES,
@@ -230,7 +231,12 @@ def protocol_markdown() -> str:
               "Queryables of the memory service on `dgmem/<ns>/query/<name>`. The parameters are "
               "a MessagePack map (an empty payload when there are none; unknown keys are "
               "refused); every reply is a map with `ok` (true) and the fields below, or "
-              "`{ok: false, error}` with one line saying why.", ""]
+              "`{ok: false, error}` with one line saying why. Parameters are bounded as the "
+              f"tables say and take at most {MAX_QUERY_BYTES} bytes; `nodes` and `edges` "
+              f"answer a page at a time (`limit` at most {MAX_PAGE}, from `offset`; `next` is "
+              "the next page's `offset`, null after the last; ask again until it is null). "
+              "The memory answers a bounded number of queries between ingest steps, so a "
+              "flood of queries delays replies, not observations.", ""]
     for name, (params, reply, what) in QUERIES.items():
         lines += [f"#### `{name}`: {what}", ""]
         p = _field_rows(params)

@@ -68,13 +68,15 @@ def _page(params: object, total: int) -> tuple[int, int, int | None]:
 class QueryHandler:
     """Graph queries (``dgmem graph ...``): typed parameters in, a typed reply out."""
 
-    def __init__(self, mem: DGMem) -> None:
+    def __init__(self, mem: DGMem, dropped: BadInput | None = None) -> None:
         self.mem = mem
+        self.dropped = dropped if dropped is not None else BadInput()
 
     def answer(self, name: str, params: object) -> Reply:
         mem, g = self.mem, self.mem.graph
         if name == "stats":
-            return msgspec.convert(mem.stats(), StatsReply)
+            return msgspec.convert({**mem.stats(), "dropped": dict(self.dropped.counts)},
+                                   StatsReply)
         if name == "nodes":
             lo, hi, nxt = _page(params, g.n)
             return NodesReply(nodes=[NodeInfo(id=i, pose=[float(v) for v in g.poses[i]][:4],
@@ -144,7 +146,7 @@ class MemoryService:
         self._graph = bus.publisher(keys.graph_changes(ns))
         self._metrics = bus.publisher(keys.metrics(ns, "memory", ident), reliable=False)
         self._goals: dict[str, object] = {}
-        self._handler = QueryHandler(self.mem)
+        self._handler = QueryHandler(self.mem, self.bad)
         self._next_query = 0
         self._closed = False
         log.info("memory service up: %d nodes loaded", self.mem.graph.n)

@@ -191,3 +191,19 @@ def test_a_long_query_queue_does_not_starve_ingest(memory):
     assert sum(r.done for r in replies) == QUERIES_PER_STEP < 60
     _drain(mem)
     assert all(r.done for r in replies)
+
+
+def test_stats_reports_every_dropped_message_by_reason(memory):
+    from common.messages import NoParams, StatsReply
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    pub = bus.publisher(keys.obs(NS, "a0"))
+    pub.put(b"\x93garbage")
+    pub.put(wire.encode(_obs("a1", 0, [0.0] * 4, _unit(dim, 0))))       # id differs from key
+    pub.put(wire.encode(_obs("a0", 0, [5000.0, 0.0, 0.0, 0.0], _unit(dim, 0))))
+    _drain(mem)
+    r = bus.get(keys.query(NS, "stats"), wire.encode(NoParams()))
+    mem.step()
+    st = wire.decode(StatsReply, r.poll()[0])
+    assert st.dropped == {"malformed": 1, "bad_field": 1, "bad_pose": 1}
+    assert st.rejected == {"pose": 1}
