@@ -197,6 +197,8 @@ class EvalConfig:
     stop_hops: int = doc("the goal view stops the robot within this many edges of the goal node")
     loop_visits: int = doc("localized more often than this at one node toward one subgoal in "
                            "an episode: a loop (sample actions, plan over the edges)")
+    curve_episodes: int = doc("episodes per point of dgmem train --eval-every's curve")
+    curve_seed: int = doc("... drawn from this seed when the house has no shipped episode set")
     odometry: bool = doc("track the robot in the graph's frame from its odometry and its "
                          "visual matches (services/learner/tracking.py); false: images only")
     controller: str = doc("who walks each leg of the plan: policy (the learned local policy) "
@@ -711,7 +713,8 @@ def _validate_eval(e: EvalConfig) -> list[str]:
     """[eval]: the navigator (paper §III-E) and the ImageNav episodes (paper §IV)."""
     c = _Checks("eval", e)
     c.at_least(1, "top_k", "subgoal_budget", "max_steps", "episodes", "loop_visits",
-               "track_min_inliers", "goal_tries", "max_bumps")
+               "track_min_inliers", "goal_tries", "max_bumps", "curve_episodes")
+    c.at_least(0, "curve_seed")
     c.within(-1.0, 1.0, "track_cos", "goal_cos")
     c.positive("track_inlier_m", "track_inlier_deg", "track_radius", "reach_m", "stop_m")
     if e.controller not in ("policy", "pose"):

@@ -127,12 +127,15 @@ def _episodes(gt, n: int, bins: list[float], rng: np.random.Generator
 def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = None,
              seed: int = 0, overrides: list[str] | tuple[str, ...] = (),
              goal_image: np.ndarray | None = None,
-             oracles: frozenset[str] = frozenset()) -> dict[str, object]:
+             oracles: frozenset[str] = frozenset(),
+             episodes_file: Path | None = None) -> dict[str, object]:
     """ImageNav episodes of a run; ``oracles`` (``deploy.eval_oracle.ORACLES``) replace the
     navigator's localization and/or its local policy by ground truth on the same episodes.
 
     Every failed episode gets a cause (``eval_oracle.failure_cause``) and the first few are
-    drawn into ``run_dir/plots/``."""
+    drawn into ``run_dir/plots/``. ``episodes_file``: an episode-set file
+    (``deploy.episodes``) instead of episodes drawn from ``seed``; ``episodes`` then takes
+    its first so many."""
     from deploy.eval_oracle import ORACLES
     oracles = frozenset(oracles)
     if oracles - ORACLES:
@@ -151,8 +154,19 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
             if goal_image is not None and goal_image.shape != (sim.height, sim.width, 3):
                 raise InvalidInput(f"goal image is {goal_image.shape[1]}x{goal_image.shape[0]}, "
                                    f"the camera is {sim.width}x{sim.height}")
+            fixed = None
+            if episodes_file is not None:
+                from deploy.episodes import load_episode_set
+                from services.actor.sim.groundtruth import GroundTruth
+                gt = GroundTruth(robot.scene, sim.occupancy_res, sim.robot_radius,
+                                 sim.robot_height)
+                header, fixed = load_episode_set(episodes_file, gt, scene)
+                seed = int(header.get("seed", seed))
+                fixed = fixed[:episodes] if episodes else fixed
             out = _run_episodes(cfg, sim, mem, policy, robot, episodes, seed, goal_image,
-                                oracles, run_dir)
+                                oracles, run_dir, fixed)
+            if episodes_file is not None:
+                out["episodes_file"] = str(episodes_file)
         finally:
             robot.close()
     finally:
@@ -163,7 +177,8 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
 
 def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episodes: int | None,
                   seed: int, goal_image: np.ndarray | None, oracles: frozenset[str],
-                  run_dir: Path) -> dict[str, object]:
+                  run_dir: Path, fixed: list | None = None, plots: bool = True
+                  ) -> dict[str, object]:
     from deploy.eval_oracle import (
         CAUSES,
         LOC_TOL_M,
@@ -180,7 +195,8 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
     gt = GroundTruth(robot.scene, sim.occupancy_res, sim.robot_radius, sim.robot_height)
     ec = cfg.eval
     n = episodes or ec.episodes
-    eps = _episodes(gt, n, list(ec.distance_bins), np.random.default_rng(seed))
+    eps = fixed if fixed is not None else \
+        _episodes(gt, n, list(ec.distance_bins), np.random.default_rng(seed))
     # where the actors started: the frame of the pose estimates (for graphs without truth)
     start = robot.scene.spawn or (*gt.open_point(), 0.0)
     g = mem.graph
@@ -250,9 +266,11 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
     causes = {c: sum(e["cause"] == c for e in details) for c in CAUSES}
     tag = "+".join(sorted(oracles)) or "none"
     plot_error: str | None = None
+    plot = None
     try:
-        plot = plot_failures(gt, positions, details,
-                             run_dir / "plots" / f"eval_failures_{tag}.png")
+        if plots:
+            plot = plot_failures(gt, positions, details,
+                                 run_dir / "plots" / f"eval_failures_{tag}.png")
     except OSError as exc:               # a read-only run directory still gets its figures
         plot, plot_error = None, str(exc)
     note = {"node_truth": "the simulator's true pose of each node, recorded at admission",

@@ -29,6 +29,7 @@ import torch
 
 from common.bus import LocalBus
 from common.config import Config, save_config, with_overrides
+from common.errors import InvalidInput
 from common.robot import Robot
 from services.actor.core import ActorCore
 from services.actor.service import ActorService
@@ -152,9 +153,18 @@ class Trainer:
 
 def train(cfg: Config, run_dir: Path, scene: str, steps: int,
           log: Callable[[str], None] = print, episode_steps: int = 0,
-          on_world: Callable[[World], None] | None = None) -> dict[str, object]:
+          on_world: Callable[[World], None] | None = None,
+          eval_every: int = 0) -> dict[str, object]:
     """Train for ``steps`` environment steps (all actors); resume from ``run_dir`` if it holds
-    a checkpoint. Returns the summary also written to ``run_dir/summary.json``."""
+    a checkpoint. Returns the summary also written to ``run_dir/summary.json``.
+
+    ``eval_every`` > 0 (houses only): every so many environment steps, and at the end, the
+    navigator is evaluated on the live graph and policy (:func:`curve_point`) and a row is
+    appended to ``run_dir/eval_curve.jsonl``: the learning curve."""
+    if eval_every < 0:
+        raise InvalidInput(f"--eval-every must be >= 0, got {eval_every}")
+    if eval_every and scene == "gridworld":
+        raise InvalidInput("--eval-every evaluates houses; GridWorld runs use dgmem gridworld")
     run_dir.mkdir(parents=True, exist_ok=True)
     cfg = with_overrides(cfg, train={"steps": steps})     # the run's length: the lr schedule's
     save_config(cfg, run_dir / "config.toml")
@@ -164,7 +174,8 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
     try:
         trainer = Trainer(cfg, run_dir, world, scene)
         try:
-            summary = _loop(cfg, run_dir, trainer, steps, log, episode_steps)
+            summary = _loop(cfg, run_dir, trainer, steps, log, episode_steps, eval_every,
+                            scene)
         finally:
             trainer.close()
         st = trainer.memory.mem.stats()
@@ -178,8 +189,43 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
             r.close()
 
 
+def curve_point(cfg: Config, tr: Trainer, scene: str, run_dir: Path) -> dict[str, object]:
+    """One point of the learning curve: ``eval.curve_episodes`` ImageNav episodes with the
+    live graph and a copy of the live policy, in a robot of its own. The episodes are the
+    first of the house's shipped episode set (``deploy/episodes/<scene>.json``) when it
+    matches this layout, else drawn from ``eval.curve_seed``."""
+    import copy
+
+    from deploy.episodes import EPISODE_DIR, load_episode_set
+    from deploy.evaluate import _run_episodes
+    from services.actor.sim.groundtruth import GroundTruth
+    from services.actor.sim.world import make_robot
+    ec, sim = cfg.eval, cfg.sim
+    t0 = time.time()
+    policy = copy.deepcopy(tr.learner.learner.net)
+    robot = make_robot(sim, seed=ec.curve_seed)
+    try:
+        fixed, source = None, f"seed {ec.curve_seed}"
+        path = EPISODE_DIR / f"{scene}.json"
+        if path.is_file():
+            gt = GroundTruth(robot.scene, sim.occupancy_res, sim.robot_radius, sim.robot_height)
+            try:
+                fixed = load_episode_set(path, gt, scene)[1][:ec.curve_episodes]
+                source = str(path.name)
+            except InvalidInput:
+                fixed = None
+        r = _run_episodes(cfg, sim, tr.memory.mem, policy, robot, ec.curve_episodes,
+                          ec.curve_seed, None, frozenset(), run_dir, fixed, plots=False)
+    finally:
+        robot.close()
+    return {"env_steps": tr.env_steps, "version": tr.learner.learner.c.version,
+            "episodes": r["episodes"], "episode_source": source,
+            **{k: round(float(r[k]), 4) for k in ("success", "spl", "dts")},  # type: ignore[arg-type]
+            "nodes": tr.memory.mem.graph.n, "wall_s": round(time.time() - t0, 1)}
+
+
 def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[str], None],
-          episode_steps: int) -> dict[str, object]:
+          episode_steps: int, eval_every: int = 0, scene: str = "") -> dict[str, object]:
     lr, mem, coach = tr.learner.learner, tr.memory.mem, tr.memory.coach
     if lr.c.updates:
         log(f"resumed from {tr.learner.ckpt} at version {lr.c.version}, "
@@ -187,8 +233,25 @@ def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[st
     t0 = time.time()
     rounds = 0
     reward_mark = tr.memory.reward_mark()
+    next_eval = (tr.env_steps // eval_every + 1) * eval_every if eval_every else 0
+
+    eval_s = 0.0
+
+    def curve() -> None:
+        nonlocal eval_s
+        row = curve_point(cfg, tr, scene, run_dir)
+        eval_s += float(row["wall_s"])  # type: ignore[arg-type]
+        with open(run_dir / "eval_curve.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+        log(f"eval at step {row['env_steps']}: success {row['success']:.3f} SPL "
+            f"{row['spl']:.3f} DTS {row['dts']:.2f} m ({row['episodes']} episodes)")
+
     with open(run_dir / "train_log.jsonl", "a") as log_f:
         while tr.env_steps < steps:
+            if eval_every and tr.env_steps >= next_eval:
+                mem.flush()
+                curve()
+                next_eval += eval_every
             if episode_steps and rounds and rounds % episode_steps == 0 and tr.world.reset:
                 tr.reset_episode(rounds // episode_steps)
             rounds += 1
@@ -213,8 +276,11 @@ def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[st
                 f"{row['edges']} coverage {row['coverage']:.3f} success "
                 f"{row['success_rate']:.2f}")
     mem.flush()
-    wall = time.time() - t0
+    if eval_every:
+        curve()                                  # the end of the run is always on the curve
+    wall = time.time() - t0 - eval_s             # training only: the curve has its own time
     return {"env_steps": tr.env_steps, "wall_s": round(wall, 1),
+            **({"eval_s": round(eval_s, 1)} if eval_every else {}),
             "steps_per_s": round(tr.env_steps / max(1e-9, wall), 1),
             "nodes": 0, "edges": 0, "coverage": round(tr.world.coverage(), 4),
             "policy_version": lr.c.version, "success_rate": round(coach.success_rate(), 3),

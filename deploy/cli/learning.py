@@ -21,6 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--actors", type=int, default=None, help="robots feeding one graph")
     tr.add_argument("--seed", type=int, default=None, help="run and layout seed")
     tr.add_argument("--json", action="store_true", help="print only the summary JSON")
+    tr.add_argument("--eval-every", type=int, default=0, metavar="STEPS",
+                    help="evaluate every STEPS env steps and at the end "
+                         "(run_dir/eval_curve.jsonl; houses only)")
     add_config_args(tr)
     tr.set_defaults(func=cmd_train)
 
@@ -34,10 +37,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--oracle", default="", metavar="NAME[,NAME]",
                     help="replace by ground truth: localize, policy (both: what the graph "
                          "allows; docs/learning.md)")
+    ev.add_argument("--episodes-file", default=None, metavar="JSON",
+                    help="an episode set (dgmem episodes) instead of episodes from --seed")
     ev.add_argument("--json", action="store_true", help="last line only: one JSON object")
     ev.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                     help="override one config value of the run (e.g. eval.max_steps=300)")
     ev.set_defaults(func=cmd_eval)
+    es = sub.add_parser("episodes", help="write a house's ImageNav episode set (JSON)")
+    es.add_argument("--scene", required=True, metavar="PRESET")
+    es.add_argument("--episodes", type=int, default=100)
+    es.add_argument("--seed", type=int, required=True, help="draws the episodes")
+    es.add_argument("--layout-seed", type=int, default=None, help="default: the preset's")
+    es.add_argument("--out", required=True, metavar="JSON")
+    add_config_args(es)
+    es.set_defaults(func=cmd_episodes)
 
     gw = sub.add_parser("gridworld", help="the paper's didactic example: DGMem vs RND")
     gw.add_argument("--out", default=None, metavar="DIR", help="heatmaps and the DGMem run")
@@ -71,7 +84,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg, scene = train_config(args)
     from deploy.train import train
     summary = train(cfg, Path(args.run_dir), scene, args.steps,
-                    log=(lambda m: None) if args.json else print)
+                    log=(lambda m: None) if args.json else print, eval_every=args.eval_every)
     print(json.dumps(summary))
     return 0
 
@@ -86,7 +99,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     oracles = parse_oracles(args.oracle)              # a bad name: one line, exit 2
     goal = read_goal_image(args.goal_image) if args.goal_image else None
     r = evaluate(Path(args.run_dir), args.episodes, args.scene, args.seed, args.set, goal,
-                 oracles=oracles)
+                 oracles=oracles,
+                 episodes_file=Path(args.episodes_file) if args.episodes_file else None)
     if not args.json:
         print(f"{r['episodes']} episodes in {r['scene']}: success {r['success']:.3f} "
               f"SPL {r['spl']:.3f} DTS {r['dts']:.2f} m")
@@ -94,6 +108,28 @@ def cmd_eval(args: argparse.Namespace) -> int:
             print(f"  {rng}: success {m['success']:.3f} SPL {m['spl']:.3f} DTS {m['dts']:.2f} "
                   f"({int(m['episodes'])} episodes)")
     print(json.dumps(r))
+    return 0
+
+
+def cmd_episodes(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise InvalidInput(f"--episodes must be >= 1, got {args.episodes}")
+    cfg = scene_config(config_from(args), args.scene, args.layout_seed)
+    from deploy.episodes import make_episode_set, write_episode_set
+    from services.actor.sim.groundtruth import GroundTruth
+    from services.actor.sim.world import make_robot
+    robot = make_robot(cfg.sim, seed=args.seed)
+    try:
+        gt = GroundTruth(robot.scene, cfg.sim.occupancy_res, cfg.sim.robot_radius,
+                         cfg.sim.robot_height)
+        from services.actor.sim.presets import get_preset
+        layout = cfg.sim.seed if cfg.sim.seed >= 0 else get_preset(args.scene).seed
+        data = make_episode_set(gt, args.scene, layout, args.episodes, args.seed,
+                                list(cfg.eval.distance_bins))
+    finally:
+        robot.close()
+    write_episode_set(Path(args.out), data)
+    print(f"{len(data['episodes'])} episodes of {args.scene} (seed {args.seed}) -> {args.out}")
     return 0
 
 
