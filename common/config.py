@@ -237,6 +237,8 @@ class TransportConfig:
     chunk_bytes: int = doc("weights travel in chunks of at most this size")
     weights_dtype: str = doc("dtype of broadcast weights: float16 (half the bytes; the actor "
                              "casts back to float32) or float32 (bit-exact)")
+    weights_window: int = doc("an actor drops (and counts) a weights version announced more "
+                              "than this many versions ahead of the one it runs")
     queue_size: int = doc("bounded receive queue per subscriber; the service loop drains it")
     jpeg_quality: int = doc("JPEG quality of the camera image in each obs message (1-100)")
 
@@ -750,7 +752,7 @@ def _validate_transport(tr: TransportConfig) -> list[str]:
         c.fail(f"transport.connect must be empty or a Zenoh endpoint like tcp/10.0.0.2:7447, "
                f"got {tr.connect!r}")
     c.at_least(1024, "max_message_bytes")
-    c.at_least(1, "chunk_bytes", "queue_size")
+    c.at_least(1, "chunk_bytes", "queue_size", "weights_window")
     if tr.chunk_bytes >= tr.max_message_bytes:
         c.fail(f"transport.chunk_bytes ({tr.chunk_bytes}) must be below "
                f"transport.max_message_bytes ({tr.max_message_bytes}) or weight chunks are "

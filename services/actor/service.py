@@ -24,9 +24,9 @@ from common.config import Config
 from common.errors import InvalidInput, RobotUnavailable
 from common.messages import Goal, Metrics, Obs, WeightsAnnounce, WeightsChunk
 from common.robot import Observation
-from common.service import Every
+from common.service import BadInput, Every
 from services.actor.core import ActorCore
-from services.actor.weights_rx import WeightsReceiver
+from services.actor.weights_rx import WINDOW, WeightsReceiver
 
 log = logging.getLogger("dgmem.actor")
 
@@ -45,15 +45,15 @@ def encode_image(image, quality: int) -> bytes:  # noqa: ANN001 - an RGB uint8 a
 W = TypeVar("W", WeightsAnnounce, WeightsChunk, Goal)
 
 
-def _drain(sub: Subscription, cls: type[W], sink: Callable[[W], None]) -> None:
-    """Decode every waiting message of ``sub`` into ``sink``; a bad one is logged and dropped
-    (the actor keeps its goal and weights)."""
+def _drain(sub: Subscription, cls: type[W], sink: Callable[[W], None], bad: BadInput) -> None:
+    """Decode every waiting message of ``sub`` into ``sink``; a bad one is counted in ``bad``
+    (logged once per key) and dropped (the actor keeps its goal and weights)."""
     s = sub.try_recv()
     while s is not None:
         try:
             sink(wire.decode(cls, s.payload, WEIGHTS_MAX_BYTES))
         except wire.WireError as exc:
-            log.warning("bad %s message: %s", cls.__name__, exc)
+            bad.drop(s.key, exc.reason, f"bad {cls.__name__} message: {exc}")
         s = sub.try_recv()
 
 
@@ -62,18 +62,21 @@ class WeightsSync:
     into a :class:`WeightsReceiver`; a version stalled by a missed chunk (or announced before
     this actor subscribed) is fetched from the learner's queryable without blocking."""
 
-    def __init__(self, bus: Bus, ns: str) -> None:
+    def __init__(self, bus: Bus, ns: str, window: int = WINDOW,
+                 bad: BadInput | None = None) -> None:
         self.bus, self.ns = bus, ns
-        self.rx = WeightsReceiver()
+        self.rx = WeightsReceiver(window)
+        self.bad = bad if bad is not None else BadInput()
         self._ann = bus.subscribe(keys.weights_announce(ns), 64)
         self._chunks = bus.subscribe(keys.weights_chunks(ns), 1024)
         self._fetching: Replies | None = None
+        self._served: set[int] = set()
 
     def drain(self, core: ActorCore) -> int:
         """Feed what arrived to the receiver; apply a complete version to ``core`` (1) or
         not (0; a refused blob leaves the old weights)."""
-        _drain(self._ann, WeightsAnnounce, self.rx.announce)
-        _drain(self._chunks, WeightsChunk, self.rx.chunk)
+        _drain(self._ann, WeightsAnnounce, self.rx.announce, self.bad)
+        _drain(self._chunks, WeightsChunk, self.rx.chunk, self.bad)
         blob = self.rx.ready()
         if blob is None:
             blob = self._poll_fetch()
@@ -95,15 +98,19 @@ class WeightsSync:
             return None
         for payload in self._fetching.poll():
             try:
-                rx.chunk(wire.decode(WeightsChunk, payload, WEIGHTS_MAX_BYTES))
-            except wire.WireError:
+                c = wire.decode(WeightsChunk, payload, WEIGHTS_MAX_BYTES)
+            except wire.WireError as exc:
+                self.bad.drop("weights/fetch", exc.reason, f"bad fetched chunk: {exc}")
                 continue
+            self._served.add(c.version)
+            rx.chunk(c)
         if not self._fetching.done:
             return None
         self._fetching = None
         blob = rx.ready()
-        if blob is None and want is not None:
-            rx.announced_at = time.monotonic()       # try again later
+        if blob is None:
+            rx.fetch_done(self._served)      # drop what the learner does not serve; retry
+        self._served = set()
         return blob
 
     def undeclare(self) -> None:
@@ -124,7 +131,8 @@ class ActorService:
         self.cfg, self.bus, self.robot, self.core = cfg, bus, robot, core
         self.after_step, self.extra_metrics = after_step, extra_metrics
         self.ns = cfg.transport.namespace
-        self.weights = WeightsSync(bus, self.ns)
+        self.bad = BadInput()
+        self.weights = WeightsSync(bus, self.ns, cfg.transport.weights_window, self.bad)
         self.steps = self.applied = 0
         self.t0 = time.time()
         self._tick = Every(1.0)
@@ -204,7 +212,7 @@ class ActorService:
             return False
 
     def _drain_goals(self) -> None:
-        _drain(self._goal_sub, Goal, self._take_goal)
+        _drain(self._goal_sub, Goal, self._take_goal, self.bad)
 
     def _take_goal(self, m: Goal) -> None:
         if m.feature.shape == (self.core.encoder.dim,) and m.actor == self.ident:
@@ -212,7 +220,8 @@ class ActorService:
 
     def _publish_metrics(self, final: bool = False) -> None:
         values = {"env_steps": self.steps, "version": self.core.version,
-                  "weights_applied": self.applied,
+                  "weights_applied": self.applied, "bad_messages": self.bad.total,
+                  "weights_dropped": sum(self.weights.rx.dropped.values()),
                   "steps_per_s": self.steps / max(1e-9, time.time() - self.t0)}
         if final:
             values["final"] = 1.0

@@ -207,3 +207,56 @@ def test_stats_reports_every_dropped_message_by_reason(memory):
     st = wire.decode(StatsReply, r.poll()[0])
     assert st.dropped == {"malformed": 1, "bad_field": 1, "bad_pose": 1}
     assert st.rejected == {"pose": 1}
+
+
+def test_a_forged_weights_announcement_does_not_stop_an_actor_taking_real_versions(cfg,
+                                                                                 tmp_path):
+    from common.messages import Segment, WeightsAnnounce, WeightsChunk
+    from services.actor.core import ActorCore
+    from services.actor.service import ActorService
+    from services.actor.sim.gridworld import FourRooms
+    from services.learner.policy import build_policy
+    from services.learner.service import LearnerService
+    from services.memory.encoders import make_encoder
+    bus = LocalBus()
+    obs_sub = bus.subscribe(keys.obs_all(NS), 4096)
+    enc = make_encoder(cfg.memory)
+    robot = FourRooms(8, (1, 1), 0.5)
+    core = ActorCore(enc, build_policy(enc.dim, len(robot.action_names), [16], 8), seed=0)
+    actor = ActorService(cfg, bus, robot, "a0", core)
+    lrn = LearnerService(cfg, bus, tmp_path, feature_dim=enc.dim,
+                         n_actions=len(robot.action_names))
+    try:
+        actor.step()
+        assert core.version == 0
+        forged = bus.publisher(keys.weights_announce(NS))
+        forged.put(wire.encode(WeightsAnnounce(version=2 ** 62, size=10, chunks=1,
+                                               sha256="ab" * 32)))
+        chunks = bus.publisher(keys.weights_chunks(NS))
+        for v in range(1, 300):      # chunks of versions nobody announces
+            chunks.put(wire.encode(WeightsChunk(version=v, index=0, chunks=1,
+                                                data=b"\0" * 200_000)))
+        forged.put(b"\x00not weights")
+        actor.step()
+        T = cfg.learner.nsteps
+        seg = dict(obs=np.zeros((T, enc.dim)), goal=np.zeros((T, enc.dim)),
+                   actions=np.zeros(T, int), logp=np.full(T, -1.1), values=np.zeros(T),
+                   rewards=np.ones(T), starts=np.eye(1, T, dtype=bool)[0],
+                   dones=np.zeros(T, bool), truncs=np.zeros(T, bool),
+                   versions=np.zeros(T, int), h0=np.zeros(8))
+        rollout = bus.publisher(keys.rollout(NS))
+        for a in ("a0", "a1"):                       # one update: version 1
+            rollout.put(wire.encode(Segment(actor=a, **seg)))
+        lrn.step()
+        assert lrn.learner.c.updates == 1
+        actor.step()
+        assert core.version == 1                      # the real version, after the forged one
+        rx = actor.weights.rx
+        assert rx.dropped["version_ahead"] == 1 and rx.buffered_bytes() <= 32 << 20
+        assert rx.dropped["unannounced_overflow"] > 0
+        assert actor.bad.counts["malformed"] == 1
+        while obs_sub.try_recv() is not None:
+            pass
+    finally:
+        actor.close()
+        lrn.close()

@@ -115,6 +115,10 @@ def test_every_section_has_range_checks_and_the_defaults_pass():
     ("transport.connect='10.0.0.2'", "transport.connect must be empty or a Zenoh endpoint"),
     ("transport.chunk_bytes=16777216", "transport.chunk_bytes (16777216) must be below"),
     ("transport.weights_dtype=bfloat16", "transport.weights_dtype must be one of"),
+    ("transport.weights_window=0", "transport.weights_window must be >= 1"),
+    ("memory.world_bound_m=0", "memory.world_bound_m must be in (0, 1e9]"),
+    ("memory.max_pose_step_m=-1", "memory.max_pose_step_m must be in (0, 1e9]"),
+    ("memory.max_image_pixels=0", "memory.max_image_pixels must be in [1, 2^28]"),
     ("robot.mode=ros1", "robot.mode must be one of"),
 ])
 def test_range_checks_of_every_section(override: str, needle: str):
