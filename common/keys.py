@@ -10,7 +10,9 @@ import re
 
 from common.errors import InvalidInput
 
-_CHUNK = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+#: one key chunk: a namespace, actor id or role (``common.messages.ActorId`` uses it too)
+CHUNK_PATTERN = r"^[A-Za-z0-9_\-]{1,64}$"
+_CHUNK = re.compile(CHUNK_PATTERN)
 ROOT = "dgmem"
 QUERIES = ("stats", "nodes", "edges", "node", "path", "localize")
 

@@ -25,6 +25,8 @@ from typing import Annotated, Any, ClassVar
 import msgspec
 import numpy as np
 
+from common.keys import CHUNK_PATTERN
+
 VERSION = 1
 MAX_DIM = 1 << 20
 MAX_PAGE = 10_000                  # nodes or edges in one reply (docs/protocol.md, pagination)
@@ -108,8 +110,7 @@ def OptA(doc: str, dtype: str, rank: int) -> Any:
 
 
 def ActorId(doc: str = "actor id (one key chunk: letters, digits, '-', '_')") -> Any:
-    return Annotated[str, msgspec.Meta(max_length=64, pattern=r"^[A-Za-z0-9_\-]{1,64}$",
-                                       description=doc)]
+    return Annotated[str, msgspec.Meta(max_length=64, pattern=CHUNK_PATTERN, description=doc)]
 
 
 #: set while ``common.wire`` decodes: arrays then came off the wire, and one of another dtype

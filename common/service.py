@@ -70,18 +70,28 @@ def run_service(service: Service, stop: threading.Event, idle_s: float = 0.002,
 
 
 class BadInput:
-    """Counts dropped messages by reason and logs the first one of each sender."""
+    """Counts dropped messages by reason and logs the first one of each sender (of the first
+    ``MAX_LOGGED`` senders: a flood of made-up sender keys must not grow the set)."""
+
+    MAX_LOGGED = 1024
 
     def __init__(self) -> None:
         self.counts: Counter[str] = Counter()
         self._logged: set[str] = set()
+        self._full = False
 
     def drop(self, sender: str, reason: str, detail: str) -> None:
         self.counts[reason] += 1
-        if sender not in self._logged:
-            self._logged.add(sender)
-            log.warning("dropping bad message from %s: %s (further ones are only counted)",
-                        sender, detail)
+        if sender in self._logged or self._full:
+            return
+        if len(self._logged) >= self.MAX_LOGGED:
+            self._full = True
+            log.warning("bad messages from more than %d senders: the others are only counted",
+                        self.MAX_LOGGED)
+            return
+        self._logged.add(sender)
+        log.warning("dropping bad message from %s: %s (further ones are only counted)",
+                    sender, detail)
 
     @property
     def total(self) -> int:

@@ -260,3 +260,27 @@ def test_a_forged_weights_announcement_does_not_stop_an_actor_taking_real_versio
     finally:
         actor.close()
         lrn.close()
+
+
+def test_actor_ids_that_are_not_one_key_chunk_are_counted_drops(memory):
+    """"" and "a.b" once killed the service (the key was built outside the guarded block)."""
+    import msgpack
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    good = msgpack.unpackb(wire.encode(_obs("a0", 0, [0.0] * 4, _unit(dim, 0))))
+    for actor, key in (("", "dgmem/default/obs/x"), ("a.b", "dgmem/default/obs/a.b"),
+                       ("a/b", "dgmem/default/obs/a"), ("x" * 65, "dgmem/default/obs/x")):
+        bus.publisher(key).put(msgpack.packb({**good, "actor": actor}, use_bin_type=True))
+    _drain(mem)
+    assert mem.bad.counts["bad_field"] == 4 and mem.counts["obs"] == 0
+    bus.publisher(keys.obs(NS, "a0")).put(msgpack.packb(good, use_bin_type=True))
+    _drain(mem)
+    assert mem.counts["obs"] == 1
+
+
+def test_bad_input_logging_is_bounded_in_senders():
+    from common.service import BadInput
+    bad = BadInput()
+    for i in range(10_000):
+        bad.drop(f"dgmem/default/obs/a{i}", "bad_field", "x")
+    assert bad.total == 10_000 and len(bad._logged) <= BadInput.MAX_LOGGED
