@@ -23,7 +23,7 @@ import numpy as np
 
 from common.config import Config, load_config, with_overrides
 from common.errors import InvalidInput
-from services.learner.metrics import EpisodeResult, summarize
+from services.learner.metrics import EpisodeResult, intervals, summarize
 from services.learner.navigator import Navigator
 from services.learner.policy import PolicyNet
 from services.learner.weights import apply_weights, read_metadata
@@ -263,6 +263,7 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
                if driver is not None else {}),
             "path_xy": [(round(x, 3), round(y, 3)) for x, y in xy]})
     summary: dict[str, object] = dict(summarize(results))
+    summary.update(intervals(results))
     causes = {c: sum(e["cause"] == c for e in details) for c in CAUSES}
     tag = "+".join(sorted(oracles)) or "none"
     plot_error: str | None = None
@@ -288,13 +289,14 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
     return summary
 
 
-def _by_range(results: list[EpisodeResult], bins: list[float]) -> dict[str, dict[str, float]]:
+def _by_range(results: list[EpisodeResult], bins: list[float]) -> dict[str, dict[str, object]]:
     out = {}
     for lo, hi in zip(bins[:-1], bins[1:]):
         sel = [r for r in results if lo <= r.shortest < hi]
         if sel:
             s = summarize(sel)
-            out[f"{lo:g}-{hi:g}m"] = {k: round(float(v), 3) for k, v in s.items()}
+            out[f"{lo:g}-{hi:g}m"] = {**{k: round(float(v), 3) for k, v in s.items()},
+                                      "success_ci95": intervals(sel)["success_ci95"]}
     return out
 
 

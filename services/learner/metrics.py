@@ -48,3 +48,44 @@ def summarize(results: list[EpisodeResult]) -> dict[str, float]:
             "spl": sum(r.spl for r in results) / n,
             "dts": sum(finite) / len(finite) if finite else math.nan,
             "mean_steps": sum(r.steps for r in results) / n}
+
+
+Z95 = 1.959963984540054      # the standard normal's 97.5 % quantile
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a proportion k / n (95 % by default): unlike the normal
+    approximation it stays inside [0, 1] and is not empty at 0 or n successes."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mean_interval(xs: list[float], z: float = Z95) -> tuple[float, float]:
+    """Mean +- z standard errors (sample standard deviation): the normal approximation, fair
+    for the 100-episode sets the figures use; (nan, nan) for fewer than two values."""
+    n = len(xs)
+    if n < 2:
+        return (math.nan, math.nan)
+    m = sum(xs) / n
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1))
+    return (m - z * sd / math.sqrt(n), m + z * sd / math.sqrt(n))
+
+
+def intervals(results: list[EpisodeResult]) -> dict[str, object]:
+    """95 % intervals beside :func:`summarize`'s means, and SPL over successes only (the
+    variant the paper's table appears to report; failures count 0 in ``spl``)."""
+    n = len(results)
+    wins = [r for r in results if r.success]
+    finite = [r.final_distance for r in results if math.isfinite(r.final_distance)]
+    lo, hi = mean_interval([r.spl for r in results])
+    return {"success_ci95": [round(v, 4) for v in wilson_interval(len(wins), n)],
+            "spl_ci95": [round(max(0.0, lo), 4), round(min(1.0, hi), 4)] if n > 1 else None,
+            "dts_ci95": [round(v, 4) for v in mean_interval(finite)] if len(finite) > 1
+            else None,
+            "spl_over_successes": round(sum(r.spl for r in wins) / len(wins), 4) if wins
+            else None}

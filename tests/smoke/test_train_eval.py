@@ -91,3 +91,75 @@ def test_gridworld_check_json(tmp_path: Path):
         assert k in out
     assert out["nodes"] > 5 and 0 < out["coverage_dgmem"] <= 1 and 0 < out["coverage_rnd"] <= 1
     assert (tmp_path / "visits_dgmem.png").is_file() and (tmp_path / "visits_rnd.png").is_file()
+
+
+def test_an_episode_set_scores_the_same_episodes_as_its_seed(run_dir: Path, tmp_path: Path):
+    f = tmp_path / "studio.json"
+    res = dgmem("episodes", "--scene", "studio", "--episodes", "3", "--seed", "5",
+                "--out", str(f))
+    assert res.returncode == 0, res.stderr
+    data = json.loads(f.read_text())
+    assert data["version"] == 1 and data["scene"] == "studio" and len(data["episodes"]) == 3
+    assert all(e["range"].endswith("m") and e["shortest"] > 0 for e in data["episodes"])
+    runs = []
+    for how in (["--seed", "5"], ["--episodes-file", str(f)]):
+        r = dgmem("eval", "--run-dir", str(run_dir), "--episodes", "3", "--json",
+                  "--set", "eval.max_steps=30", *how)
+        assert r.returncode == 0, r.stderr
+        runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
+    by_seed, by_file = runs
+    assert by_file["episodes_file"] == str(f)
+    for a, b in zip(by_seed["per_episode"], by_file["per_episode"]):
+        assert a["start"] == b["start"] and a["goal"] == b["goal"]
+        assert (a["success"], a["steps"], a["dts"]) == (b["success"], b["steps"], b["dts"])
+    for k in ("success_ci95", "spl_ci95", "spl_over_successes"):
+        assert k in by_file
+    lo, hi = by_file["success_ci95"]
+    assert lo <= by_file["success"] <= hi
+
+
+def test_eval_refuses_a_foreign_or_malformed_episode_set(run_dir: Path, tmp_path: Path):
+    other = tmp_path / "apartment.json"
+    assert dgmem("episodes", "--scene", "apartment", "--episodes", "2", "--seed", "0",
+                 "--out", str(other)).returncode == 0
+    assert_one_line_error(dgmem("eval", "--run-dir", str(run_dir), "--episodes-file",
+                                str(other)), "is for scene 'apartment'")
+    mine = tmp_path / "studio.json"
+    assert dgmem("episodes", "--scene", "studio", "--episodes", "2", "--seed", "0",
+                 "--out", str(mine)).returncode == 0
+    data = json.loads(mine.read_text())
+    digest = data["scene_digest"]
+    data["scene_digest"] = "0" * 64                     # made for another layout
+    mine.write_text(json.dumps(data))
+    assert_one_line_error(dgmem("eval", "--run-dir", str(run_dir), "--episodes-file",
+                                str(mine)), "another layout")
+    junk = tmp_path / "junk.json"
+    junk.write_text("{not json")
+    assert_one_line_error(dgmem("eval", "--run-dir", str(run_dir), "--episodes-file",
+                                str(junk)), "is not JSON")
+    data["scene_digest"] = digest
+    data["episodes"][0]["start"] = [1e308, "x", 0]
+    mine.write_text(json.dumps(data))
+    assert_one_line_error(dgmem("eval", "--run-dir", str(run_dir), "--episodes-file",
+                                str(mine)), "episode 0 start must be 3 finite numbers")
+    assert_one_line_error(dgmem("episodes", "--scene", "studio", "--episodes", "0", "--seed",
+                                "0", "--out", str(mine)), "--episodes must be >= 1")
+
+
+def test_train_eval_every_writes_a_learning_curve(tmp_path: Path):
+    d = tmp_path / "curve"
+    res = dgmem("train", "--scene", "studio", "--steps", "400", "--run-dir", str(d),
+                "--eval-every", "200", "--set", "eval.curve_episodes=2",
+                "--set", "eval.max_steps=30", *FAST)
+    assert res.returncode == 0, res.stderr
+    rows = [json.loads(x) for x in (d / "eval_curve.jsonl").read_text().splitlines()]
+    assert [r["env_steps"] >= 200 for r in rows] == [True] * len(rows)
+    assert len(rows) == 2 and rows[-1]["env_steps"] == 400     # every 200 steps, and the end
+    for r in rows:
+        assert r["episodes"] == 2 and 0 <= r["spl"] <= r["success"] <= 1 and r["dts"] >= 0
+    assert rows[0]["episode_source"] == "studio.json"          # the shipped episode set
+    assert "eval at step" in res.stdout
+    assert_one_line_error(dgmem("train", "--scene", "studio", "--steps", "10", "--run-dir",
+                                str(tmp_path / "x"), "--eval-every", "-5"), "--eval-every")
+    assert_one_line_error(dgmem("train", "--scene", "gridworld", "--steps", "10", "--run-dir",
+                                str(tmp_path / "y"), "--eval-every", "5"), "GridWorld")

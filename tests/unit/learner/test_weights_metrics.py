@@ -151,3 +151,23 @@ def test_broadcast_reassembles_on_an_actor(cfg, dtype):
     for k, v in a.state_dict().items():
         assert torch.equal(b.state_dict()[k], v) if exact else \
             torch.allclose(b.state_dict()[k], v, rtol=2 ** -11, atol=1e-7)
+
+
+def test_intervals_by_hand():
+    from services.learner.metrics import intervals, mean_interval, wilson_interval
+    # Wilson, 8 of 10 at z = 1.96: centre (0.8 + 0.192) / 1.384, half-width 1.96 *
+    # sqrt(0.016 + 0.0096) / 1.384 -> [0.4902, 0.9433]
+    lo, hi = wilson_interval(8, 10)
+    assert (lo, hi) == (pytest.approx(0.4902, abs=1e-4), pytest.approx(0.9433, abs=1e-4))
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(0, 10)[1] > 0.2
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    # mean 2, sample sd 1 (values 1, 2, 3), n 3: 2 +- 1.96 / sqrt(3)
+    lo, hi = mean_interval([1.0, 2.0, 3.0])
+    half = 1.959964 / 3 ** 0.5
+    assert (lo, hi) == (pytest.approx(2 - half), pytest.approx(2 + half))
+    win = EpisodeResult(4.0, 5.0, 0.5, 30, True)             # SPL 0.8
+    fail = EpisodeResult(3.0, 2.0, 1.5, 500, False)          # SPL 0
+    out = intervals([win, fail])
+    assert out["spl_over_successes"] == pytest.approx(0.8)   # the paper's variant
+    assert out["success_ci95"] == [round(v, 4) for v in wilson_interval(1, 2)]
+    assert intervals([fail])["spl_over_successes"] is None
