@@ -51,6 +51,7 @@ from services.memory.coach import Coach, CoachOutput
 from services.memory.dgmem import DGMem
 from services.memory.images import encode_jpeg, header
 from services.memory.runs import open_memory
+from services.memory.store import WriterLock
 
 log = logging.getLogger("dgmem.memory")
 
@@ -127,8 +128,14 @@ class MemoryService:
                  clock: Callable[[], float] = time.time) -> None:
         self.cfg, self.bus, self.ident, self.clock = cfg, bus, ident, clock
         self.ns = ns = cfg.transport.namespace
-        self.mem = mem if mem is not None else open_memory(cfg, run_dir, scene=scene,
-                                                           n_actions=n_actions)
+        # the one writer of run_dir/graph.db: a second memory service on it exits here
+        self._writer = WriterLock(Path(run_dir) / "graph.db")
+        try:
+            self.mem = mem if mem is not None else open_memory(cfg, run_dir, scene=scene,
+                                                               n_actions=n_actions)
+        except BaseException:
+            self._writer.release()
+            raise
         self.coach = Coach.from_config(self.mem, cfg)
         self.bad = BadInput()
         self.counts = {"obs": 0, "segments": 0, "imitation": 0, "goals": 0, "queries": 0}
@@ -274,7 +281,10 @@ class MemoryService:
         if self._closed:
             return
         self._closed = True
-        self.mem.close()
+        try:
+            self.mem.close()
+        finally:
+            self._writer.release()
         for q in self._queries.values():
             q.undeclare()
         self._obs.undeclare()

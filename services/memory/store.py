@@ -38,7 +38,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import IO, Protocol
 
 import msgpack
 import numpy as np
@@ -167,6 +167,40 @@ def _check_header(path: Path) -> None:
     if app != APPLICATION_ID:
         raise StoreError(f"graph database {str(path)!r} is a foreign SQLite database "
                          f"(application_id {app:#x}, a dgmem graph has {APPLICATION_ID:#x})")
+
+
+class WriterLock:
+    """The one writer of a graph database: an exclusive ``flock`` on ``graph.db.lock`` beside it,
+    held for the writer's life. The memory service takes it; readers (``dgmem eval``, plots,
+    replay into another run) open the database without it, as SQLite's WAL allows. The kernel
+    releases it when the holder dies, even by ``kill -9``, so a restarted service finds it
+    free; a second live writer gets :class:`StoreError` naming the holder's pid."""
+
+    def __init__(self, db_path: str | Path) -> None:
+        import fcntl
+        self.path = Path(f"{db_path}.lock")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # a file object, so that a holder dropped without release() (an exception mid-way)
+        # closes it, and with it the lock, when it is collected
+        fh = open(self.path, "a+b")  # noqa: SIM115 - held for the writer's life
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read(32).decode(errors="replace").strip() or "?"
+            fh.close()
+            raise StoreError(f"graph database {str(db_path)!r} is in use by another memory "
+                             f"service (pid {holder}); stop it, or use another --run-dir") \
+                from None
+        fh.truncate(0)
+        fh.write(f"{os.getpid()}\n".encode())
+        fh.flush()
+        self._fh: IO[bytes] | None = fh
+
+    def release(self) -> None:
+        if self._fh is not None:
+            self._fh.close()             # closing the file drops the flock
+            self._fh = None
 
 
 class SqliteStore:

@@ -284,3 +284,27 @@ def test_bad_input_logging_is_bounded_in_senders():
     for i in range(10_000):
         bad.drop(f"dgmem/default/obs/a{i}", "bad_field", "x")
     assert bad.total == 10_000 and len(bad._logged) <= BadInput.MAX_LOGGED
+
+
+def test_a_second_memory_service_on_one_graph_is_refused_and_readers_still_open_it(cfg,
+                                                                                   tmp_path):
+    from services.memory.errors import StoreError
+    from services.memory.runs import open_memory
+    first = MemoryService(cfg, LocalBus(), tmp_path, n_actions=3, scene="studio")
+    try:
+        dim = first.mem.encoder.dim
+        first.bus.publisher(keys.obs(NS, "a0")).put(
+            wire.encode(_obs("a0", 0, [0.0] * 4, _unit(dim, 0))))
+        _drain(first)
+        first.mem.flush()
+        with pytest.raises(StoreError, match="in use by another memory service"):
+            MemoryService(cfg, LocalBus(), tmp_path, n_actions=3, scene="studio")
+        reader = open_memory(cfg, tmp_path, scene="studio", n_actions=3)   # dgmem eval's way
+        try:
+            assert reader.graph.n == first.mem.graph.n == 1
+        finally:
+            reader.close()
+    finally:
+        first.close()
+    again = MemoryService(cfg, LocalBus(), tmp_path, n_actions=3, scene="studio")
+    again.close()                                  # the lock went with the first service
