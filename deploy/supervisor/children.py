@@ -2,11 +2,15 @@
 log), and one child's process handle.
 
 Children are started with :mod:`subprocess` (a fresh interpreter each), never forked, so no
-child inherits the supervisor's open Zenoh session."""
+child inherits the supervisor's open Zenoh session. On Linux each child gets the parent-death
+signal (SIGTERM when the supervisor dies, even by ``kill -9``): none is left running as an
+orphan holding the router's port."""
 
 from __future__ import annotations
 
+import ctypes
 import logging
+import os
 import re
 import signal
 import socket
@@ -15,11 +19,37 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from common.config import Config
 from deploy.supervisor.options import ROLES, UpOptions
 
 log = logging.getLogger("dgmem.up")
+
+PR_SET_PDEATHSIG = 1
+_prctl = None
+if sys.platform.startswith("linux"):      # resolved here, never in the forked child
+    try:
+        _prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover - a libc without prctl
+        _prctl = None
+
+
+def _die_with_parent(parent: int) -> Callable[[], None] | None:
+    """A ``preexec_fn`` asking Linux to send the child SIGTERM when the supervisor dies
+    (``PR_SET_PDEATHSIG``), even by SIGKILL, so that no child outlives it; if the supervisor
+    died before that took effect, the child ends at once. None where there is no prctl."""
+    if _prctl is None:
+        return None
+    prctl = _prctl
+
+    # the signal follows the *thread* that started the child: children are started from the
+    # supervisor's main loop, which lives as long as the supervisor
+    def preexec() -> None:
+        prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+    return preexec
 
 KINDS = ("router", "recorder", "memory", "learner", "actor")
 """Every child's ``role``, in start order."""
@@ -52,9 +82,10 @@ class Child:
         fh.write(f"--- start {time.strftime('%H:%M:%S')}: {' '.join(self.argv)}\n".encode())
         fh.flush()
         # own process group: a terminal's Ctrl-C reaches the supervisor only, which then
-        # stops the children in order
+        # stops the children in order; and SIGTERM when the supervisor dies, however it dies
         self.proc = subprocess.Popen(self.argv, stdout=fh, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=_die_with_parent(os.getpid()))
         fh.close()
 
     def alive(self) -> bool:
