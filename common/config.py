@@ -226,6 +226,20 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class RewardConfig:
+    """The simulator's dense ImageNav reward (services/actor/sim/reward.py): ground truth,
+    for the Gymnasium environments and the label-using baselines only; DGMem's own
+    label-free reward is memory.alpha, memory.c and memory.r_success."""
+
+    progress: float = doc("reward per metre the geodesic distance to the goal shrinks "
+                          "(negative when it grows)")
+    success: float = doc("bonus on arrival within eval.success_distance of the goal")
+    slack: float = doc("penalty every step (it asks for short paths)")
+    new_cell: float = doc("Explore: reward per newly visited coverage cell "
+                          "(sim.coverage_cell metres)")
+
+
+@dataclass(frozen=True)
 class TransportConfig:
     """Zenoh sessions of every process; docs/protocol.md and docs/deploy.md."""
 
@@ -301,6 +315,7 @@ class Config:
     coach: CoachConfig
     train: TrainConfig
     eval: EvalConfig
+    reward: RewardConfig
     transport: TransportConfig
     robot: RobotConfig
 
@@ -734,6 +749,14 @@ def _validate_eval(e: EvalConfig) -> list[str]:
     return c.errs
 
 
+def _validate_reward(r: RewardConfig) -> list[str]:
+    """[reward]: the dense ImageNav reward's coefficients (a sparse reward: progress 0,
+    slack 0)."""
+    c = _Checks("reward", r)
+    c.within(0.0, 1000.0, "progress", "success", "slack", "new_cell")
+    return c.errs
+
+
 # a Zenoh endpoint: protocol/address, e.g. tcp/127.0.0.1:7447, udp/[::1]:7447, unixsock-stream/x
 _ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")
 _KEY_CHUNK = re.compile(r"[A-Za-z0-9_-]{1,64}")     # common.keys.check_name's rule
@@ -766,7 +789,8 @@ def _validate_transport(tr: TransportConfig) -> list[str]:
 VALIDATORS: dict[str, Callable[[Any], list[str]]] = {
     "sim": _validate_sim, "gridworld": _validate_gridworld, "memory": _validate_memory,
     "learner": _validate_learner, "coach": _validate_coach, "train": _validate_train,
-    "eval": _validate_eval, "transport": _validate_transport, "robot": _validate_robot,
+    "eval": _validate_eval, "reward": _validate_reward, "transport": _validate_transport,
+    "robot": _validate_robot,
 }
 
 
