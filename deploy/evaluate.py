@@ -15,6 +15,7 @@ JSON says where the navigation loses.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,7 +129,8 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
              seed: int = 0, overrides: list[str] | tuple[str, ...] = (),
              goal_image: np.ndarray | None = None,
              oracles: frozenset[str] = frozenset(),
-             episodes_file: Path | None = None) -> dict[str, object]:
+             episodes_file: Path | None = None,
+             progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
     """ImageNav episodes of a run; ``oracles`` (``deploy.eval_oracle.ORACLES``) replace the
     navigator's localization and/or its local policy by ground truth on the same episodes.
 
@@ -164,7 +166,7 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
                 seed = int(header.get("seed", seed))
                 fixed = fixed[:episodes] if episodes else fixed
             out = _run_episodes(cfg, sim, mem, policy, robot, episodes, seed, goal_image,
-                                oracles, run_dir, fixed)
+                                oracles, run_dir, fixed, progress=progress)
             if episodes_file is not None:
                 out["episodes_file"] = str(episodes_file)
         finally:
@@ -177,8 +179,8 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
 
 def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episodes: int | None,
                   seed: int, goal_image: np.ndarray | None, oracles: frozenset[str],
-                  run_dir: Path, fixed: list | None = None, plots: bool = True
-                  ) -> dict[str, object]:
+                  run_dir: Path, fixed: list | None = None, plots: bool = True,
+                  progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
     from deploy.eval_oracle import (
         CAUSES,
         LOC_TOL_M,
@@ -262,6 +264,8 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
             **({"hold_steps": driver.hold_steps, "unreachable_steps": driver.unreachable_steps}
                if driver is not None else {}),
             "path_xy": [(round(x, 3), round(y, 3)) for x, y in xy]})
+        if progress is not None:                 # (episodes done, episodes): a progress bar
+            progress(k + 1, len(eps))
     summary: dict[str, object] = dict(summarize(results))
     summary.update(intervals(results))
     causes = {c: sum(e["cause"] == c for e in details) for c in CAUSES}

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -109,7 +110,9 @@ def candidates(cfg: Config, names: list[str] | None) -> dict[str, Encoder]:
 
 
 def run(cfg: Config, presets: list[str], n_db: int, n_query: int,
-        names: list[str] | None = None, seed: int = 0) -> dict[str, object]:
+        names: list[str] | None = None, seed: int = 0,
+        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+    """``progress(done, total)``: called after each encoder, never inside a timed loop."""
     encs = candidates(cfg, names)
     views = {p: _views(cfg, p, n_db, n_query, seed) for p in presets}
     results: dict[str, dict[str, Any]] = {}
@@ -120,6 +123,8 @@ def run(cfg: Config, presets: list[str], n_db: int, n_query: int,
         results[name] = {**mean, "dim": enc.dim,
                          "by_preset": {p: {k: round(v, 3) for k, v in r.items()}
                                        for p, r in per.items()}}
+        if progress is not None:
+            progress(len(results), len(encs))
     fast = {n: r for n, r in results.items() if r["images_per_s"] >= MIN_IMAGES_PER_S
             and n != "resnet18"}
     pool = fast or results

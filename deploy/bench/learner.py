@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -45,7 +46,9 @@ def _il_batch(rng: np.random.Generator, B: int, T: int, D: int) -> ImitationBatc
                           actions=rng.integers(3, size=(B, T)), mask=np.ones((B, T), bool))
 
 
-def run(cfg: Config, feature_dim: int, actors: int, rounds: int, threads: int) -> dict[str, object]:
+def run(cfg: Config, feature_dim: int, actors: int, rounds: int, threads: int,
+        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+    """``progress(done, total)``: called after each round, outside its timed parts."""
     torch.set_num_threads(threads)
     lc = dataclasses.replace(cfg.learner, il_every=1)
     learner = Learner(lc, feature_dim, len(ACTION_NAMES), cfg.learner.beta, seed=0)
@@ -69,7 +72,7 @@ def run(cfg: Config, feature_dim: int, actors: int, rounds: int, threads: int) -
     fresh()
     learner.update(segs, [il])                 # warm-up
     full = bare = 0.0
-    for _ in range(rounds):
+    for _r in range(rounds):
         fresh()
         t0 = time.perf_counter()
         learner.update(segs, [il])
@@ -83,6 +86,8 @@ def run(cfg: Config, feature_dim: int, actors: int, rounds: int, threads: int) -
             (logits.sum() + v.sum()).backward()
         net.zero_grad(set_to_none=True)
         bare += time.perf_counter() - t0
+        if progress is not None:
+            progress(_r + 1, rounds)
     assert learner.c.dropped_stale == 0, "the bench must train on every step"
     sps = samples * rounds / full
     raw = samples * rounds / bare

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -154,12 +155,18 @@ def bench_size(cfg: Config, n: int, n_obs: int, actors: int, density: float, nov
 
 
 def run(cfg: Config, sizes: list[int], n_obs: int, actors: int = 4, density: float = 6.0,
-        novel: float = 0.05, seed: int = 0, ann: bool = False) -> dict[str, object]:
+        novel: float = 0.05, seed: int = 0, ann: bool = False,
+        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+    """``progress(done, total)``: called after each graph size, never inside a timed loop."""
     enc = make_encoder(cfg.memory) if cfg.memory.encoder != "resnet18" else None
     dim = enc.dim if enc is not None else 512
     name = enc.name if enc is not None else "resnet18"
-    by_size = {str(n): bench_size(cfg, n, n_obs, actors, density, novel, seed, dim, name,
-                                  ann=ann) for n in sizes}
+    by_size = {}
+    for k, n in enumerate(sizes):
+        by_size[str(n)] = bench_size(cfg, n, n_obs, actors, density, novel, seed, dim, name,
+                                     ann=ann)
+        if progress is not None:
+            progress(k + 1, len(sizes))
     return {"bench": "memory", "encoder": name, "dim": dim, "observations": n_obs,
             "actors": actors, "density_per_m2": density, "novel_fraction": novel,
             "obs_per_s": {k: v["obs_per_s"] for k, v in by_size.items()},

@@ -9,6 +9,7 @@ to the renderer's own cost. The two are interleaved in rounds so machine noise h
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -51,8 +52,14 @@ def bench_resolution(cfg: Config, size: int, steps: int, rounds: int = 20, seed:
         robot.close()
 
 
-def run(cfg: Config, sizes: list[int], steps: int) -> dict[str, object]:
-    results = {str(s): bench_resolution(cfg, s, steps) for s in sizes}
+def run(cfg: Config, sizes: list[int], steps: int,
+        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+    """``progress(done, total)``: called between resolutions, never inside a timed loop."""
+    results = {}
+    for k, s in enumerate(sizes):
+        results[str(s)] = bench_resolution(cfg, s, steps)
+        if progress is not None:
+            progress(k + 1, len(sizes))
     default = str(cfg.sim.width) if str(cfg.sim.width) in results else str(sizes[0])
     top = results[default]
     return {"bench": "sim", "preset": cfg.sim.scene_file or cfg.sim.preset,

@@ -14,7 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from common.config import Config
@@ -61,12 +61,18 @@ def _stack(n: int, seconds: float, sets: list[str]) -> float:
         return float(summary.get("steady_steps_per_s", summary["steps_per_s"]))
 
 
-def run(cfg: Config, seconds: float, overrides: Sequence[str] = ()) -> dict[str, object]:
-    """``overrides`` (``section.key=value``, the CLI's ``--set``) go to each stack run."""
+def run(cfg: Config, seconds: float, overrides: Sequence[str] = (),
+        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+    """``overrides`` (``section.key=value``, the CLI's ``--set``) go to each stack run;
+    ``progress(done, total)`` is called between the four measurements."""
     sets = [x for s in overrides for x in ("--set", s)]
     stack, raw = {}, {}
     for n in (1, 2):
         raw[str(n)] = round(_bare(n, seconds), 1)
+        if progress is not None:
+            progress(2 * n - 1, 4)
         stack[str(n)] = round(_stack(n, seconds, sets), 1)
+        if progress is not None:
+            progress(2 * n, 4)
     return {"bench": "stack", "seconds": seconds, "steps_per_s": stack, "raw_steps_per_s": raw,
             "ratio": {k: round(stack[k] / raw[k], 3) for k in stack}}

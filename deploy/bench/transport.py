@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -195,7 +196,15 @@ def _broadcast(cfg: Config, endpoint: str, n_actors: int, dim: int, rounds: int)
     return float(np.median(lat))
 
 
-def run(cfg: Config, n: int, rounds: int) -> dict[str, object]:
+def run(cfg: Config, n: int, rounds: int,
+        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+    """``progress(done, total)``: called between measurements (rounds, then broadcasts)."""
+    total = rounds + 3
+
+    def done(k: int) -> None:
+        if progress is not None:
+            progress(k, total)
+
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     img = np.random.default_rng(0).integers(0, 255, (64, 64, 3), np.uint8)
@@ -210,13 +219,16 @@ def run(cfg: Config, n: int, rounds: int) -> dict[str, object]:
         Path(jpeg_path).write_bytes(jpeg)
         time.sleep(0.3)
         wire_rates, raw_rates = [], []
-        for _ in range(rounds):          # alternate so machine noise hits both
+        for r in range(rounds):          # alternate so machine noise hits both
             raw_rates.append(_throughput(cfg, endpoint, n, False, jpeg_path, dim, hidden))
             wire_rates.append(_throughput(cfg, endpoint, n, True, jpeg_path, dim, hidden))
+            done(r + 1)
         wire_rate = float(np.median(wire_rates))
         raw_rate = float(np.median(raw_rates))
-        broadcast = {str(k): round(_broadcast(cfg, endpoint, k, dim, rounds), 1)
-                     for k in (1, 4, 8)}
+        broadcast = {}
+        for j, k in enumerate((1, 4, 8)):
+            broadcast[str(k)] = round(_broadcast(cfg, endpoint, k, dim, rounds), 1)
+            done(rounds + j + 1)
     mb = len(payload) / 1e6
     return {"bench": "transport", "payload_bytes": len(payload),
             "msgs_per_s": round(wire_rate, 1), "mb_per_s": round(wire_rate * mb, 2),

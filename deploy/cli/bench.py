@@ -64,6 +64,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     bk.set_defaults(func=cmd_bench_stack)
 
 
+def _bar(name: str):  # noqa: ANN202 - a ProgressBar
+    """The bench's progress over its measurements, on stderr (stdout: the result)."""
+    from deploy.progressbar import ProgressBar
+    return ProgressBar(None, f"bench {name}", "measurement")
+
+
 def parse_sizes(text: str) -> list[int]:
     """``--resolutions``: comma-separated square image sizes, each in 8..2048."""
     try:
@@ -91,7 +97,8 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     if args.steps < 10:
         raise InvalidInput(f"--steps must be >= 10, got {args.steps}")
     from deploy.bench import sim as bench_sim
-    result = bench_sim.run(cfg, sizes, args.steps)
+    with _bar("sim") as bar:
+        result = bench_sim.run(cfg, sizes, args.steps, progress=bar.callback())
     if not args.json:
         print(f"preset {result['preset']}: robot steps/s vs bare getCameraImage/s")
     for size, r in result["by_resolution"].items():  # type: ignore[attr-defined]
@@ -118,7 +125,8 @@ def cmd_bench_encoder(args: argparse.Namespace) -> int:
     if args.db < 10 or args.queries < 10:
         raise InvalidInput(f"--db and --queries must be >= 10, got {args.db} and {args.queries}")
     from deploy.bench import encoder as bench_encoder
-    r = bench_encoder.run(cfg, presets, args.db, args.queries, names)
+    with _bar("encoder") as bar:
+        r = bench_encoder.run(cfg, presets, args.db, args.queries, names, progress=bar.callback())
     print(f"encoder recall@1 (query within {r['protocol']['match_m']} m and "  # type: ignore[index]
           f"{r['protocol']['match_deg']} deg) on {', '.join(presets)}:")  # type: ignore[index]
     for name, c in r["candidates"].items():  # type: ignore[attr-defined]
@@ -145,7 +153,9 @@ def cmd_bench_memory(args: argparse.Namespace) -> int:
     if args.actors < 1:
         raise InvalidInput(f"--actors must be >= 1, got {args.actors}")
     from deploy.bench import memory as bench_memory
-    r = bench_memory.run(cfg, sizes, args.observations, args.actors, ann=args.ann)
+    with _bar("memory") as bar:
+        r = bench_memory.run(cfg, sizes, args.observations, args.actors, ann=args.ann,
+                             progress=bar.callback())
     print(f"memory ingestion ({r['encoder']}, {r['dim']}-d): obs/s vs bare numpy brute-force NN/s")
     for n, s in r["by_size"].items():  # type: ignore[attr-defined]
         print(f"  {int(n):7d} nodes: {s['obs_per_s']:9.1f} obs/s  brute force "
@@ -166,7 +176,9 @@ def cmd_bench_learner(args: argparse.Namespace) -> int:
             raise InvalidInput(f"--{name.replace('_', '-')} must be >= 1, "
                                f"got {getattr(args, name)}")
     from deploy.bench import learner as bench_learner
-    r = bench_learner.run(cfg, args.feature_dim, args.actors, args.rounds, args.threads)
+    with _bar("learner") as bar:
+        r = bench_learner.run(cfg, args.feature_dim, args.actors, args.rounds, args.threads,
+                              progress=bar.callback())
     print(f"learner: PPO+IL {r['samples_per_s']:.0f} samples/s, bare forward+backward "
           f"{r['raw_samples_per_s']:.0f} samples/s, ratio {r['ratio']:.3f}")
     if args.json:
@@ -179,7 +191,8 @@ def cmd_bench_transport(args: argparse.Namespace) -> int:
     if args.messages < 10 or args.rounds < 1:
         raise InvalidInput("--messages must be >= 10 and --rounds >= 1")
     from deploy.bench import transport
-    r = transport.run(cfg, args.messages, args.rounds)
+    with _bar("transport") as bar:
+        r = transport.run(cfg, args.messages, args.rounds, progress=bar.callback())
     print(f"obs messages: wire {r['msgs_per_s']:.0f}/s ({r['mb_per_s']} MB/s), bare Zenoh "
           f"{r['raw_msgs_per_s']:.0f}/s ({r['raw_mb_per_s']} MB/s), ratio {r['ratio']:.3f}")
     print("weight broadcast (announce -> every actor applied), median ms: " +
@@ -194,7 +207,8 @@ def cmd_bench_stack(args: argparse.Namespace) -> int:
     if args.seconds < 5:
         raise InvalidInput(f"--seconds must be >= 5, got {args.seconds}")
     from deploy.bench import stack
-    r = stack.run(cfg, args.seconds, args.set)
+    with _bar("stack") as bar:
+        r = stack.run(cfg, args.seconds, args.set, progress=bar.callback())
     for k in r["steps_per_s"]:  # type: ignore[attr-defined]
         print(f"{k} actor(s): stack {r['steps_per_s'][k]:.1f} steps/s, bare sim "  # type: ignore
               f"{r['raw_steps_per_s'][k]:.1f} steps/s, ratio {r['ratio'][k]:.3f}")  # type: ignore
