@@ -29,6 +29,7 @@ import torch
 
 from common.config import Config, load_config
 from common.messages import Segment
+from deploy.progressbar import ProgressBar
 from services.actor.sim.gridworld import FourRooms
 from services.learner.learner import Learner
 from services.learner.metrics import EpisodeResult, summarize
@@ -65,7 +66,7 @@ def heatmap(counts: np.ndarray, size: int, title: str) -> np.ndarray:
     return np.concatenate([bar, img], 0)
 
 
-def rnd_explore(cfg: Config, encoder, seed: int) -> np.ndarray:
+def rnd_explore(cfg: Config, encoder, seed: int, progress: bool = False) -> np.ndarray:
     """State-visit counts of PPO + RND curiosity under the didactic protocol."""
     g, lc = cfg.gridworld, cfg.learner
     torch.manual_seed(seed)
@@ -82,7 +83,9 @@ def rnd_explore(cfg: Config, encoder, seed: int) -> np.ndarray:
     h0s = [h.clone() for h in hs]
     starts = [True] * len(envs)
     steps = rounds = 0
+    bar = ProgressBar(g.budget, "gridworld: RND", "step", enabled=progress)
     while steps < g.budget:
+        bar.set(steps)
         if rounds and rounds % g.episode_steps == 0:
             for i, e in enumerate(envs):
                 e.place(e.spawn[0] * g.size + e.spawn[1])
@@ -117,10 +120,13 @@ def rnd_explore(cfg: Config, encoder, seed: int) -> np.ndarray:
             rnd.fit(np.concatenate([s.obs for s in segs]))
             bufs = [[] for _ in envs]
             h0s = [h.clone() for h in hs]
+    bar.set(steps)
+    bar.close()
     return counts
 
 
-def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int) -> dict[str, float]:
+def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int,
+                     progress: bool = False) -> dict[str, float]:
     from deploy.evaluate import DGMemView, load_run
     from services.learner.navigator import Navigator
     rcfg, _, mem, policy = load_run(run_dir)
@@ -148,8 +154,10 @@ def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int) -> dict[
         else:
             chosen = all_pairs
         dist = {s: env.distances_from(s) for s in {t for _, t in chosen}}
-        results = []
+        results: list[EpisodeResult] = []
+        bar = ProgressBar(len(chosen), "gridworld: navigation", "pair", enabled=progress)
         for s, t in chosen:
+            bar.set(len(results))
             env.place(s)
             nav.reset(feats[t])
             moved = steps = 0
@@ -166,6 +174,8 @@ def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int) -> dict[
             d = dist[t]
             results.append(EpisodeResult(float(d[s]), float(moved), float(d[env.state]), steps,
                                          stopped, success_distance=1.0))
+        bar.set(len(results))
+        bar.close()
         out = summarize(results)
         out["nodes"] = mem.graph.n
         out["pairs"] = len(chosen)
@@ -174,7 +184,8 @@ def navigation_table(run_dir: Path, cfg: Config, pairs: int, seed: int) -> dict[
         mem.close()
 
 
-def run(cfg: Config, out: Path | None, pairs: int, seed: int, log=print) -> dict[str, object]:
+def run(cfg: Config, out: Path | None, pairs: int, seed: int, log=print,
+        progress: bool = False) -> dict[str, object]:
     """The check under ``cfg`` as given: build it with :func:`load_gridworld_config` for the
     didactic profile. Heatmaps and the DGMem run land in ``out`` (a temporary directory when
     None); returns the figures ``dgmem gridworld`` prints."""
@@ -194,18 +205,19 @@ def run(cfg: Config, out: Path | None, pairs: int, seed: int, log=print) -> dict
             captured.setdefault("counts", world.visits.copy())
 
         summary = train(cfg, out / "dgmem_run", "gridworld", g.budget, log=lambda m: None,
-                        episode_steps=g.episode_steps, on_world=keep_visits)
+                        episode_steps=g.episode_steps, on_world=keep_visits,
+                        progress=progress, progress_desc="gridworld: DGMem")
         counts_dgmem = captured["counts"]
         log("RND exploration: the same budget and episodes")
         enc = make_encoder(dataclasses.replace(cfg.memory, encoder=g.encoder))
-        counts_rnd = rnd_explore(cfg, enc, seed)
+        counts_rnd = rnd_explore(cfg, enc, seed, progress)
         sd, sr = visit_stats(counts_dgmem), visit_stats(counts_rnd)
         for name, c, st in (("dgmem", counts_dgmem, sd), ("rnd", counts_rnd, sr)):
             img = heatmap(c, g.size, f"{name}: coverage {st['coverage']:.2f}, "
                                      f"entropy/uniform {st['entropy_ratio']:.2f}")
             cv2.imwrite(str(out / f"visits_{name}.png"), img)
         log("navigation over start/goal pairs")
-        nav = navigation_table(out / "dgmem_run", cfg, pairs, seed)
+        nav = navigation_table(out / "dgmem_run", cfg, pairs, seed, progress)
         return {"nodes": nav["nodes"], "success": round(nav["success"], 4),
                 "spl": round(nav["spl"], 4), "pairs": nav["pairs"],
                 "coverage_dgmem": round(sd["coverage"], 4),

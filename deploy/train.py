@@ -11,7 +11,9 @@ newest weights and goal; in the stack they may lag.
 The run directory holds what ``dgmem eval`` needs and what a restart resumes from:
 ``config.toml`` (resolved), ``scene.txt``, ``graph.db`` (DGMem, SQLite), ``policy.safetensors``
 (weights and version), ``checkpoint.pt`` (model, optimiser, counters), ``summary.json`` and
-``train_log.jsonl`` (one row per PPO update).
+``train_log.jsonl`` (one row per PPO update), and TensorBoard event files under
+``tensorboard/`` (``train/``: this loop's rows and the learning curve; ``learner/``: the
+learner service's losses; ``common/scalars.py``).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from common.bus import LocalBus
 from common.config import Config, save_config, with_overrides
 from common.errors import InvalidInput
 from common.robot import Robot
+from common.scalars import Scalars, tb_dir
 from services.actor.core import ActorCore
 from services.actor.service import ActorService
 from services.learner.checkpoint import atomic_write
@@ -142,6 +145,15 @@ class Trainer:
     def env_steps(self) -> int:
         return sum(a.steps for a in self.actors)
 
+    def bad_messages(self) -> dict[str, int]:
+        """Messages dropped by the three services so far, by reason."""
+        out: dict[str, int] = {}
+        for bad in [self.memory.bad, self.learner.bad] + [a.bad for a in self.actors]:
+            for reason, n in bad.counts.items():
+                out[reason] = out.get(reason, 0) + n
+        return out
+
+
     def close(self) -> None:
         try:
             for a in self.actors:
@@ -151,16 +163,49 @@ class Trainer:
             self.memory.close()
 
 
+class RewardTerms:
+    """The parts of DGMem's reward (r^d distance, r^n novelty, r^s success; paper Eq. 3-5)
+    summed since the last :meth:`take`: ``dgmem train`` only, tapped from its in-process
+    DGMem's ``reward`` (the stack's memory publishes the total alone). A reading, never a
+    change: the reward returned is DGMem's own."""
+
+    def __init__(self, mem) -> None:  # noqa: ANN001 - a DGMem
+        self.sums = {"distance": 0.0, "novelty": 0.0, "success": 0.0}
+        self.n = 0
+        inner = mem.reward
+
+        def reward(actor_id, result):  # noqa: ANN001, ANN202 - DGMem.reward's signature
+            r = inner(actor_id, result)
+            self.sums["distance"] += r.distance
+            self.sums["novelty"] += r.novelty
+            self.sums["success"] += r.success
+            self.n += 1
+            return r
+
+        mem.reward = reward
+
+    def take(self) -> dict[str, float]:
+        """Mean of each term per goal-directed step since the last call."""
+        out = {f"reward_{k}": v / self.n for k, v in self.sums.items()} if self.n else {}
+        self.sums = dict.fromkeys(self.sums, 0.0)
+        self.n = 0
+        return out
+
+
 def train(cfg: Config, run_dir: Path, scene: str, steps: int,
           log: Callable[[str], None] = print, episode_steps: int = 0,
           on_world: Callable[[World], None] | None = None,
-          eval_every: int = 0) -> dict[str, object]:
+          eval_every: int = 0, progress: bool = False,
+          progress_desc: str = "train") -> dict[str, object]:
     """Train for ``steps`` environment steps (all actors); resume from ``run_dir`` if it holds
     a checkpoint. Returns the summary also written to ``run_dir/summary.json``.
 
     ``eval_every`` > 0 (houses only): every so many environment steps, and at the end, the
     navigator is evaluated on the live graph and policy (:func:`curve_point`) and a row is
-    appended to ``run_dir/eval_curve.jsonl``: the learning curve."""
+    appended to ``run_dir/eval_curve.jsonl``: the learning curve.
+
+    ``progress``: a progress bar on stderr (a terminal), else plain periodic lines
+    (:mod:`deploy.progressbar`); ``log`` lines are printed around it."""
     if eval_every < 0:
         raise InvalidInput(f"--eval-every must be >= 0, got {eval_every}")
     if eval_every and scene == "gridworld":
@@ -175,7 +220,7 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
         trainer = Trainer(cfg, run_dir, world, scene)
         try:
             summary = _loop(cfg, run_dir, trainer, steps, log, episode_steps, eval_every,
-                            scene)
+                            scene, progress, progress_desc)
         finally:
             trainer.close()
         st = trainer.memory.mem.stats()
@@ -225,7 +270,22 @@ def curve_point(cfg: Config, tr: Trainer, scene: str, run_dir: Path) -> dict[str
 
 
 def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[str], None],
-          episode_steps: int, eval_every: int = 0, scene: str = "") -> dict[str, object]:
+          episode_steps: int, eval_every: int = 0, scene: str = "", progress: bool = False,
+          progress_desc: str = "train") -> dict[str, object]:
+    from deploy.progressbar import ProgressBar
+    bar = ProgressBar(steps, progress_desc, "step", initial=tr.env_steps, enabled=progress)
+    scalars = Scalars(tb_dir(run_dir, "train"), purge_step=tr.env_steps)
+    try:
+        return _rounds(cfg, run_dir, tr, steps, bar.log(log), episode_steps, eval_every,
+                       scene, bar, scalars, RewardTerms(tr.memory.mem))
+    finally:
+        scalars.close()
+        bar.close()
+
+
+def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[str], None],
+            episode_steps: int, eval_every: int, scene: str, bar, scalars: Scalars,
+            terms: RewardTerms) -> dict[str, object]:
     lr, mem, coach = tr.learner.learner, tr.memory.mem, tr.memory.coach
     if lr.c.updates:
         log(f"resumed from {tr.learner.ckpt} at version {lr.c.version}, "
@@ -243,6 +303,8 @@ def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[st
         eval_s += float(row["wall_s"])  # type: ignore[arg-type]
         with open(run_dir / "eval_curve.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
+        scalars.add({k: row[k] for k in ("success", "spl", "dts", "episodes")},
+                    int(row["env_steps"]), "eval")  # type: ignore[call-overload]
         log(f"eval at step {row['env_steps']}: success {row['success']:.3f} SPL "
             f"{row['spl']:.3f} DTS {row['dts']:.2f} m ({row['episodes']} episodes)")
 
@@ -255,7 +317,9 @@ def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[st
             if episode_steps and rounds and rounds % episode_steps == 0 and tr.world.reset:
                 tr.reset_episode(rounds // episode_steps)
             rounds += 1
-            if not tr.round():
+            updated = tr.round()
+            bar.set(tr.env_steps)
+            if not updated:
                 continue
             stats = tr.learner.last_stats or {}
             reward_mean = tr.memory.reward_mean_since(reward_mark)
@@ -272,6 +336,14 @@ def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[st
                       if k != "version" and math.isfinite(v)}}
             log_f.write(json.dumps(row) + "\n")
             log_f.flush()
+            bad = tr.bad_messages()
+            scalars.add({**{k: v for k, v in row.items() if k not in stats},  # learner's own
+                         **terms.take(), "dropped_stale_total": lr.c.dropped_stale,
+                         "bad_messages": sum(bad.values()),
+                         **{f"bad_messages/{k}": v for k, v in bad.items()}},
+                        tr.env_steps, "train")
+            bar.set(tr.env_steps, note=f"v{lr.c.version} nodes {row['nodes']} coverage "
+                                       f"{row['coverage']:.3f}")
             log(f"step {tr.env_steps}: v{lr.c.version} nodes {row['nodes']} edges "
                 f"{row['edges']} coverage {row['coverage']:.3f} success "
                 f"{row['success_rate']:.2f}")

@@ -84,7 +84,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg, scene = train_config(args)
     from deploy.train import train
     summary = train(cfg, Path(args.run_dir), scene, args.steps,
-                    log=(lambda m: None) if args.json else print, eval_every=args.eval_every)
+                    log=(lambda m: None) if args.json else print, eval_every=args.eval_every,
+                    progress=True)              # on stderr: --json's stdout stays one object
     print(json.dumps(summary))
     return 0
 
@@ -98,9 +99,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from deploy.evaluate import evaluate, read_goal_image
     oracles = parse_oracles(args.oracle)              # a bad name: one line, exit 2
     goal = read_goal_image(args.goal_image) if args.goal_image else None
-    r = evaluate(Path(args.run_dir), args.episodes, args.scene, args.seed, args.set, goal,
-                 oracles=oracles,
-                 episodes_file=Path(args.episodes_file) if args.episodes_file else None)
+    from deploy.progressbar import ProgressBar
+    with ProgressBar(None, "eval", "episode") as bar:     # stderr: stdout stays the result
+        r = evaluate(Path(args.run_dir), args.episodes, args.scene, args.seed, args.set, goal,
+                     oracles=oracles,
+                     episodes_file=Path(args.episodes_file) if args.episodes_file else None,
+                     progress=bar.callback())
     if not args.json:
         print(f"{r['episodes']} episodes in {r['scene']}: success {r['success']:.3f} "
               f"SPL {r['spl']:.3f} DTS {r['dts']:.2f} m")
@@ -139,7 +143,7 @@ def cmd_gridworld(args: argparse.Namespace) -> int:
     from deploy.gridworld_check import load_gridworld_config, run
     cfg = load_gridworld_config(args.config, args.set)
     r = run(cfg, Path(args.out) if args.out else None, args.pairs, args.seed,
-            log=(lambda m: None) if args.json else print)
+            log=(lambda m: None) if args.json else print, progress=True)
     if not args.json:
         print(f"nodes {r['nodes']}  success {r['success']:.3f}  SPL {r['spl']:.3f} "
               f"({r['pairs']} pairs)")

@@ -14,6 +14,7 @@ import zenoh
 from common import keys
 from common.config import Config, save_config
 from common.transport import open_client
+from deploy.stack_scalars import StackScalars
 from deploy.supervisor.children import Child, build_children, by_kind
 from deploy.supervisor.options import UpOptions
 from deploy.supervisor.progress import Progress
@@ -64,6 +65,7 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
     restarter = Restarter()
     t0 = time.time()
     status = StatusLine(t0)
+    scalars = StackScalars(run_dir)             # TensorBoard: tensorboard/stack/
     failed: str | None = None
     try:
         groups = by_kind(kids)
@@ -78,13 +80,15 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
                            alive, roles, stop)
             start_actors(groups["actor"])
             failed = _supervise(kids, metrics, alive, progress, restarter, status, stop,
-                                opts.steps)
+                                opts.steps, scalars)
             status.close()
             stop_in_order(groups)
             time.sleep(FINAL_METRICS_S)
             progress.drain(metrics)
+            scalars.update(progress, time.time(), restarter.restarts, force=True)
     finally:
         stop_all(kids)
+        scalars.close()
     summary = write_outputs(run_dir, progress, restarter.restarts, time.time() - t0)
     if failed:
         raise StackFailed(failed)
@@ -93,7 +97,7 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
 
 def _supervise(kids: list[Child], metrics: zenoh.Subscriber, alive: zenoh.Subscriber,
                progress: Progress, restarter: Restarter, status: StatusLine, stop: _Stop,
-               max_steps: int) -> str | None:
+               max_steps: int, scalars: StackScalars | None = None) -> str | None:
     """Tick until stopped or ``max_steps`` env steps: take metrics, log who left the
     network, restart exited children, show the status line. Returns the give-up message
     when a child failed too often."""
@@ -108,6 +112,8 @@ def _supervise(kids: list[Child], metrics: zenoh.Subscriber, alive: zenoh.Subscr
             failed = gave_up
             stop.requested = True
         status.update(progress, now, restarter.restarts)
+        if scalars is not None:
+            scalars.update(progress, now, restarter.restarts)
         if max_steps and progress.env_steps() >= max_steps:
             break
         quotas = [k for k in kids if k.quota]

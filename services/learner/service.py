@@ -13,7 +13,10 @@ by default (``transport.weights_dtype``; the learner and ``policy.safetensors`` 
 The ``weights/fetch`` queryable serves the latest version's chunks to late joiners and to
 actors that missed a chunk. A checkpoint is written every ``train.checkpoint_every`` updates
 and on close; on start the learner resumes from it. ``learner_log.jsonl`` in the run directory
-gets one row per update (version, env steps, segments and imitation batches trained on).
+gets one row per update (version, env steps, segments and imitation batches trained on), and
+``tensorboard/learner/`` the same update's scalars against env steps (``common/scalars.py``):
+losses, KL, entropy, clip fraction, learning rate, the behaviour value and DGMem reward of the
+segments, policy lag, dropped stale steps and bad messages by reason.
 """
 
 from __future__ import annotations
@@ -26,12 +29,14 @@ from collections import deque
 from pathlib import Path
 from typing import Callable, TypeVar
 
+import numpy as np
 import torch
 
 from common import keys, wire
 from common.bus import Bus, Query, Subscription
 from common.config import Config, TransportConfig, learner_config
 from common.messages import ImitationBatch, Metrics, Segment, WeightsAnnounce, WeightsChunk
+from common.scalars import Scalars, tb_dir
 from common.service import BadInput, Every
 from services.learner.checkpoint import atomic_write, restore_learner, save_checkpoint
 from services.learner.learner import Learner
@@ -111,6 +116,7 @@ class LearnerService:
         self._reannounce = Every(2.0)       # late joiners learn the version without waiting
         self.current = self._publish_blob()
         self.current.publish(self._announce, self._chunks)
+        self.scalars = Scalars(tb_dir(run_dir, "learner"), purge_step=self.learner.c.env_steps)
         self._closed = False
 
     def _publish_blob(self) -> Broadcast:
@@ -180,6 +186,7 @@ class LearnerService:
         il = [self.imitation.popleft() for _ in range(n)]
         self.imitation_per_update.append(len(il))
         self._first_wait = self.clock() if len(segments) < len(self.segments) else None
+        behaviour = self._behaviour(segments)      # before the update: its version counts
         stats = self.learner.update(segments, il)
         self.last_stats = stats
         c = self.learner.c
@@ -188,6 +195,12 @@ class LearnerService:
                                 "env_steps": c.env_steps, "segments": len(segments),
                                 "imitation_batches": len(il),
                                 "dropped_stale": c.dropped_stale}) + "\n")
+        self.scalars.add({**stats, **behaviour, "segments": len(segments),
+                          "imitation_batches": len(il), "dropped_stale_total": c.dropped_stale,
+                          "rejected_segments": c.rejected_segments,
+                          "bad_messages": self.bad.total,
+                          **{f"bad_messages/{k}": v for k, v in self.bad.counts.items()}},
+                         c.env_steps, "learner")
         self.current = self._publish_blob()
         self.current.publish(self._announce, self._chunks)
         log.info("version %d: %s", self.learner.c.version,
@@ -195,11 +208,27 @@ class LearnerService:
         if self.learner.c.updates % max(1, self.cfg.train.checkpoint_every) == 0:
             save_checkpoint(self.ckpt, self.learner.state_dict())
 
+    def _behaviour(self, segments: list[Segment]) -> dict[str, float]:
+        """What the segments say before the update: the behaviour policy's value estimates,
+        the DGMem rewards, and how many versions behind the learner each step's policy was."""
+        if not segments:
+            return {}
+        v = self.learner.c.version
+        lag = np.concatenate([v - np.asarray(s.versions, np.int64) for s in segments])
+        values = np.concatenate([np.asarray(s.values, np.float64) for s in segments])
+        rewards = np.concatenate([np.asarray(s.rewards, np.float64) for s in segments])
+        if not len(lag):
+            return {}
+        return {"value_mean": float(values.mean()), "reward_mean": float(rewards.mean()),
+                "reward_sum_per_segment": float(rewards.sum()) / len(segments),
+                "policy_lag_mean": float(lag.mean()), "policy_lag_max": float(lag.max())}
+
     def close(self) -> None:
         """Write the checkpoint and the policy, leave the bus (idempotent)."""
         if self._closed:
             return
         self._closed = True
+        self.scalars.close()
         save_checkpoint(self.ckpt, self.learner.state_dict())
         self._publish_blob()
         self._fetch.undeclare()
