@@ -80,6 +80,7 @@ class ProgressBar:
         self.start = self.n = float(initial)
         self.last_line = self.t0
         self.note = ""
+        self._printed: float | None = None
         self._bar: Any = None
         self._closed = False
         if m == "bar":
@@ -143,6 +144,7 @@ class ProgressBar:
         return ", ".join(parts)
 
     def _line(self, now: float) -> None:
+        self._printed = self.n
         print(self.text(now), file=self.stream, flush=True)
 
     @contextlib.contextmanager
@@ -170,7 +172,7 @@ class ProgressBar:
         self._closed = True
         if self._bar is not None:
             self._bar.close()
-        else:
+        elif self._printed != self.n:          # the end, unless the last line showed it
             self._line(self.clock())
 
     def __enter__(self) -> ProgressBar:

@@ -41,8 +41,13 @@ def test_plain_lines_with_rate_and_time_left():
     bar.close()                                      # idempotent
     lines = out.getvalue().splitlines()
     assert lines == ["train: 40/100 steps (40.0 %), 4 steps/s, 15 s left, v3 nodes 12",
-                     "train: 100/100 steps (100.0 %), 5 steps/s, done in 20 s, v3 nodes 12",
                      "train: 100/100 steps (100.0 %), 5 steps/s, done in 20 s, v3 nodes 12"]
+    out2, clock2 = io.StringIO(), Clock()
+    early = ProgressBar(10, "x", stream=out2, every_s=10, clock=clock2)
+    clock2.t = 2.0
+    early.set(4)
+    early.close()                                    # stopped early: the last line says where
+    assert out2.getvalue() == "x: 4/10 its (40.0 %), 2 its/s, 3 s left\n"
     assert "\r" not in out.getvalue()
 
 
