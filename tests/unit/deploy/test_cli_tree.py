@@ -49,7 +49,7 @@ def test_the_tree_is_built_from_the_group_modules():
     for group in GROUPS:
         assert callable(group.add_parser), group.__name__
     leaves = _leaves()
-    assert len(leaves) == 23
+    assert len(leaves) == 24
     for path, parser in leaves:
         func = parser.get_default("func")
         assert callable(func), path
@@ -57,7 +57,8 @@ def test_the_tree_is_built_from_the_group_modules():
         assert func.__module__ in {g.__name__ for g in GROUPS}, (path, func.__module__)
     owner = {p[0]: parser.get_default("func").__module__ for p, parser in leaves}
     assert owner["up"] == owner["actor"] == "deploy.cli.stack"
-    assert owner["train"] == owner["eval"] == owner["gridworld"] == "deploy.cli.learning"
+    assert owner["train"] == owner["eval"] == owner["gridworld"] == owner["episodes"] == \
+        "deploy.cli.learning"
     assert owner["protocol"] == owner["config"] == "deploy.cli.info"
     assert owner["replay"] == "deploy.cli.replay"
 
