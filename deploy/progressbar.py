@@ -164,19 +164,22 @@ class ProgressBar:
                 sink(msg)
         return say
 
-    def close(self) -> None:
-        """The last line (or the finished bar); idempotent."""
+    def close(self, final: bool = True) -> None:
+        """The last line (or the finished bar); idempotent. Nothing when nothing moved or
+        when not ``final`` (an error ends the loop: its one line stays the only output)."""
         if self._closed or self.mode == "off":
             self._closed = True
             return
         self._closed = True
         if self._bar is not None:
+            if not final:
+                self._bar.leave = False        # an error: clear the bar
             self._bar.close()
-        elif self._printed != self.n:          # the end, unless the last line showed it
-            self._line(self.clock())
+        elif final and self.n != self.start and self._printed != self.n:
+            self._line(self.clock())           # the end, unless the last line showed it
 
     def __enter__(self) -> ProgressBar:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(final=exc_type is None)

@@ -276,11 +276,11 @@ def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[st
     bar = ProgressBar(steps, progress_desc, "step", initial=tr.env_steps, enabled=progress)
     scalars = Scalars(tb_dir(run_dir, "train"), purge_step=tr.env_steps)
     try:
-        return _rounds(cfg, run_dir, tr, steps, bar.log(log), episode_steps, eval_every,
-                       scene, bar, scalars, RewardTerms(tr.memory.mem))
+        with bar:                       # an error: no closing progress line, only its own
+            return _rounds(cfg, run_dir, tr, steps, bar.log(log), episode_steps, eval_every,
+                           scene, bar, scalars, RewardTerms(tr.memory.mem))
     finally:
         scalars.close()
-        bar.close()
 
 
 def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[str], None],

@@ -64,6 +64,14 @@ def test_unknown_total_slow_units_and_off():
     disabled = ProgressBar(10, "x", stream=quiet, enabled=False)
     disabled.set(10)
     disabled.close()
+    nothing = ProgressBar(None, "eval", "episode", stream=quiet, every_s=0)
+    nothing.close()                                  # nothing moved: no line
+    try:
+        with ProgressBar(10, "x", stream=quiet, every_s=10) as failing:
+            failing.set(3)
+            raise ValueError("bad input")
+    except ValueError:
+        pass                                         # an error: its line stays the only one
     assert quiet.getvalue() == ""
     assert duration(3725) == "1 h 02 min" and duration(42) == "42 s"
 
