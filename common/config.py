@@ -106,6 +106,12 @@ class MemoryConfig:
                                  "odometry jump: that observation is dropped (counted)")
     max_image_pixels: int = doc("images whose header claims more pixels are dropped (counted) "
                                 "before decoding")
+    max_actors: int = doc("actors the memory service keeps state for (track, goal episode, goal "
+                          "publisher); beyond, the least recently seen is evicted (counted)")
+    query_budget_s: float = doc("seconds of graph-query work one memory service step may spend "
+                                "before it ingests again (the rest wait for the next step)")
+    query_timeout_s: float = doc("a path search running longer than this many seconds is cut "
+                                 "off with a 'busy, retry' error reply")
 
     @property
     def beta(self) -> float:
@@ -254,7 +260,22 @@ class TransportConfig:
     weights_window: int = doc("an actor drops (and counts) a weights version announced more "
                               "than this many versions ahead of the one it runs")
     queue_size: int = doc("bounded receive queue per subscriber; the service loop drains it")
+    queue_bytes: int = doc("the same queue's bound in payload bytes; messages beyond either "
+                           "bound are dropped and counted (queue_full)")
     jpeg_quality: int = doc("JPEG quality of the camera image in each obs message (1-100)")
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    """``dgmem up``'s supervisor: stuck children and the counts it trusts (docs/deploy.md)."""
+
+    heartbeat_deadline_s: float = doc("a child whose heartbeat (beaten every loop) is older than "
+                                      "this is stuck: killed and restarted; 0 disables")
+    max_actor_step_rate: float = doc("env steps per second one actor's metrics may add to the "
+                                     "run's count (a larger jump is clamped: a forged env_steps "
+                                     "cannot end a run)")
+    max_metrics_senders: int = doc("distinct (role, id) metrics senders the supervisor tracks; "
+                                   "further ones are ignored (counted)")
 
 
 @dataclass(frozen=True)
@@ -318,6 +339,7 @@ class Config:
     reward: RewardConfig
     transport: TransportConfig
     robot: RobotConfig
+    stack: StackConfig
 
     def __post_init__(self) -> None:
         # the section still answers cfg.memory.beta for callers not yet reading learner.beta
@@ -613,6 +635,11 @@ def _validate_memory(m: MemoryConfig) -> list[str]:
             errs.append(f"memory.{name} must be in (0, 1e9] metres, got {getattr(m, name)}")
     if not 1 <= m.max_image_pixels <= 1 << 28:
         errs.append(f"memory.max_image_pixels must be in [1, 2^28], got {m.max_image_pixels}")
+    if not 1 <= m.max_actors <= 1_000_000:
+        errs.append(f"memory.max_actors must be in [1, 1e6], got {m.max_actors}")
+    for name in ("query_budget_s", "query_timeout_s"):
+        if not 0 < getattr(m, name) <= 3600:
+            errs.append(f"memory.{name} must be in (0, 3600] seconds, got {getattr(m, name)}")
     return errs
 
 
@@ -776,6 +803,10 @@ def _validate_transport(tr: TransportConfig) -> list[str]:
                f"got {tr.connect!r}")
     c.at_least(1024, "max_message_bytes")
     c.at_least(1, "chunk_bytes", "queue_size", "weights_window")
+    if tr.queue_bytes < tr.max_message_bytes:
+        c.fail(f"transport.queue_bytes ({tr.queue_bytes}) must be at least "
+               f"transport.max_message_bytes ({tr.max_message_bytes}) or the largest message "
+               f"never fits a queue")
     if tr.chunk_bytes >= tr.max_message_bytes:
         c.fail(f"transport.chunk_bytes ({tr.chunk_bytes}) must be below "
                f"transport.max_message_bytes ({tr.max_message_bytes}) or weight chunks are "
@@ -786,11 +817,23 @@ def _validate_transport(tr: TransportConfig) -> list[str]:
     return c.errs
 
 
+def _validate_stack(s: StackConfig) -> list[str]:
+    """[stack]: dgmem up's supervisor."""
+    c = _Checks("stack", s)
+    c.at_least(0.0, "heartbeat_deadline_s")
+    if 0 < s.heartbeat_deadline_s < 2.0:
+        c.fail(f"stack.heartbeat_deadline_s must be 0 (off) or >= 2 s (children beat about "
+               f"every 0.5 s), got {s.heartbeat_deadline_s}")
+    c.positive("max_actor_step_rate")
+    c.at_least(1, "max_metrics_senders")
+    return c.errs
+
+
 VALIDATORS: dict[str, Callable[[Any], list[str]]] = {
     "sim": _validate_sim, "gridworld": _validate_gridworld, "memory": _validate_memory,
     "learner": _validate_learner, "coach": _validate_coach, "train": _validate_train,
     "eval": _validate_eval, "reward": _validate_reward, "transport": _validate_transport,
-    "robot": _validate_robot,
+    "robot": _validate_robot, "stack": _validate_stack,
 }
 
 

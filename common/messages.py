@@ -402,7 +402,11 @@ class StatsReply(Reply, kw_only=True):
     dropped: Annotated[dict[str, int], msgspec.Meta(
         description="messages the memory service dropped, by reason (the wire's, e.g. "
                     "`malformed`, `bad_field`, and its own: `bad_pose`, `bad_shape`, "
-                    "`bad_image`, `image_too_large`, `size_mismatch`)")] = {}
+                    "`bad_image`, `image_too_large`, `size_mismatch`, and `queue_full`: "
+                    "dropped by a full receive queue)")] = {}
+    evicted: Annotated[dict[str, int], msgspec.Meta(
+        description="actors whose state the memory dropped, by reason (`gone`: its "
+                    "liveliness token went; `lru`: more than memory.max_actors)")] = {}
 
 
 class NodeInfo(msgspec.Struct, kw_only=True):

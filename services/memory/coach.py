@@ -204,6 +204,12 @@ class Coach:
         tr.pending = _Pending(rec, self._feature(rec.subgoal), res.feature)
         return CoachOutput(res, reward, goals, segments)
 
+    def forget(self, actor: str) -> bool:
+        """Drop ``actor``'s track (pending transition, unfinished segment, goal episode) and
+        DGMem's state of it; True when there was any. Its demonstrations already kept stay."""
+        had = self.tracks.pop(actor, None) is not None
+        return self.mem.forget_actor(actor) or had
+
     def _check_step(self, tr: _ActorTrack, seq: int, pose: np.ndarray) -> None:
         """BadPose when ``pose`` is farther from the pose the actor sent before (dropped or
         not) than ``memory.max_pose_step_m`` per step since: an odometry jump. Judged against

@@ -280,6 +280,14 @@ class DGMem:
     def edge(self, a: int, b: int) -> Edge | None:
         return self.graph.edge(self._check_node(a), self._check_node(b))
 
+    def forget_actor(self, actor_id: str) -> bool:
+        """Drop everything kept for ``actor_id`` (its localization track and goal episode; the
+        graph keeps what it admitted). True when there was something. The memory service calls
+        it when the actor's liveliness token goes or ``memory.max_actors`` is exceeded."""
+        a = str(actor_id)
+        had = self.actors.pop(a, None) is not None
+        return (self.episodes.pop(a, None) is not None) or had
+
     def actor_node(self, actor_id: str) -> int | None:
         st = self.actors.get(str(actor_id))
         return None if st is None else st.node

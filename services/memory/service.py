@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
+from collections import Counter, OrderedDict
 from pathlib import Path
 from typing import Callable
 
@@ -69,15 +70,17 @@ def _page(params: object, total: int) -> tuple[int, int, int | None]:
 class QueryHandler:
     """Graph queries (``dgmem graph ...``): typed parameters in, a typed reply out."""
 
-    def __init__(self, mem: DGMem, dropped: BadInput | None = None) -> None:
+    def __init__(self, mem: DGMem, dropped: BadInput | None = None,
+                 evicted: Counter[str] | None = None) -> None:
         self.mem = mem
         self.dropped = dropped if dropped is not None else BadInput()
+        self.evicted = evicted if evicted is not None else Counter()
 
     def answer(self, name: str, params: object) -> Reply:
         mem, g = self.mem, self.mem.graph
         if name == "stats":
-            return msgspec.convert({**mem.stats(), "dropped": dict(self.dropped.counts)},
-                                   StatsReply)
+            return msgspec.convert({**mem.stats(), "dropped": dict(self.dropped.counts),
+                                    "evicted": dict(self.evicted)}, StatsReply)
         if name == "nodes":
             lo, hi, nxt = _page(params, g.n)
             return NodesReply(nodes=[NodeInfo(id=i, pose=[float(v) for v in g.poses[i]][:4],
@@ -141,6 +144,12 @@ class MemoryService:
         self.counts = {"obs": 0, "segments": 0, "imitation": 0, "goals": 0, "queries": 0}
         self.segments_per_update = max(1, int(cfg.train.actors))
         self.live: set[str] = set()
+        # per-actor state (coach tracks, DGMem localization and goal episodes, goal publishers):
+        # the actors in least-recently-seen order; evicted when their liveliness token goes or
+        # when more than memory.max_actors are kept (the oldest first); counted by reason
+        self.max_actors = int(cfg.memory.max_actors)
+        self._recent: OrderedDict[str, None] = OrderedDict()
+        self.evicted: Counter[str] = Counter()
         self.reward_sum, self.reward_count = 0.0, 0     # over the service's life
         self._metrics_mark = (0.0, 0)
         self._tick = Every(1.0)
@@ -153,7 +162,7 @@ class MemoryService:
         self._graph = bus.publisher(keys.graph_changes(ns))
         self._metrics = bus.publisher(keys.metrics(ns, "memory", ident), reliable=False)
         self._goals: dict[str, object] = {}
-        self._handler = QueryHandler(self.mem, self.bad)
+        self._handler = QueryHandler(self.mem, self.bad, self.evicted)
         self._next_query = 0
         self._closed = False
         log.info("memory service up: %d nodes loaded", self.mem.graph.n)
@@ -172,10 +181,14 @@ class MemoryService:
         ev = self._alive.try_recv()
         while ev is not None:
             if ev.alive:
-                self.live.add(ev.key)
+                if len(self.live) < 4 * self.max_actors:      # a count only: bounded too
+                    self.live.add(ev.key)
             else:
                 self.live.discard(ev.key)
                 log.info("process gone: %s", ev.key)
+                who = keys.parse_alive(ev.key)
+                if who is not None and who[0] == "actor":
+                    self._forget(who[1], "gone")
             ev = self._alive.try_recv()
         if self._tick():
             self._publish_metrics()
@@ -208,6 +221,7 @@ class MemoryService:
                 raise wire.WireError("bad_field", "actor id differs from its key")
             if rec.image:           # the header, before anything decodes it (a bomb)
                 header(rec.image, self.cfg.memory.max_image_pixels, (rec.width, rec.height))
+            self._seen(rec.actor)   # before the coach: even a refused obs may start a track
             out = self.coach.ingest(rec)
         except wire.WireError as exc:
             self.bad.drop(sender, exc.reason, str(exc))
@@ -219,6 +233,28 @@ class MemoryService:
         self.reward_sum += out.reward
         self.reward_count += 1
         self._emit(out)
+
+    def _seen(self, actor: str) -> None:
+        """Mark ``actor`` most recently seen; past memory.max_actors, evict the least recently
+        seen one (a flood of made-up ids costs the actors it displaces one transition and
+        their goal episode, never the graph, and never grows the state)."""
+        self._recent[actor] = None
+        self._recent.move_to_end(actor)
+        while len(self._recent) > self.max_actors:
+            self._forget(next(iter(self._recent)), "lru")
+
+    def _forget(self, actor: str, reason: str) -> None:
+        """Drop every piece of per-actor state of ``actor`` (the graph keeps its nodes)."""
+        known = self._recent.pop(actor, "absent") != "absent"
+        had = self.coach.forget(actor)
+        pub = self._goals.pop(actor, None)
+        if pub is not None:
+            undeclare = getattr(pub, "undeclare", None)
+            if undeclare is not None:
+                undeclare()
+        if known or had or pub is not None:
+            self.evicted[reason] += 1
+            log.debug("actor %s forgotten (%s)", actor, reason)
 
     def _emit(self, out: CoachOutput) -> None:
         mem, res = self.mem, out.result
@@ -265,7 +301,9 @@ class MemoryService:
                     "imitation_batches": self.counts["imitation"],
                     "success_rate": self.coach.success_rate(),
                     "reward_mean": self.reward_mean_since(self._metrics_mark),
-                    "bad_messages": self.bad.total, "live_processes": len(self.live)})))
+                    "bad_messages": self.bad.total, "live_processes": len(self.live),
+                    "actors_tracked": len(self._recent),
+                    "actors_evicted": sum(self.evicted.values())})))
         self._metrics_mark = self.reward_mark()
 
     def reward_mark(self) -> tuple[float, int]:
