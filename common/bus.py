@@ -42,11 +42,62 @@ class AliveEvent:
     alive: bool          # True: the token appeared; False: it went away
 
 
+DEFAULT_QUEUE_BYTES = 256 << 20
+"""A receive queue's bound in payload bytes when the caller gives none
+(``transport.queue_bytes``)."""
+
+
+class BoundedQueue:
+    """A FIFO bounded in items *and* payload bytes that drops (and counts) what does not fit,
+    newest first out: the receive queue of every subscription, filled by the transport (a
+    Zenoh callback thread, or :class:`LocalBus`) and drained by the service loop. The
+    transport never blocks on it, and nothing is lost without a count: ``dropped`` and
+    ``dropped_bytes`` say how many messages (reliable ones included) never reached the
+    service."""
+
+    def __init__(self, size: int, max_bytes: int | None = None) -> None:
+        self.size = max(1, int(size))
+        self.max_bytes = DEFAULT_QUEUE_BYTES if max_bytes is None else max(1, int(max_bytes))
+        self.items: deque = deque()
+        self.bytes = 0
+        self.dropped = 0
+        self.dropped_bytes = 0
+        self.lock = threading.Lock()
+
+    def fits(self, n: int) -> bool:
+        return len(self.items) < self.size and self.bytes + n <= self.max_bytes
+
+    def push(self, item: Sample) -> bool:
+        """Queue ``item``; False (counted) when either bound would be exceeded."""
+        n = len(item.payload)
+        with self.lock:
+            if not self.fits(n):
+                self.dropped += 1
+                self.dropped_bytes += n
+                return False
+            self.items.append(item)
+            self.bytes += n
+            return True
+
+    def pop(self) -> Sample | None:
+        with self.lock:
+            if not self.items:
+                return None
+            item = self.items.popleft()
+            self.bytes -= len(item.payload)
+            return item
+
+
 class Publisher(Protocol):
     def put(self, payload: bytes) -> None: ...
 
 
 class Subscription(Protocol):
+    @property
+    def dropped(self) -> int:
+        """Messages the full queue dropped (by count or bytes), ever."""
+        ...
+
     def try_recv(self) -> Sample | None: ...
     def undeclare(self) -> None: ...
 
@@ -85,7 +136,8 @@ class Bus(Protocol):
     """What a service needs from its transport."""
 
     def publisher(self, key: str, reliable: bool = True) -> Publisher: ...
-    def subscribe(self, key: str, size: int) -> Subscription: ...
+    def subscribe(self, key: str, size: int, max_bytes: int | None = None
+                  ) -> Subscription: ...
     def queryable(self, key: str, size: int = 64) -> Queryable: ...
     def get(self, key: str, payload: bytes = b"", timeout: float = 5.0) -> Replies: ...
     def token(self, key: str) -> Token: ...
@@ -138,6 +190,24 @@ class _LocalQueue:
     def try_recv(self):  # noqa: ANN201 - a Sample, AliveEvent or query, by queue
         with self.bus.lock:
             return self.items.popleft() if self.items else None
+
+    def undeclare(self) -> None:
+        self.bus._remove(self)
+
+
+class _LocalSubscription:
+    """A subscriber's :class:`BoundedQueue` on a :class:`LocalBus`."""
+
+    def __init__(self, bus: LocalBus, pattern: str, size: int, max_bytes: int | None) -> None:
+        self.bus, self.pattern = bus, pattern
+        self.queue = BoundedQueue(size, max_bytes)
+
+    @property
+    def dropped(self) -> int:
+        return self.queue.dropped
+
+    def try_recv(self) -> Sample | None:
+        return self.queue.pop()
 
     def undeclare(self) -> None:
         self.bus._remove(self)
@@ -196,14 +266,15 @@ class LocalBus:
     """Queues in one process, with Zenoh's semantics where the services rely on them: a
     subscriber sees what is published after it subscribed, in order; a liveliness subscriber
     also sees the tokens that exist already; a query goes to every matching queryable and is
-    done when each has finished (or at its timeout). Best-effort messages to a full queue are
-    dropped and counted (``dropped``); reliable ones raise :class:`BusOverflow`.
+    done when each has finished (or at its timeout). Best-effort messages to a full queue (by
+    count or bytes) are dropped and counted (``dropped``, and the subscription's own
+    ``dropped``); reliable ones raise :class:`BusOverflow`.
 
     Thread-safe, so services may also run in threads of one process."""
 
     def __init__(self) -> None:
         self.lock = threading.RLock()
-        self._subs: list[_LocalQueue] = []
+        self._subs: list[_LocalSubscription] = []
         self._alive: list[_LocalQueue] = []
         self._queryables: list[_LocalQueue] = []
         self._tokens: dict[str, int] = {}
@@ -213,8 +284,9 @@ class LocalBus:
     def publisher(self, key: str, reliable: bool = True) -> _LocalPublisher:
         return _LocalPublisher(self, key, reliable)
 
-    def subscribe(self, key: str, size: int) -> _LocalQueue:
-        q = _LocalQueue(self, key, size)
+    def subscribe(self, key: str, size: int, max_bytes: int | None = None
+                  ) -> _LocalSubscription:
+        q = _LocalSubscription(self, key, size, max_bytes)
         with self.lock:
             self._subs.append(q)
         return q
@@ -261,13 +333,12 @@ class LocalBus:
             for q in self._subs:
                 if not key_matches(q.pattern, key):
                     continue
-                if len(q.items) >= q.size:
-                    if reliable:
-                        raise BusOverflow(f"in-process queue for {q.pattern} is full "
-                                          f"({q.size} messages): a subscriber is not drained")
+                if reliable and not q.queue.fits(len(payload)):
+                    raise BusOverflow(f"in-process queue for {q.pattern} is full "
+                                      f"({q.queue.size} messages, {q.queue.max_bytes} bytes): "
+                                      f"a subscriber is not drained")
+                if not q.queue.push(Sample(key, payload)):
                     self.dropped += 1
-                    continue
-                q.items.append(Sample(key, payload))
 
     def _alive_event(self, key: str, alive: bool) -> None:
         for q in self._alive:
@@ -283,8 +354,9 @@ class LocalBus:
             else:
                 self._tokens[key] = n
 
-    def _remove(self, q: _LocalQueue) -> None:
+    def _remove(self, q: _LocalQueue | _LocalSubscription) -> None:
         with self.lock:
-            for group in (self._subs, self._alive, self._queryables):
+            groups: tuple[list, ...] = (self._subs, self._alive, self._queryables)
+            for group in groups:
                 if q in group:
                     group.remove(q)

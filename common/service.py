@@ -80,8 +80,8 @@ class BadInput:
         self._logged: set[str] = set()
         self._full = False
 
-    def drop(self, sender: str, reason: str, detail: str) -> None:
-        self.counts[reason] += 1
+    def drop(self, sender: str, reason: str, detail: str, n: int = 1) -> None:
+        self.counts[reason] += n
         if sender in self._logged or self._full:
             return
         if len(self._logged) >= self.MAX_LOGGED:
@@ -96,6 +96,38 @@ class BadInput:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
+
+
+class QueueDrops:
+    """Turns what full receive queues dropped (``Subscription.dropped``, counted by the bus)
+    into ``queue_full`` drops of a :class:`BadInput`, so a service's bad-message counts (the
+    memory's ``stats.dropped``, every service's ``bad_messages`` metric) include the messages
+    it never saw; :meth:`sync` once per step."""
+
+    def __init__(self, bad: BadInput) -> None:
+        self.bad = bad
+        self._subs: dict[str, tuple[str, object, list[int]]] = {}
+
+    def watch(self, name: str, sub: object, slot: str | None = None) -> object:
+        """Watch ``sub`` (named ``name`` in the counts); one of a ``slot`` replaces the last
+        one of that slot (a re-declared subscription), so the watch list never grows."""
+        old = self._subs.get(slot or name)
+        if old is not None:
+            self.sync()                  # the replaced one's last drops still count
+        self._subs[slot or name] = (name, sub, [0])
+        return sub
+
+    def sync(self) -> int:
+        """Count the drops since the last call; returns how many there were."""
+        new = 0
+        for name, sub, seen in self._subs.values():
+            d = int(getattr(sub, "dropped", 0)) - seen[0]
+            if d > 0:
+                seen[0] += d
+                new += d
+                self.bad.drop(name, "queue_full", f"the receive queue of {name} is full: {d} "
+                              f"message(s) dropped (the loop is not keeping up)", d)
+        return new
 
 
 class Every:

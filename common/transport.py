@@ -7,8 +7,10 @@ router on another host). Use sessions as context managers: a session left open c
 process at exit.
 
 Rules kept here so services need not repeat them: data that must arrive is published
-reliably with congestion control BLOCK (``reliable_publisher``); subscribers get a bounded
-FIFO channel that the service loop drains (``channel_subscriber``), never a heavy callback.
+reliably with congestion control BLOCK (``reliable_publisher``); a bus subscriber's callback
+only appends to a queue bounded in messages and bytes (``common.bus.BoundedQueue``) that the
+service loop drains, and counts what does not fit; never a heavy callback. (Tools outside
+the services use a bounded FIFO channel: ``channel_subscriber``.)
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from urllib.parse import urlparse
 
 import zenoh
 
-from common.bus import AliveEvent, Sample
+from common.bus import AliveEvent, BoundedQueue, Sample
 from common.config import TransportConfig
 from common.errors import ConfigError, TransportError
 
@@ -111,19 +113,39 @@ def free_port() -> int:
 # -- the Zenoh bus (common/bus.py's interface over one client session) ----------------------------
 
 class _ZSub:
-    def __init__(self, sub: zenoh.Subscriber) -> None:
-        self.sub = sub
+    """A subscriber whose Zenoh callback only appends to a :class:`BoundedQueue` (bounded in
+    messages and bytes): the session's thread never blocks on a slow service loop, and what a
+    full queue drops -- reliable messages included -- is counted (``dropped``), never lost
+    silently (a FIFO channel blocked Zenoh's thread instead, or lost messages uncounted)."""
+
+    def __init__(self, session: zenoh.Session, key: str, size: int,
+                 max_bytes: int | None) -> None:
+        self.queue = BoundedQueue(size, max_bytes)
+        push = self.queue.push
+
+        def on_sample(s: zenoh.Sample) -> None:
+            push(Sample(str(s.key_expr), s.payload.to_bytes()))
+        self.sub = session.declare_subscriber(key, on_sample)
+
+    @property
+    def dropped(self) -> int:
+        return self.queue.dropped
 
     def try_recv(self) -> Sample | None:
-        s = self.sub.try_recv()
-        return None if s is None else Sample(str(s.key_expr), s.payload.to_bytes())
+        return self.queue.pop()
 
     def undeclare(self) -> None:
         self.sub.undeclare()
 
 
-class _ZAlive(_ZSub):
-    def try_recv(self) -> AliveEvent | None:  # type: ignore[override]
+class _ZAlive:
+    def __init__(self, sub: zenoh.Subscriber) -> None:
+        self.sub = sub
+
+    def undeclare(self) -> None:
+        self.sub.undeclare()
+
+    def try_recv(self) -> AliveEvent | None:
         s = self.sub.try_recv()
         return None if s is None else AliveEvent(str(s.key_expr), s.kind == zenoh.SampleKind.PUT)
 
@@ -195,8 +217,8 @@ class ZenohBus:
             return reliable_publisher(self.session, key)
         return self.session.declare_publisher(key)
 
-    def subscribe(self, key: str, size: int) -> _ZSub:
-        return _ZSub(channel_subscriber(self.session, key, size))
+    def subscribe(self, key: str, size: int, max_bytes: int | None = None) -> _ZSub:
+        return _ZSub(self.session, key, size, max_bytes)
 
     def queryable(self, key: str, size: int = 64) -> _ZQueryable:
         return _ZQueryable(self.session.declare_queryable(key, zenoh.handlers.FifoChannel(size)))

@@ -24,7 +24,7 @@ from common.config import Config
 from common.errors import InvalidInput, RobotUnavailable
 from common.messages import Goal, Metrics, Obs, WeightsAnnounce, WeightsChunk
 from common.robot import Observation
-from common.service import BadInput, Every
+from common.service import BadInput, Every, QueueDrops
 from services.actor.core import ActorCore
 from services.actor.weights_rx import WINDOW, WeightsReceiver
 
@@ -63,18 +63,22 @@ class WeightsSync:
     this actor subscribed) is fetched from the learner's queryable without blocking."""
 
     def __init__(self, bus: Bus, ns: str, window: int = WINDOW,
-                 bad: BadInput | None = None) -> None:
+                 bad: BadInput | None = None, queue_bytes: int | None = None) -> None:
         self.bus, self.ns = bus, ns
         self.rx = WeightsReceiver(window)
         self.bad = bad if bad is not None else BadInput()
-        self._ann = bus.subscribe(keys.weights_announce(ns), 64)
-        self._chunks = bus.subscribe(keys.weights_chunks(ns), 1024)
+        self._ann = bus.subscribe(keys.weights_announce(ns), 64, queue_bytes)
+        self._chunks = bus.subscribe(keys.weights_chunks(ns), 1024, queue_bytes)
+        self.queue_drops = QueueDrops(self.bad)
+        self.queue_drops.watch(keys.weights_announce(ns), self._ann)
+        self.queue_drops.watch(keys.weights_chunks(ns), self._chunks)
         self._fetching: Replies | None = None
         self._served: set[int] = set()
 
     def drain(self, core: ActorCore) -> int:
         """Feed what arrived to the receiver; apply a complete version to ``core`` (1) or
         not (0; a refused blob leaves the old weights)."""
+        self.queue_drops.sync()
         _drain(self._ann, WeightsAnnounce, self.rx.announce, self.bad)
         _drain(self._chunks, WeightsChunk, self.rx.chunk, self.bad)
         blob = self.rx.ready()
@@ -132,7 +136,8 @@ class ActorService:
         self.after_step, self.extra_metrics = after_step, extra_metrics
         self.ns = cfg.transport.namespace
         self.bad = BadInput()
-        self.weights = WeightsSync(bus, self.ns, cfg.transport.weights_window, self.bad)
+        self.weights = WeightsSync(bus, self.ns, cfg.transport.weights_window, self.bad,
+                                   cfg.transport.queue_bytes)
         self.steps = self.applied = 0
         self.t0 = time.time()
         self._tick = Every(1.0)
@@ -147,7 +152,9 @@ class ActorService:
         self.prev = -1
         self._token = self.bus.token(keys.alive(self.ns, "actor", ident))
         self._obs_pub = self.bus.publisher(keys.obs(self.ns, ident))
-        self._goal_sub = self.bus.subscribe(keys.goal(self.ns, ident), 64)
+        self._goal_sub = self.bus.subscribe(keys.goal(self.ns, ident), 64,
+                                            self.cfg.transport.queue_bytes)
+        self.weights.queue_drops.watch(keys.goal(self.ns, ident), self._goal_sub, "goal")
         self._metrics = self.bus.publisher(keys.metrics(self.ns, "actor", ident), reliable=False)
 
     def rename(self, ident: str) -> None:

@@ -37,7 +37,7 @@ from common.bus import Bus, Query, Subscription
 from common.config import Config, TransportConfig, learner_config
 from common.messages import ImitationBatch, Metrics, Segment, WeightsAnnounce, WeightsChunk
 from common.scalars import Scalars, tb_dir
-from common.service import BadInput, Every
+from common.service import BadInput, Every, QueueDrops
 from services.learner.checkpoint import atomic_write, restore_learner, save_checkpoint
 from services.learner.learner import Learner
 from services.learner.weights import encode_weights
@@ -106,8 +106,12 @@ class LearnerService:
         self.last_stats: dict[str, float] | None = None
         self._first_wait: float | None = None
         self._token = bus.token(keys.alive(ns, "learner", ident))
-        self._seg_sub = bus.subscribe(keys.rollout(ns), 1024)
-        self._il_sub = bus.subscribe(keys.imitation(ns), 1024)
+        qb = cfg.transport.queue_bytes
+        self._seg_sub = bus.subscribe(keys.rollout(ns), 1024, qb)
+        self._il_sub = bus.subscribe(keys.imitation(ns), 1024, qb)
+        self._queue_drops = QueueDrops(self.bad)
+        self._queue_drops.watch(keys.rollout(ns), self._seg_sub)
+        self._queue_drops.watch(keys.imitation(ns), self._il_sub)
         self._fetch = bus.queryable(keys.weights_fetch(ns), 64)
         self._announce = bus.publisher(keys.weights_announce(ns))
         self._chunks = bus.publisher(keys.weights_chunks(ns))
@@ -131,6 +135,7 @@ class LearnerService:
         """Drain segments and imitation batches, update when enough are waiting, serve
         fetches; True when there was work."""
         busy = self._drain_imitation()
+        self._queue_drops.sync()
         if self._drain(self._seg_sub, Segment, self.segments.append):
             busy = True
             if self.segments and self._first_wait is None:

@@ -47,7 +47,7 @@ from common.messages import (
     Reply,
     StatsReply,
 )
-from common.service import BadInput, Every
+from common.service import BadInput, Every, QueueDrops
 from services.memory.coach import Coach, CoachOutput
 from services.memory.dgmem import DGMem
 from services.memory.images import encode_jpeg, header
@@ -155,7 +155,10 @@ class MemoryService:
         self._tick = Every(1.0)
         self._token = bus.token(keys.alive(ns, "memory", ident))
         self._alive = bus.liveliness(keys.alive_all(ns), 256)
-        self._obs = bus.subscribe(keys.obs_all(ns), cfg.transport.queue_size)
+        self._obs = bus.subscribe(keys.obs_all(ns), cfg.transport.queue_size,
+                                  cfg.transport.queue_bytes)
+        self._queue_drops = QueueDrops(self.bad)
+        self._queue_drops.watch(keys.obs_all(ns), self._obs)
         self._queries = {q: bus.queryable(keys.query(ns, q), 64) for q in keys.QUERIES}
         self._rollout = bus.publisher(keys.rollout(ns))
         self._imitation = bus.publisher(keys.imitation(ns))
@@ -177,6 +180,7 @@ class MemoryService:
                 break
             busy = True
             self._ingest(sample.key, sample.payload)
+        self._queue_drops.sync()
         busy = self._answer_queries() or busy
         ev = self._alive.try_recv()
         while ev is not None:

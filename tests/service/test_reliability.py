@@ -104,3 +104,71 @@ def test_per_actor_state_is_bounded_by_memory_max_actors(memory):
     assert "real" in mem.coach.tracks and mem.coach.tracks["real"].last_seq == real_seq - 1
     assert mem.evicted["lru"] == 201 - 8
     assert _stats(bus, mem).evicted == {"lru": 201 - 8}
+
+
+# -- receive queues -------------------------------------------------------------------------------
+
+def test_receive_queues_are_bounded_in_bytes_and_count_what_they_drop():
+    from common.bus import BusOverflow
+    bus = LocalBus()
+    sub = bus.subscribe("k", 100, max_bytes=1000)
+    pub = bus.publisher("k", reliable=False)
+    for _ in range(10):
+        pub.put(b"x" * 300)
+    assert sub.dropped == 7 and sub.queue.dropped_bytes == 2100 and bus.dropped == 7
+    got = [sub.try_recv() for _ in range(4)]
+    assert [len(s.payload) for s in got if s is not None] == [300] * 3
+    assert sub.queue.bytes == 0
+    with pytest.raises(BusOverflow, match="1000 bytes"):       # in process: a cadence bug
+        rel = bus.publisher("k")
+        for _ in range(4):
+            rel.put(b"x" * 300)
+
+
+def test_the_memory_service_reports_what_its_full_queue_dropped(cfg, tmp_path):
+    cfg = with_overrides(cfg, transport={"queue_size": 8})
+    bus = LocalBus()
+    mem = MemoryService(cfg, bus, tmp_path, n_actions=3, scene="studio")
+    try:
+        dim = mem.mem.encoder.dim
+        pub = bus.publisher(keys.obs(NS, "a0"), reliable=False)
+        for seq in range(20):                       # the service is not stepped meanwhile
+            pub.put(wire.encode(_obs("a0", seq, [0.0] * 4, _unit(dim, seq))))
+        _drain(mem)
+        assert mem.counts["obs"] == 8
+        assert _stats(bus, mem).dropped == {"queue_full": 12}
+        assert mem.bad.total == 12
+    finally:
+        mem.close()
+
+
+@pytest.mark.integration
+def test_a_zenoh_subscriber_that_stops_draining_counts_every_reliable_message_it_lost():
+    """The issue measured 532 of 1,097 "reliable" messages lost without a word; now every one
+    is either received or counted (and the session's thread is never blocked by the queue)."""
+    import zenoh
+
+    from common.transport import ZenohBus, free_port, router_config
+    cfg = load_config()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(router_config(cfg.transport, endpoint)):
+        with ZenohBus.open(cfg.transport, endpoint) as rx, \
+                ZenohBus.open(cfg.transport, endpoint) as tx:
+            sub = rx.subscribe("dgmem/test/q", 100, max_bytes=64 << 10)
+            probe = rx.subscribe("dgmem/test/done", 4)
+            import time
+            time.sleep(0.3)                                # declarations propagate
+            pub = tx.publisher("dgmem/test/q")             # reliable, congestion BLOCK
+            for i in range(1097):
+                pub.put(i.to_bytes(4, "big") + b"\0" * 1020)     # 1 KiB each
+            tx.publisher("dgmem/test/done").put(b"end")
+            deadline = time.monotonic() + 10
+            while probe.try_recv() is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            received = []
+            while (s := sub.try_recv()) is not None:
+                received.append(int.from_bytes(s.payload[:4], "big"))
+            assert len(received) == 64                     # 64 KiB of 1,024-byte payloads
+            assert received == list(range(64))            # in order, the oldest kept
+            assert len(received) + sub.dropped == 1097
+            assert sub.queue.dropped_bytes == (1097 - 64) * 1024
