@@ -310,13 +310,14 @@ class DGMem:
         """A fewest-edges path a -> b (BFS), or None when b is not reachable from a."""
         return exploration.shortest_path(self.graph, self._check_node(a), self._check_node(b))
 
-    def plan(self, a: int, b: int, radius: float, min_cos: float, hops: int = 2
-             ) -> list[int] | None:
+    def plan(self, a: int, b: int, radius: float, min_cos: float, hops: int = 2,
+             deadline: float | None = None) -> list[int] | None:
         """The navigator's path a -> b: fewest steps over the edges plus shortcuts to nodes
         within ``hops`` edges, ``radius`` m and cosine ``min_cos`` (``exploration.planning_path``;
-        ``radius <= 0``: BFS over the edges, as :meth:`path`)."""
+        ``radius <= 0``: BFS over the edges, as :meth:`path`); :class:`Busy` when the search
+        runs past ``deadline`` (``time.monotonic``; None: no limit)."""
         return exploration.planning_path(self.graph, self._check_node(a), self._check_node(b),
-                                         radius, min_cos, hops)
+                                         radius, min_cos, hops, deadline)
 
     def distances_to(self, goal: int) -> np.ndarray:
         """Hop counts from every node to ``goal`` (-1: no path); cached per edge-set version."""

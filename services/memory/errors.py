@@ -34,6 +34,13 @@ class BadShape(InvalidInput):
     reason = "bad_shape"
 
 
+class Busy(InvalidInput):
+    """A query cut off by its time budget (``memory.query_timeout_s``): the asker should retry
+    (the service answers other queries and keeps ingesting meanwhile)."""
+
+    reason = "busy"
+
+
 class UnknownNode(InvalidInput):
     """A node id that the graph does not hold."""
 

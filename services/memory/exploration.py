@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import heapq
 import math
+import time
 from collections import deque
 
 import numpy as np
 
+from services.memory.errors import Busy
 from services.memory.graph import Graph
 
 UNREACHABLE = -1
@@ -52,14 +54,31 @@ def bfs_distances(graph: Graph, source: int) -> np.ndarray:
     return dist
 
 
-def shortest_path(graph: Graph, a: int, b: int) -> list[int] | None:
-    """Node ids from a to b inclusive along a fewest-edges path, or None if none exists."""
+DEADLINE_EVERY = 256
+"""Searches given a deadline look at the clock once per this many expanded nodes."""
+
+
+def _past(deadline: float | None, expanded: int) -> None:
+    """:class:`Busy` when ``deadline`` (``time.monotonic``) has passed; checked every
+    :data:`DEADLINE_EVERY` expansions."""
+    if deadline is not None and expanded % DEADLINE_EVERY == 0 and time.monotonic() > deadline:
+        raise Busy(f"path search cut off after {expanded} nodes by its time budget "
+                   f"(memory.query_timeout_s); busy, retry")
+
+
+def shortest_path(graph: Graph, a: int, b: int, deadline: float | None = None
+                  ) -> list[int] | None:
+    """Node ids from a to b inclusive along a fewest-edges path, or None if none exists;
+    :class:`Busy` past ``deadline`` (``time.monotonic``, None: no limit)."""
     if a == b:
         return [a]
     prev = {a: a}
     q = deque([a])
     adj = graph.adj
+    expanded = 0
     while q:
+        expanded += 1
+        _past(deadline, expanded)
         u = q.popleft()
         for v in adj[u]:
             if v not in prev:
@@ -124,22 +143,25 @@ def shortcut_neighbours(graph: Graph, u: int, radius: float, min_cos: float, hop
     return out
 
 
-def planning_path(graph: Graph, a: int, b: int, radius: float, min_cos: float, hops: int
-                  ) -> list[int] | None:
+def planning_path(graph: Graph, a: int, b: int, radius: float, min_cos: float, hops: int,
+                  deadline: float | None = None) -> list[int] | None:
     """The navigator's plan (paper §III-E: a shortest path from the localized node to the goal
     node), over the edges plus :func:`shortcut_neighbours`, each step costing
     1 + PLAN_LENGTH_COST x its pose length; ``radius <= 0`` is plain BFS over the edges (the
     paper's). Shortcuts are found as the search reaches each node; nothing is cached across
-    edge changes."""
+    edge changes. :class:`Busy` past ``deadline`` (``time.monotonic``; None: no limit)."""
     if radius <= 0:
-        return shortest_path(graph, a, b)
+        return shortest_path(graph, a, b, deadline)
     if a == b:
         return [a]
     poses = graph.poses
     dist = {a: 0.0}
     prev = {a: a}
     heap = [(0.0, a)]
+    expanded = 0
     while heap:
+        expanded += 1
+        _past(deadline, expanded)
         d, u = heapq.heappop(heap)
         if u == b:
             path = [b]

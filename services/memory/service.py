@@ -50,6 +50,7 @@ from common.messages import (
 from common.service import BadInput, Every, QueueDrops
 from services.memory.coach import Coach, CoachOutput
 from services.memory.dgmem import DGMem
+from services.memory.errors import Busy
 from services.memory.images import encode_jpeg, header
 from services.memory.runs import open_memory
 from services.memory.store import WriterLock
@@ -71,8 +72,10 @@ class QueryHandler:
     """Graph queries (``dgmem graph ...``): typed parameters in, a typed reply out."""
 
     def __init__(self, mem: DGMem, dropped: BadInput | None = None,
-                 evicted: Counter[str] | None = None) -> None:
+                 evicted: Counter[str] | None = None, timeout_s: float | None = None) -> None:
         self.mem = mem
+        self.timeout_s = timeout_s            # a path search's time budget (None: unbounded)
+        self.busy = 0                         # queries cut off by it
         self.dropped = dropped if dropped is not None else BadInput()
         self.evicted = evicted if evicted is not None else Counter()
 
@@ -103,7 +106,9 @@ class QueryHandler:
                              jpeg=b"" if img is None else encode_jpeg(img, 95))
         if name == "path":
             p = params  # the navigator's plan, with optional shortcuts (DGMem.plan)
-            path = mem.plan(p.a, p.b, p.radius, p.min_cos, p.hops)  # type: ignore[attr-defined]
+            deadline = None if self.timeout_s is None else time.monotonic() + self.timeout_s
+            path = mem.plan(p.a, p.b, p.radius, p.min_cos, p.hops,  # type: ignore[attr-defined]
+                            deadline=deadline)
             return PathReply(path=None if path is None else [int(n) for n in path])
         if name == "localize":
             loc = mem.localize_image(params.image)  # type: ignore[attr-defined]
@@ -117,6 +122,8 @@ class QueryHandler:
         try:
             answer: Reply = self.answer(name, wire.decode_query(name, payload))
         except Exception as exc:  # noqa: BLE001 - any failure is the asker's answer
+            if isinstance(exc, Busy):
+                self.busy += 1
             text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             answer = QueryError(error=text[:400])
         return wire.encode(answer)
@@ -165,7 +172,9 @@ class MemoryService:
         self._graph = bus.publisher(keys.graph_changes(ns))
         self._metrics = bus.publisher(keys.metrics(ns, "memory", ident), reliable=False)
         self._goals: dict[str, object] = {}
-        self._handler = QueryHandler(self.mem, self.bad, self.evicted)
+        self._handler = QueryHandler(self.mem, self.bad, self.evicted,
+                                     cfg.memory.query_timeout_s)
+        self.query_budget_s = float(cfg.memory.query_budget_s)
         self._next_query = 0
         self._closed = False
         log.info("memory service up: %d nodes loaded", self.mem.graph.n)
@@ -199,12 +208,16 @@ class MemoryService:
         return busy
 
     def _answer_queries(self) -> bool:
-        """Answer at most QUERIES_PER_STEP waiting queries, taking the queryables in turn from
-        where the last step stopped (so a flood of one query starves neither the others nor
-        ingest); True when there were any."""
+        """Answer at most QUERIES_PER_STEP waiting queries and for at most
+        memory.query_budget_s (the query under way finishes; a path search is cut off at
+        memory.query_timeout_s with a "busy, retry" reply), taking the queryables in turn from
+        where the last step stopped, so a flood of queries, or slow ones on a huge graph,
+        starves neither the other queries nor ingest; True when there were any."""
         names = list(self._queries)
         answered, idle = 0, 0
-        while answered < QUERIES_PER_STEP and idle < len(names):
+        t0 = time.monotonic()
+        while (answered < QUERIES_PER_STEP and idle < len(names)
+               and time.monotonic() - t0 < self.query_budget_s):
             name = names[self._next_query % len(names)]
             self._next_query += 1
             query = self._queries[name].try_recv()
@@ -307,6 +320,7 @@ class MemoryService:
                     "reward_mean": self.reward_mean_since(self._metrics_mark),
                     "bad_messages": self.bad.total, "live_processes": len(self.live),
                     "actors_tracked": len(self._recent),
+                    "queries": self.counts["queries"], "queries_busy": self._handler.busy,
                     "actors_evicted": sum(self.evicted.values())})))
         self._metrics_mark = self.reward_mark()
 

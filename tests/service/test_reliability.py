@@ -172,3 +172,67 @@ def test_a_zenoh_subscriber_that_stops_draining_counts_every_reliable_message_it
             assert received == list(range(64))            # in order, the oldest kept
             assert len(received) + sub.dropped == 1097
             assert sub.queue.dropped_bytes == (1097 - 64) * 1024
+
+
+# -- query work -----------------------------------------------------------------------------------
+
+def _big_grid(mem: MemoryService, side: int) -> None:
+    """A side x side lattice of nodes 0.5 m apart joined by edges (no store writes matter)."""
+    from services.memory.graph import Edge
+    dim = mem.mem.encoder.dim
+    xs, ys = np.meshgrid(np.arange(side) * 0.5, np.arange(side) * 0.5)
+    poses = np.stack([xs.ravel(), ys.ravel(), np.zeros(side * side), np.zeros(side * side)], 1)
+    feats = np.tile(_unit(dim, 0), (side * side, 1))
+    mem.mem.bulk_load(feats, poses)
+    g = mem.mem.graph
+    for i in range(side * side):
+        r, c = divmod(i, side)
+        if c + 1 < side:
+            g.add_edge(Edge(i, i + 1, 1, None))
+        if r + 1 < side:
+            g.add_edge(Edge(i, i + side, 1, None))
+
+
+def test_path_queries_on_a_huge_graph_do_not_starve_ingest(cfg, tmp_path):
+    """The issue's path query ran unbounded inside the ingest loop; now one step spends at most
+    memory.query_budget_s on queries (plus the one under way), a search is cut off at
+    memory.query_timeout_s with a "busy, retry" reply, and ingest goes on between."""
+    import time
+
+    from common.messages import PathQuery, PathReply, QueryError
+    cfg = with_overrides(cfg, memory={"query_budget_s": 0.05, "query_timeout_s": 0.1})
+    bus = LocalBus()
+    mem = MemoryService(cfg, bus, tmp_path, n_actions=3, scene="studio")
+    try:
+        _big_grid(mem, 120)                             # 14,400 nodes, 28,560 edges
+        n = mem.mem.graph.n
+        far = PathQuery(a=0, b=n - 1, radius=1.0, min_cos=-1.0, hops=64)
+        t = time.monotonic()
+        with pytest.raises(Exception, match="busy, retry"):
+            mem.mem.plan(0, n - 1, 1.0, -1.0, 64, deadline=time.monotonic() + 0.1)
+        assert time.monotonic() - t < 1.0
+        replies = [bus.get(keys.query(NS, "path"), wire.encode(far)) for _ in range(12)]
+        dim = mem.mem.encoder.dim
+        pub = bus.publisher(keys.obs(NS, "a0"))
+        steps = []
+        for seq in range(6):
+            pub.put(wire.encode(_obs("a0", seq, [1.2 * seq, -5.0, 0.0, 0.0],
+                                     _unit(dim, 100 + seq))))
+            t = time.monotonic()
+            mem.step()
+            steps.append(time.monotonic() - t)
+        assert mem.counts["obs"] == 6                 # every step ingested
+        assert max(steps) < 0.5, steps                # budget 0.05 + one search cut at 0.1
+        _drain(mem)
+        got = [r.poll() for r in replies]
+        assert all(len(x) == 1 for x in got)
+        errs = [wire.decode(QueryError, x[0]) for x in got]
+        assert all(not e.ok and "busy, retry" in e.error for e in errs)
+        assert mem._handler.busy == 12
+        # a near path is still answered in time on the same graph
+        r = bus.get(keys.query(NS, "path"), wire.encode(PathQuery(a=0, b=3 * 120 + 3,
+                                                                    radius=1.0, min_cos=-1.0)))
+        mem.step()
+        assert wire.decode(PathReply, r.poll()[0]).path[-1] == 3 * 120 + 3
+    finally:
+        mem.close()
