@@ -13,6 +13,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Protocol
 
+from common import heartbeat
 from common.config import Config, load_config
 from common.errors import DgmemError
 
@@ -37,6 +38,7 @@ def setup(args: argparse.Namespace) -> Config:
                         stream=sys.stderr)
     cfg = load_config(args.config, args.set)
     Path(args.run_dir).mkdir(parents=True, exist_ok=True)
+    heartbeat.beat(force=True)            # alive from the start (a supervisor may be watching)
     return cfg
 
 
@@ -56,10 +58,12 @@ class Service(Protocol):
 def run_service(service: Service, stop: threading.Event, idle_s: float = 0.002,
                 max_steps: int = 0) -> int:
     """Step ``service`` until ``stop`` is set (or ``max_steps`` busy steps, when > 0),
-    sleeping ``idle_s`` when a step found no work; always closes it. Returns 0."""
+    sleeping ``idle_s`` when a step found no work; always closes it. Returns 0. Each loop
+    beats the process's heartbeat (``common.heartbeat``: a stuck loop is restarted)."""
     steps = 0
     try:
         while not stop.is_set() and (max_steps <= 0 or steps < max_steps):
+            heartbeat.beat()
             if service.step():
                 steps += 1
             else:

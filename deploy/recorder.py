@@ -40,7 +40,7 @@ from typing import IO, Any
 import numpy as np
 from mcap.writer import Writer
 
-from common import keys, wire
+from common import heartbeat, keys, wire
 from common.config import Config, load_config
 from common.errors import InvalidInput
 from common.messages import MESSAGES, Message, Obs, describe
@@ -303,6 +303,7 @@ def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str
             print(f"recording {keys.everything(ns)} to {out}", flush=True)
             try:
                 while not stop.is_set():
+                    heartbeat.beat()
                     if not _drain(sub, rec, 1024):
                         time.sleep(0.002)
                 # what was queued at the stop (bounded: publishers may still be sending)

@@ -13,6 +13,7 @@ import zenoh
 
 from common.config import load_config
 from common.errors import DgmemError
+from common import heartbeat
 from common.service import stop_on_signals
 from common.transport import port_in_use, router_config
 
@@ -32,7 +33,7 @@ def main() -> int:
         with zenoh.open(router_config(cfg.transport, endpoint)):
             print(f"router listening on {endpoint}", flush=True)
             while not stop.wait(0.1):
-                pass
+                heartbeat.beat()
     except DgmemError as exc:
         sys.stderr.write(f"dgmem: error: {exc}\n")
         return 2

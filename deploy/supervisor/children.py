@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Callable
 
 from common.config import Config
+from common.heartbeat import ENV as HEARTBEAT_ENV
+from common.heartbeat import read as read_heartbeat
 from deploy.supervisor.options import ROLES, UpOptions
 
 log = logging.getLogger("dgmem.up")
@@ -74,6 +76,25 @@ class Child:
     0: until stopped."""
     done: bool = False
     """It ran its quota and exited 0: finished, not restarted."""
+    heartbeat: Path | None = None
+    """Its heartbeat file (``common.heartbeat``), given to it in ``DGMEM_HEARTBEAT_FILE``."""
+    started: float = 0.0
+    """When it was last started (wall clock): a heartbeat is never older than that."""
+    stuck_kills: int = 0
+    """Times it was killed for a stale heartbeat."""
+
+    def heartbeat_age(self, now: float) -> float | None:
+        """Seconds since its last beat (or its start, before the first); None: not watched."""
+        if self.heartbeat is None or self.proc is None:
+            return None
+        got = read_heartbeat(self.heartbeat)
+        last = self.started if got is None else max(got[0], self.started)
+        return now - last
+
+    def counters(self) -> dict[str, float]:
+        """The counters in its heartbeat file (the actor's ``env_steps``); {} without one."""
+        got = None if self.heartbeat is None else read_heartbeat(self.heartbeat)
+        return {} if got is None else got[1]
 
     def start(self) -> None:
         """Start it (again), appending to its log."""
@@ -81,11 +102,17 @@ class Child:
         fh = open(self.log_path, "ab")
         fh.write(f"--- start {time.strftime('%H:%M:%S')}: {' '.join(self.argv)}\n".encode())
         fh.flush()
+        env = None
+        if self.heartbeat is not None:          # the previous life's beats are not this one's
+            self.heartbeat.parent.mkdir(parents=True, exist_ok=True)
+            self.heartbeat.unlink(missing_ok=True)
+            env = {**os.environ, HEARTBEAT_ENV: str(self.heartbeat)}
+        self.started = time.time()
         # own process group: a terminal's Ctrl-C reaches the supervisor only, which then
         # stops the children in order; and SIGTERM when the supervisor dies, however it dies
         self.proc = subprocess.Popen(self.argv, stdout=fh, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, start_new_session=True,
-                                     preexec_fn=_die_with_parent(os.getpid()))
+                                     preexec_fn=_die_with_parent(os.getpid()), env=env)
         fh.close()
 
     def alive(self) -> bool:
@@ -153,6 +180,13 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
             kids.append(Child(ident, "actor", [py, "-m", "services.actor", *common, "--id", ident,
                                                "--robot", "zenoh", "--robot-key", spec],
                               logs / f"{ident}.log"))
+    return watch_heartbeats(kids, run_dir)
+
+
+def watch_heartbeats(kids: list[Child], run_dir: Path) -> list[Child]:
+    """Give every child a heartbeat file under ``run_dir/heartbeat/`` (before it starts)."""
+    for k in kids:
+        k.heartbeat = run_dir / "heartbeat" / k.name
     return kids
 
 

@@ -47,17 +47,43 @@ class RestartPolicy:
 
 class Restarter:
     """Notices exited children, schedules their restarts, starts them when due, and counts
-    every restart (the status line's and summary's ``restarts``)."""
+    every restart (the status line's and summary's ``restarts``). With a
+    ``heartbeat_deadline_s`` (``stack.heartbeat_deadline_s``), a child that is alive but whose
+    heartbeat is older than that is stuck: it is killed (SIGKILL; counted in ``stuck``), and
+    its exit is then restarted like any other (so a child stuck again and again still
+    reaches the give-up rule)."""
 
-    def __init__(self, policy: RestartPolicy | None = None) -> None:
+    def __init__(self, policy: RestartPolicy | None = None,
+                 heartbeat_deadline_s: float = 0.0) -> None:
         self.policy = policy or RestartPolicy()
         self.restarts = 0
+        self.stuck = 0
+        self.deadline_s = float(heartbeat_deadline_s)
+
+    def _kill_if_stuck(self, k: Child, now: float) -> None:
+        if self.deadline_s <= 0 or k.done:
+            return
+        age = k.heartbeat_age(now)
+        if age is None or age <= self.deadline_s:
+            return
+        assert k.proc is not None
+        log.warning("%s is stuck: no heartbeat for %.0f s (stack.heartbeat_deadline_s = %g); "
+                    "killing it to restart it", k.name, age, self.deadline_s)
+        k.proc.kill()
+        try:
+            k.proc.wait(5)
+        except Exception:  # noqa: BLE001 - noticed as exited on a later tick either way
+            pass
+        k.stuck_kills += 1
+        self.stuck += 1
 
     def tend(self, kids: Iterable[Child], now: float) -> str | None:
         """One pass over ``kids`` at time ``now``. Returns the give-up message (naming the
         child, its last exit code and its log) when one has failed too often; the caller
         then stops the stack. Children never started (``proc`` None) are left alone."""
         for k in kids:
+            if k.proc is not None and k.alive():
+                self._kill_if_stuck(k, now)
             if k.proc is None or k.done or k.alive():
                 continue
             if k.quota and k.proc.returncode == 0 and k.next_start == 0.0:

@@ -61,8 +61,10 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
     save_config(cfg, run_dir / "config.toml")
     kids = build_children(cfg, opts, endpoint, roles)
     stop = _Stop()
-    progress = Progress()
-    restarter = Restarter()
+    progress = Progress(own=frozenset(k.name for k in kids if k.role == "actor"),
+                        max_step_rate=cfg.stack.max_actor_step_rate,
+                        max_senders=cfg.stack.max_metrics_senders)
+    restarter = Restarter(heartbeat_deadline_s=cfg.stack.heartbeat_deadline_s)
     t0 = time.time()
     status = StatusLine(t0)
     scalars = StackScalars(run_dir)             # TensorBoard: tensorboard/stack/
@@ -85,6 +87,7 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
             stop_in_order(groups)
             time.sleep(FINAL_METRICS_S)
             progress.drain(metrics)
+            take_verified_counts(kids, progress)
             scalars.update(progress, time.time(), restarter.restarts, force=True)
     finally:
         stop_all(kids)
@@ -105,6 +108,7 @@ def _supervise(kids: list[Child], metrics: zenoh.Subscriber, alive: zenoh.Subscr
     failed: str | None = None
     while not stop():
         progress.drain(metrics)
+        take_verified_counts(kids, progress)
         _track_liveliness(alive, live)
         now = time.time()
         gave_up = restarter.tend(kids, now)
@@ -119,9 +123,20 @@ def _supervise(kids: list[Child], metrics: zenoh.Subscriber, alive: zenoh.Subscr
         quotas = [k for k in kids if k.quota]
         if quotas and all(k.done for k in quotas):
             progress.drain(metrics)              # their final metrics
+            take_verified_counts(kids, progress)
             break
         time.sleep(TICK_S)
     return failed
+
+
+def take_verified_counts(kids: list[Child], progress: Progress) -> None:
+    """The env steps of this supervisor's own actors, from their heartbeat files (what ends
+    the run; a metrics message claiming steps for them is not trusted)."""
+    for k in kids:
+        if k.role == "actor":
+            steps = k.counters().get("env_steps")
+            if steps is not None:
+                progress.verified(k.name, steps)
 
 
 def _track_liveliness(alive: zenoh.Subscriber, live: set[str]) -> None:

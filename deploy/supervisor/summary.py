@@ -67,6 +67,7 @@ def summarize(run_dir: Path, progress: Progress, restarts: int, wall: float) -> 
             "policy_version": int(progress.get("learner", "version")),
             "success_rate": round(progress.get("memory", "success_rate"), 3),
             "restarts": restarts, "wall_s": round(wall, 1),
+            "metrics_refused": dict(progress.refused),
             "weights_applied": int(progress.total("actor", "weights_applied")),
             "bad_messages": int(progress.total("memory", "bad_messages")),
             "run_dir": str(run_dir)}

@@ -18,7 +18,7 @@ from typing import Callable, TypeVar
 
 import cv2
 
-from common import keys, wire
+from common import heartbeat, keys, wire
 from common.bus import Bus, Replies, Subscription
 from common.config import Config
 from common.errors import InvalidInput, RobotUnavailable
@@ -139,6 +139,7 @@ class ActorService:
         self.weights = WeightsSync(bus, self.ns, cfg.transport.weights_window, self.bad,
                                    cfg.transport.queue_bytes)
         self.steps = self.applied = 0
+        self._beat = heartbeat.current()
         self.t0 = time.time()
         self._tick = Every(1.0)
         self._declare(ident)
@@ -196,6 +197,7 @@ class ActorService:
             return False
         self.prev = d.action
         self.steps += 1
+        self._beat.counters["env_steps"] = self.steps     # what the supervisor counts
         if self.after_step is not None:
             self.after_step()
         if self._tick():
@@ -243,6 +245,7 @@ class ActorService:
             return
         self._closed = True
         self._publish_metrics(final=True)
+        self._beat.beat(force=True)                  # the final count
         self.weights.undeclare()
         self._goal_sub.undeclare()
         self._token.undeclare()

@@ -32,7 +32,7 @@ from typing import Callable, TypeVar
 import numpy as np
 import torch
 
-from common import keys, wire
+from common import heartbeat, keys, wire
 from common.bus import Bus, Query, Subscription
 from common.config import Config, TransportConfig, learner_config
 from common.messages import ImitationBatch, Metrics, Segment, WeightsAnnounce, WeightsChunk
@@ -192,7 +192,8 @@ class LearnerService:
         self.imitation_per_update.append(len(il))
         self._first_wait = self.clock() if len(segments) < len(self.segments) else None
         behaviour = self._behaviour(segments)      # before the update: its version counts
-        stats = self.learner.update(segments, il)
+        with heartbeat.long_operation("a learner update"):
+            stats = self.learner.update(segments, il)
         self.last_stats = stats
         c = self.learner.c
         with open(self.run_dir / "learner_log.jsonl", "a") as f:      # one row per update

@@ -27,7 +27,7 @@ from typing import Callable
 import msgspec
 import numpy as np
 
-from common import keys, wire
+from common import heartbeat, keys, wire
 from common.bus import Bus
 from common.config import Config
 from common.errors import InvalidInput
@@ -141,8 +141,9 @@ class MemoryService:
         # the one writer of run_dir/graph.db: a second memory service on it exits here
         self._writer = WriterLock(Path(run_dir) / "graph.db")
         try:
-            self.mem = mem if mem is not None else open_memory(cfg, run_dir, scene=scene,
-                                                               n_actions=n_actions)
+            with heartbeat.long_operation("loading the graph"):
+                self.mem = mem if mem is not None else open_memory(cfg, run_dir, scene=scene,
+                                                                   n_actions=n_actions)
         except BaseException:
             self._writer.release()
             raise

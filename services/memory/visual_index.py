@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from common import heartbeat
 from services.memory.graph import Graph
 
 if TYPE_CHECKING:
@@ -56,7 +57,11 @@ class VisualIndex:
                                 expansion_add=32, expansion_search=256)
         if self._added < g.n:
             ids = np.arange(self._added, g.n)
-            self._index.add(ids, g.features[ids], threads=0)
+            if len(ids) > 1000:     # the first build at 100k nodes takes ~33 s: keep beating
+                with heartbeat.long_operation(f"adding {len(ids)} nodes to the HNSW index"):
+                    self._index.add(ids, g.features[ids], threads=0)
+            else:
+                self._index.add(ids, g.features[ids], threads=0)
             self._added = g.n
 
     def search(self, query: np.ndarray, k: int = 1) -> tuple[np.ndarray, np.ndarray]:

@@ -236,3 +236,99 @@ def test_path_queries_on_a_huge_graph_do_not_starve_ingest(cfg, tmp_path):
         assert wire.decode(PathReply, r.poll()[0]).path[-1] == 3 * 120 + 3
     finally:
         mem.close()
+
+
+# -- the supervisor: forged counts, stuck children ----------------------------------------------
+
+def test_a_forged_env_steps_cannot_end_a_run():
+    """The supervisor ended a run at progress.env_steps() >= --steps, summing whatever the
+    metrics said. Its own actors now count by their heartbeat files; others only as fast as an
+    actor can step."""
+    from deploy.supervisor.progress import Progress
+    now = [100.0]
+    p = Progress(own=frozenset({"actor0", "actor1"}), max_step_rate=1000.0,
+                 clock=lambda: now[0])
+    p.add("actor", "actor0", {"env_steps": 1e12})          # forged under an own actor's id
+    assert p.env_steps() == 0
+    p.verified("actor0", 40)
+    p.verified("actor1", 2)
+    p.add("actor", "actor0", {"env_steps": 5e11, "coverage": 0.5})
+    assert p.env_steps() == 42 and p.get("actor", "coverage") == 0.5
+    p.add("actor", "made-up", {"env_steps": 1e12})         # another host's id: one second's
+    assert p.env_steps() == 42 + 1000
+    now[0] += 2.0
+    p.add("actor", "made-up", {"env_steps": 1e12})
+    assert p.env_steps() == 42 + 2000                    # the bucket holds one second at most
+    for _ in range(100):                                  # "restarts" add nothing without time
+        p.add("actor", "made-up", {"env_steps": 0})
+        p.add("actor", "made-up", {"env_steps": 1e12})
+    assert p.env_steps() == 42 + 2000
+    assert p.refused["env_steps_clamped"] == 102
+    for i in range(5000):
+        p.add("actor", f"x{i}", {"env_steps": 1.0})
+    assert len(p.latest) == p.max_senders and p.refused["too_many_senders"] > 0
+    p.verified("actor1", 10)                              # the real ones still count
+    assert p.env_steps() == 42 - 2 + 10 + 2000 + p.max_senders - 3
+
+
+def test_an_honest_remote_actor_is_counted_in_full():
+    from deploy.supervisor.progress import Progress
+    now = [0.0]
+    p = Progress(max_step_rate=1000.0, clock=lambda: now[0])
+    for t in range(1, 11):
+        now[0] = float(t)
+        p.add("actor", "hostB-0", {"env_steps": 900.0 * t})      # 900 steps/s, reported 1/s
+    assert p.env_steps() == 9000 and not p.refused
+    p.add("actor", "hostB-0", {"env_steps": 10.0})               # restarted
+    assert p.env_steps() == 9010
+
+
+_STUCK = """
+import sys, time, threading
+from common import heartbeat
+from common.service import run_service
+class S:
+    n = 0
+    def step(self):
+        self.n += 1
+        if self.n == 5:
+            with heartbeat.long_operation("a long but healthy operation"):
+                time.sleep(3.5)                       # beyond the deadline, beating
+        if self.n == 10 and sys.argv[1] == "stuck":
+            time.sleep(3600)                          # alive, stuck, silent
+        time.sleep(0.05)
+        return True
+    def close(self):
+        pass
+run_service(S(), threading.Event(), max_steps=10 if sys.argv[1] == "ok" else 0)
+"""
+
+
+def test_a_stuck_child_is_restarted_and_a_long_operation_is_not(tmp_path):
+    import sys
+    import time
+    from pathlib import Path
+
+    from deploy.supervisor.children import Child, watch_heartbeats
+    from deploy.supervisor.restart import Restarter
+    root = Path(__file__).resolve().parents[2]
+    env_argv = [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(root)!r})\n{_STUCK}"]
+    stuck = Child("stuck", "memory", env_argv + ["stuck"], tmp_path / "logs" / "stuck.log")
+    ok = Child("ok", "learner", env_argv + ["ok"], tmp_path / "logs" / "ok.log")
+    watch_heartbeats([stuck, ok], tmp_path)
+    r = Restarter(heartbeat_deadline_s=2.0)
+    try:
+        stuck.start()
+        ok.start()
+        deadline = time.time() + 30
+        while time.time() < deadline and not (stuck.restarts and ok.proc.poll() is not None):
+            assert r.tend([stuck, ok], time.time()) is None
+            time.sleep(0.1)
+        assert stuck.stuck_kills == 1 and stuck.restarts == 1 and r.stuck == 1
+        assert ok.stuck_kills == 0 and ok.proc.returncode == 0     # 3.5 s inside the deadline
+        assert "is stuck" not in (tmp_path / "logs" / "ok.log").read_text()
+    finally:
+        for k in (stuck, ok):
+            if k.alive():
+                k.proc.kill()
+                k.proc.wait(5)
