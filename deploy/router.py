@@ -11,9 +11,9 @@ import threading
 
 import zenoh
 
+from common import heartbeat
 from common.config import load_config
 from common.errors import DgmemError
-from common import heartbeat
 from common.service import stop_on_signals
 from common.transport import port_in_use, router_config
 
