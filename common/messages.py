@@ -404,6 +404,10 @@ class StatsReply(Reply, kw_only=True):
                     "`malformed`, `bad_field`, and its own: `bad_pose`, `bad_shape`, "
                     "`bad_image`, `image_too_large`, `size_mismatch`, and `queue_full`: "
                     "dropped by a full receive queue)")] = {}
+    store: Annotated[dict[str, int], msgspec.Meta(
+        description="the graph database's writer: `commits`, `commit_failures` (a full disk, "
+                    "an I/O error: the batch is kept and retried), `pending_nodes`, "
+                    "`pending_edges`, `pending_visits` (empty for a memory-only graph)")] = {}
     evicted: Annotated[dict[str, int], msgspec.Meta(
         description="actors whose state the memory dropped, by reason (`gone`: its "
                     "liveliness token went; `lru`: more than memory.max_actors)")] = {}

@@ -380,7 +380,9 @@ class DGMem:
                 "admitted": self.counts["admitted"],
                 "semantic_rejects": self.counts["semantic_rejects"],
                 "pruned": self.counts["pruned"], "rejected": dict(self.rejected),
-                "visual_index": "hnsw" if self.visual.uses_ann else "exact"}
+                "visual_index": "hnsw" if self.visual.uses_ann else "exact",
+                # a store without stats (an older GraphStore) reports none
+                "store": getattr(self.store, "stats", dict)()}
 
     def flush(self) -> None:
         """Commit every change to the store now."""

@@ -105,6 +105,10 @@ class GraphStore(Protocol):
         """Commit everything recorded so far, now."""
         ...
 
+    def stats(self) -> dict[str, int]:
+        """Commits, failed commits and what waits to be committed (``stats.store``)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -132,8 +136,21 @@ class NullStore:
     def flush(self) -> None:
         pass
 
+    def stats(self) -> dict[str, int]:
+        return {}
+
     def close(self) -> None:
         pass
+
+
+RETRY_MAX_S = 5.0
+"""A failing commit (disk full, I/O error) is retried with a doubling wait up to this."""
+
+
+def _retryable(exc: BaseException) -> bool:
+    """A commit failure that may go away (disk full, I/O error, locked): keep the batch and
+    retry. Anything else (a constraint violated: a bug) stops the writer."""
+    return isinstance(exc, (sqlite3.OperationalError, OSError))
 
 
 def encode_trajectory(t: Trajectory) -> bytes:
@@ -219,6 +236,9 @@ class SqliteStore:
         self._lock = threading.Lock()        # guards the pending batch
         self._db_lock = threading.Lock()     # guards the connection
         self._error: BaseException | None = None
+        self.failures = 0                    # failed commits (retried; the batch is kept)
+        self.last_error = ""
+        self._failing_since = 0.0
         if not self.path.exists():
             self._create()
         self.conn = self._open()
@@ -366,14 +386,47 @@ class SqliteStore:
             self._pending_edges[key] = None
 
     # -- committing (writer thread, or flush()) -----------------------------------------
-    def _commit_pending(self) -> None:
+    def _take(self) -> tuple[list, dict, dict, list]:
         with self._lock:
-            nodes, visits, edges = self._pending_nodes, self._pending_visits, self._pending_edges
-            truth = self._pending_truth
+            batch = (self._pending_nodes, self._pending_visits, self._pending_edges,
+                     self._pending_truth)
             self._pending_nodes, self._pending_visits, self._pending_edges = [], {}, {}
             self._pending_truth = []
+        return batch
+
+    def _put_back(self, batch: tuple[list, dict, dict, list]) -> None:
+        """A batch whose commit failed goes back in front of what was recorded since, so the
+        next commit writes both; a newer change of the same row wins."""
+        nodes, visits, edges, truth = batch
+        with self._lock:
+            self._pending_nodes = nodes + self._pending_nodes
+            self._pending_truth = truth + self._pending_truth
+            self._pending_visits = {**visits, **self._pending_visits}
+            merged = dict(edges)
+            for key, st in self._pending_edges.items():
+                old = merged.get(key, ())
+                if st is not None and (old is None or (old and old[2])):
+                    st = [st[0], st[1], True]       # the failed batch's trajectory is unwritten
+                merged[key] = st
+            self._pending_edges = merged
+
+    def _commit_pending(self) -> None:
+        batch = self._take()
+        nodes, visits, edges, truth = batch
         if not (nodes or visits or edges or truth):
             return
+        try:
+            self._write(nodes, visits, edges, truth)
+        except BaseException:
+            self._put_back(batch)            # never dropped before it is committed
+            raise
+        self.commits += 1
+        if self.failures and self._failing_since:
+            log.warning("graph database %s: committing again after %d failed commit(s); "
+                        "nothing was lost", self.path, self.failures)
+            self._failing_since = 0.0
+
+    def _write(self, nodes: list, visits: dict, edges: dict, truth: list) -> None:
         with self._db_lock:
             c = self.conn
             c.execute("BEGIN IMMEDIATE")
@@ -398,26 +451,67 @@ class SqliteStore:
                                   "(a, b) DO UPDATE SET count = excluded.count", (a, b, st[0]))
                 c.execute("COMMIT")
             except BaseException:
-                c.execute("ROLLBACK")
+                try:                        # SQLite may have rolled back already (disk full)
+                    if c.in_transaction:
+                        c.execute("ROLLBACK")
+                except sqlite3.Error:
+                    pass
                 raise
-        self.commits += 1
+
+    def _failed(self, exc: BaseException) -> None:
+        """Count and report one failed commit (the first of a run of failures, then every
+        minute); the batch is already back in the pending one."""
+        self.failures += 1
+        self.last_error = f"{type(exc).__name__}: {exc}"[:400]
+        now = time.monotonic()
+        if not self._failing_since or now - self._failing_since >= 60.0:
+            pending = self.stats()
+            log.error("graph database %s: commit failed (%s); keeping %d node(s) and %d edge "
+                      "change(s) pending and retrying (failures so far: %d). The graph is "
+                      "served from memory meanwhile; free space under the run directory.",
+                      self.path, self.last_error, pending["pending_nodes"],
+                      pending["pending_edges"], self.failures)
+            self._failing_since = now
 
     def _run(self) -> None:
+        wait = self.period
         while not self._stop.is_set():
-            self._wake.wait(self.period)
+            self._wake.wait(wait)
             self._wake.clear()
             try:
                 self._commit_pending()
-            except Exception as exc:  # noqa: BLE001 - surfaced to the owner on its next call
-                log.error("graph database %s: commit failed: %s", self.path, exc)
-                self._error = exc
-                return
+                wait = self.period
+            except Exception as exc:  # noqa: BLE001 - surfaced in stats, or to the owner
+                if not _retryable(exc):
+                    log.error("graph database %s: commit failed: %s", self.path, exc)
+                    self._error = exc
+                    return
+                self._failed(exc)
+                wait = min(RETRY_MAX_S, max(self.period, wait * 2))
+
+    def stats(self) -> dict[str, int]:
+        with self._lock:
+            return {"commits": self.commits, "commit_failures": self.failures,
+                    "pending_nodes": len(self._pending_nodes),
+                    "pending_edges": len(self._pending_edges),
+                    "pending_visits": len(self._pending_visits)}
 
     def flush(self) -> None:
+        """Commit now; :class:`StoreError` when that fails (the batch stays pending and the
+        writer keeps retrying)."""
         self._raise_if_failed()
-        self._commit_pending()
+        try:
+            self._commit_pending()
+        except Exception as exc:
+            if not _retryable(exc):
+                raise
+            self._failed(exc)
+            raise StoreError(f"writing graph database {str(self.path)!r} failed: "
+                             f"{self.last_error}; the changes stay pending") from None
 
     def close(self) -> None:
+        """Stop the writer and commit what is pending; :class:`StoreError` (after closing)
+        when that last commit fails, naming what was not written."""
         if self._stop.is_set():
             return
         self._stop.set()
@@ -425,7 +519,18 @@ class SqliteStore:
         self._thread.join()
         try:
             if self._error is None:
-                self._commit_pending()
+                try:
+                    self._commit_pending()
+                except Exception as exc:
+                    if not _retryable(exc):
+                        raise
+                    self._failed(exc)
+                    st = self.stats()
+                    raise StoreError(f"graph database {str(self.path)!r}: the last "
+                                     f"{st['pending_nodes']} node(s) and {st['pending_edges']} "
+                                     f"edge change(s) could not be committed at close "
+                                     f"({self.last_error}); everything committed before is "
+                                     f"intact") from None
         finally:
             with self._db_lock:
                 self.conn.close()

@@ -332,3 +332,90 @@ def test_a_stuck_child_is_restarted_and_a_long_operation_is_not(tmp_path):
             if k.alive():
                 k.proc.kill()
                 k.proc.wait(5)
+
+
+# -- a full disk ----------------------------------------------------------------------------------
+
+def _jpeg(seed: int, side: int = 64) -> bytes:
+    import cv2
+    img = np.random.default_rng(seed).integers(0, 255, (side, side, 3), np.uint8)
+    return cv2.imencode(".jpg", img)[1].tobytes()
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 1 MiB tmpfs (root only; skipped elsewhere), always unmounted."""
+    import subprocess
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({r.stderr.strip() or r.returncode})")
+
+    def resize(size: str) -> None:
+        subprocess.run(["mount", "-o", f"remount,size={size}", str(mnt)], check=True)
+    try:
+        yield mnt, resize
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def test_a_full_disk_keeps_the_pending_batch_reports_it_and_recovers(cfg, small_disk):
+    """The issue: the pending batch was dropped before commit, the rollback hid the error, the
+    writer thread exited and the service crash-looped. Now the memory keeps serving, counts and
+    logs the failures, retries, and commits everything once space returns; what was committed
+    before is never lost."""
+    import time
+
+    from services.memory.runs import open_memory
+    run, resize = small_disk
+    cfg = with_overrides(cfg, memory={"commit_interval_s": 0.1})
+    bus = LocalBus()
+    mem = MemoryService(cfg, bus, run, n_actions=3, scene="studio")
+    dim = mem.mem.encoder.dim
+    pub = bus.publisher(keys.obs(NS, "a0"))
+    seq = 0
+    try:
+        def feed(n: int) -> None:
+            nonlocal seq
+            for _ in range(n):
+                x = 1.2 * (seq % 400)
+                pub.put(wire.encode(_obs("a0", seq, [x, 1.2 * (seq // 400), 0.0, 0.0],
+                                         _unit(dim, seq), image=_jpeg(seq, 128),
+                                         width=128, height=128)))
+                seq += 1
+                _drain(mem)
+        feed(10)
+        mem.mem.flush()
+        committed = mem.mem.graph.n
+        deadline = time.monotonic() + 60
+        while mem.mem.store.stats()["commit_failures"] == 0 and time.monotonic() < deadline:
+            feed(20)
+            time.sleep(0.15)
+        st = _stats(bus, mem)
+        assert st.store["commit_failures"] >= 1 and st.store["pending_nodes"] > 0
+        assert "full" in mem.mem.store.last_error
+        feed(20)                                   # still ingesting, still answering
+        assert _stats(bus, mem).nodes == mem.mem.graph.n > committed
+        # a reader sees everything committed before the disk filled
+        reader = open_memory(cfg, run, scene="studio", n_actions=3)
+        try:
+            assert reader.graph.n >= committed
+        finally:
+            reader.close()
+        resize("64m")                               # space returns: the writer catches up
+        deadline = time.monotonic() + 20
+        while mem.mem.store.stats()["pending_nodes"] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert mem.mem.store.stats()["pending_nodes"] == 0
+        n = mem.mem.graph.n
+        poses = mem.mem.graph.poses[:n].copy()
+    finally:
+        mem.close()
+    again = open_memory(cfg, run, scene="studio", n_actions=3)
+    try:
+        assert again.graph.n == n
+        assert np.allclose(again.graph.poses[:n], poses)
+    finally:
+        again.close()

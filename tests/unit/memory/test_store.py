@@ -203,3 +203,37 @@ def test_a_damaged_graph_database_is_refused(cfg, tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(StoreError, match="corrupt"):
         _open(cfg, path)
+
+
+def test_failed_commits_keep_the_batch_and_a_later_commit_writes_it_all(cfg, tmp_path,
+                                                                       monkeypatch):
+    """Disk full injected at the SQLite layer: every change made while commits fail (nodes,
+    visits, edges with and without trajectories, deletions) is written by the first commit
+    that succeeds, exactly as if nothing had failed."""
+    path = tmp_path / "graph.db"
+    mem = _open(cfg, path, commit_interval_s=0.02)
+    store = mem.store
+    real = store._write
+    failing = [True]
+
+    def write(*args):
+        if failing[0]:
+            raise sqlite3.OperationalError("database or disk is full")
+        return real(*args)
+    monkeypatch.setattr(store, "_write", write)
+    _build(mem)                                    # while every commit fails
+    deadline = time.monotonic() + 10
+    while store.stats()["commit_failures"] < 3 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert store.stats()["commit_failures"] >= 3 and store.stats()["pending_nodes"] == mem.graph.n
+    with pytest.raises(StoreError, match="disk is full"):
+        mem.flush()
+    failing[0] = False                             # space is back
+    mem.flush()
+    assert store.stats()["pending_nodes"] == 0
+    mem.close()
+    again = _open(cfg, path)
+    try:
+        _same_graph(mem, again)
+    finally:
+        again.close()
