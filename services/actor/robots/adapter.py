@@ -20,6 +20,8 @@ import logging
 import threading
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Callable
 
 import msgpack
@@ -93,6 +95,7 @@ class ZenohRobot:
         self._subs: list[zenoh.Subscriber] = []
         self._token = None
         self._pub = None
+        self._stop_pub = None
         self.session = session if session is not None else \
             open_client(cfg.transport, spec.connect or None)
         try:
@@ -101,6 +104,13 @@ class ZenohRobot:
             self._pub = self.session.declare_publisher(
                 self.keys.cmd, congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE, express=True)
+            # stops have a publisher of their own at Zenoh's highest data priority (its own
+            # transmission queue), and never wait for a motion command's put: a congested or
+            # blocked motion publisher cannot delay the watchdog's or e-stop's zero motion
+            self._stop_pub = self.session.declare_publisher(
+                self.keys.cmd, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE, express=True,
+                priority=zenoh.Priority.REAL_TIME)
             ring = zenoh.handlers.RingChannel  # state streams: the newest matters, drop oldest
             k = self.keys
             self._estop_sub = self.session.declare_subscriber(k.estop, ring(4))
@@ -201,40 +211,60 @@ class ZenohRobot:
             time.sleep(_POLL_S)
 
     # -- commands -----------------------------------------------------------------------
-    def _put(self, build: Callable[[int, float], bytes]) -> None:
-        """Publish ``build(seq, t)`` on the command key; both threads send, one at a time."""
+    def _put(self, build: Callable[[int, float], bytes], stop: bool = False) -> None:
+        """Publish ``build(seq, t)`` on the command key. Only the sequence number is taken
+        under a lock (a short one: never held across a put), so a motion put that blocks
+        cannot hold up a stop; a stop sent meanwhile has the higher number, and the robot
+        drops the older motion command if it arrives after it (docs/robots.md, ordering)."""
         with self._send_lock:
             self._seq += 1
-            now = time.time()
-            att = None
-            if self.spec.mode == "rmw_zenoh":
-                att = rmw_zenoh_attachment(self._seq, time.time_ns(), self._gid)
-            assert self._pub is not None
-            self._pub.put(build(self._seq, now), attachment=att)
+            seq = self._seq
+        now = time.time()
+        att = None
+        if self.spec.mode == "rmw_zenoh":
+            att = rmw_zenoh_attachment(seq, time.time_ns(), self._gid)
+        pub = self._stop_pub if stop else self._pub
+        assert pub is not None
+        pub.put(build(seq, now), attachment=att)
+
+    @contextmanager
+    def _unlocked(self) -> Iterator[None]:
+        """Release the state lock (held once, by ``act``) around a put: the pump thread --
+        watchdog, e-stops -- must never wait for a publisher (a blocked put once stalled it
+        for up to 5 s while a motion command went out)."""
+        self._cond.release()
+        try:
+            yield
+        finally:
+            self._cond.acquire()
 
     def _send_motion(self, action: int, twist: tuple[float, float, float]) -> None:
-        if self.spec.ros2:
-            self._put(lambda seq, t: ros2.encode_cmd(self.spec.cmd_type, twist[0], twist[1], t))
-        elif self.spec.velocity:
-            self._put(lambda seq, t: VelocityCmd(seq, t, *twist).encode())
-        else:
-            self._put(lambda seq, t: ActionCmd(seq, t, ACTION_NAMES[action]).encode())
+        """Command motion; called by ``act`` with the state lock held, published without."""
+        with self._unlocked():
+            if self.spec.ros2:
+                self._put(lambda seq, t: ros2.encode_cmd(self.spec.cmd_type, twist[0], twist[1],
+                                                         t))
+            elif self.spec.velocity:
+                self._put(lambda seq, t: VelocityCmd(seq, t, *twist).encode())
+            else:
+                self._put(lambda seq, t: ActionCmd(seq, t, ACTION_NAMES[action]).encode())
         self._limiter.mark(time.time())
         self.state.counters["commands_sent"] += 1
 
     def _send_stop(self, reason: str) -> None:
         """Zero motion now; never rate-limited. ROS 2 gets three zero twists (cmd_vel is
         often best-effort on the robot's DDS side)."""
-        if self._pub is None:
+        if self._stop_pub is None:
             return
         try:
             if self.spec.ros2:
                 for _ in range(3):
-                    self._put(lambda seq, t: ros2.encode_cmd(self.spec.cmd_type, 0.0, 0.0, t))
+                    self._put(lambda seq, t: ros2.encode_cmd(self.spec.cmd_type, 0.0, 0.0, t),
+                              stop=True)
             elif self.spec.velocity:
-                self._put(lambda seq, t: VelocityCmd(seq, t, 0.0, 0.0, 0.0).encode())
+                self._put(lambda seq, t: VelocityCmd(seq, t, 0.0, 0.0, 0.0).encode(), stop=True)
             else:
-                self._put(lambda seq, t: ActionCmd(seq, t, STOP).encode())
+                self._put(lambda seq, t: ActionCmd(seq, t, STOP).encode(), stop=True)
         except zenoh.ZError as exc:  # the session is gone: the robot's own timeouts act
             log.warning("robot %s: stop (%s) could not be sent: %s", self.spec.key, reason, exc)
             return
@@ -341,7 +371,8 @@ class ZenohRobot:
                         outcome = "timeout"
                         self.state.count("motion_timeout", f"action {ACTION_NAMES[action]}")
                     elif not twist_over and now >= end_motion:
-                        self._send_stop("end")
+                        with self._unlocked():
+                            self._send_stop("end")
                         twist_over = True
                     elif not twist_over and now >= next_twist:
                         self._send_motion(action, twist)  # cmd_vel is a level command
@@ -349,7 +380,8 @@ class ZenohRobot:
                     self._cond.wait(0.01)
             finally:
                 if outcome != "settled" or not twist_over:
-                    self._send_stop(outcome or "abort")
+                    with self._unlocked():
+                        self._send_stop(outcome or "abort")
             frac = rc.min_move_fraction if fwd else rc.min_turn_fraction
             collided = mon.progress() < frac
             self.state.last_collided = collided
@@ -404,8 +436,8 @@ class ZenohRobot:
         self._teardown()
 
     def _teardown(self) -> None:
-        entities = [*self._subs, self._pub, self._token]
-        self._subs, self._pub, self._token = [], None, None
+        entities = [*self._subs, self._pub, self._stop_pub, self._token]
+        self._subs, self._pub, self._stop_pub, self._token = [], None, None, None
         for e in entities:
             if e is not None:
                 try:
