@@ -134,20 +134,24 @@ class OracleNavigator(Navigator):
     """The navigator with ground-truth localization (oracle ``localize``).
 
     The evaluation loop sets :attr:`pose` (the robot's true pose) before every step and
-    :attr:`goal_pose` before :meth:`reset`. Only the two localizations change: planning,
+    :attr:`true_goal` before :meth:`reset`. Only the two localizations change: planning,
     subgoal arrival, re-planning and the stop rule are the navigator's own. Rule 6 (keep near
     the previous node) is skipped, as ground truth needs no guard against look-alikes."""
 
     def __init__(self, graph: GraphView, policy: PolicyNet, params: EvalConfig,
                  truth: NodeTruth, arrive_m: float = EXPERT_TOL_M,
-                 arrive_rad: float = math.radians(15.0), turn_deg: float = 30.0) -> None:
+                 arrive_rad: float = math.radians(15.0), turn_deg: float = 30.0,
+                 origin: tuple[float, float, float] | None = None) -> None:
         """``arrive_m``, ``arrive_rad``: how near a subgoal's pose counts as standing on it
-        (the expert's arrival: its tolerance, and half a turn)."""
+        (the expert's arrival: its tolerance, and half a turn). ``origin``: the world pose the
+        graph's pose frame starts at (the actors' spawn); with it and odometry the tracked
+        pose (rule 11) is the truth too, exact at odometry noise 0."""
         super().__init__(graph, policy, params, turn_deg=turn_deg)
+        self.origin = origin
         self.truth = truth
         self.arrive_m, self.arrive_rad = arrive_m, arrive_rad
         self.pose: tuple[float, float, float] | None = None
-        self.goal_pose: tuple[float, float, float] | None = None
+        self.true_goal: tuple[float, float, float] | None = None    # world frame
 
     def _on_subgoal(self) -> bool:
         sub = self.state.subgoal
@@ -158,7 +162,7 @@ class OracleNavigator(Navigator):
             abs(wrap_angle(self.pose[2] - yaw)) <= self.arrive_rad + 1e-9
 
     def localize_goal(self, goal: np.ndarray) -> int:
-        n = None if self.goal_pose is None else self.truth.nearest(*self.goal_pose)
+        n = None if self.true_goal is None else self.truth.nearest(*self.true_goal)
         return super().localize_goal(goal) if n is None else n
 
     def localize(self, obs: np.ndarray) -> int:
@@ -167,8 +171,28 @@ class OracleNavigator(Navigator):
         n = None if self.pose is None else self.truth.nearest(*self.pose)
         return super().localize(obs) if n is None else n
 
+    def reset(self, goal_feature: np.ndarray) -> None:
+        """As the navigator's, and with odometry (rule 13) the goal's pose is the true goal
+        node's, not the view the goal image looks most like."""
+        super().reset(goal_feature)
+        n = None if self.true_goal is None else self.truth.nearest(*self.true_goal)
+        if n is not None and self.goal_pose is not None and self.poses is not None:
+            self.state.goal_node = n
+            self._goals_tried = [n]
+            x, y, yaw = (float(v) for v in self.poses[self._index[n]])
+            self.goal_pose = (x, y, yaw)
+            self._goal_poses = [self.goal_pose]
+
     def _keep_local(self, obs: np.ndarray, here: int) -> int:
         return here
+
+    def _track(self, obs: np.ndarray, odom: tuple[float, float, float] | None) -> None:
+        if self.origin is None or self.pose is None or self.poses is None or odom is None:
+            super()._track(obs, odom)
+            return
+        from services.actor.sim.odometry import to_start_frame
+        p = to_start_frame(self.origin, *self.pose)
+        self.where = (p.x, p.y, p.yaw)
 
     def _localize_near(self, obs: np.ndarray, where: tuple[float, float, float]) -> int:
         return self.localize(obs)          # the truth, tracked or not

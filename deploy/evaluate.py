@@ -207,7 +207,7 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
     truth = NodeTruth(gt, positions)
     view = DGMemView(mem)
     nav = OracleNavigator(view, policy, ec, truth, arrive_rad=math.radians(sim.turn_deg) / 2,
-                          turn_deg=sim.turn_deg) \
+                          turn_deg=sim.turn_deg, origin=start) \
         if "localize" in oracles \
         else Navigator(view, policy, ec, turn_deg=sim.turn_deg)
     driver = ExpertDriver(Expert.from_ground_truth(gt, sim.move_step, sim.turn_deg),
@@ -218,7 +218,7 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
         gimg = goal_image if goal_image is not None else robot.render_at(*goal)
         obs = robot.place(*s0)
         if isinstance(nav, OracleNavigator):
-            nav.goal_pose = goal
+            nav.true_goal = goal
         nav.reset(enc.encode([gimg])[0])
         if driver is not None:
             driver.reset(goal)

@@ -83,7 +83,7 @@ def test_the_oracle_navigator_localizes_by_truth_not_by_view(cfg):
     oracle.pose = (2.4, 1.4, 0.0)
     assert visual.localize(feats[0]) == 0
     assert oracle.localize(feats[0]) == 3             # the view says 0, the truth says 3
-    oracle.goal_pose = (0.6, 1.4, 0.0)
+    oracle.true_goal = (0.6, 1.4, 0.0)
     oracle.reset(feats[3])
     assert oracle.state.goal_node == 2
 
