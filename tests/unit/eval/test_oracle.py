@@ -145,3 +145,41 @@ def test_a_robot_standing_on_its_subgoal_is_localized_there(cfg):
     assert nav.localize(feats[0]) == 0               # within 0.15 m and 15 degrees of node 0
     nav.pose = (0.64, 0.5, 0.5)
     assert nav.localize(feats[0]) == 1               # facing too far away from node 0's view
+
+
+class _PosedView(_View):
+    """_View with node poses and view frames: the odometry navigator's graph."""
+
+    def __init__(self, feats, poses):
+        super().__init__(feats)
+        self.poses = poses
+
+    def node_poses(self):
+        return self.poses
+
+    def view_frames(self):
+        return self.feats, self.poses
+
+    def edge_waypoints(self, a, b):
+        return None
+
+
+def test_with_odometry_the_oracle_tracks_and_aims_at_the_truth(cfg):
+    """The tracked pose is the true pose in the graph's frame (origin: the spawn) and the
+    goal's pose is the true goal node's, not the view the goal image looks most like."""
+    gt = _two_rooms()
+    feats = np.eye(4, dtype=np.float32)
+    world = np.array([[0.5, 0.5, 0.0], [2.5, 0.5, 0.0], [0.5, 1.5, 0.0], [2.5, 1.5, 0.0]])
+    origin = (0.5, 0.5, math.pi / 2)                    # the graph's frame: spawn, facing +y
+    graph = np.array([[0.0, 0.0, 0.0, 0.0], [0.0, -2.0, 0.0, -math.pi / 2],
+                      [1.0, 0.0, 0.0, -math.pi / 2], [1.0, -2.0, 0.0, -math.pi / 2]])
+    policy = PolicyNet(4, 3, [8], 8)
+    oracle = OracleNavigator(_PosedView(feats, graph), policy, cfg.eval, NodeTruth(gt, world),
+                             origin=origin)
+    oracle.true_goal = (2.4, 1.4, 0.0)
+    oracle.reset(feats[0])                              # the image looks like node 0
+    assert oracle.state.goal_node == 3
+    assert oracle.goal_pose == pytest.approx((1.0, -2.0, -math.pi / 2))
+    oracle.pose = (2.5, 0.5, 0.0)
+    oracle._track(feats[2], (9.0, 9.0, 1.0))            # whatever the odometry says
+    assert oracle.where == pytest.approx((0.0, -2.0, -math.pi / 2))
