@@ -171,17 +171,19 @@ class OracleNavigator(Navigator):
         n = None if self.pose is None else self.truth.nearest(*self.pose)
         return super().localize(obs) if n is None else n
 
-    def reset(self, goal_feature: np.ndarray) -> None:
-        """As the navigator's, and with odometry (rule 13) the goal's pose is the true goal
-        node's, not the view the goal image looks most like."""
-        super().reset(goal_feature)
+    def _set_goal_pose(self, frame: int) -> None:
+        """With odometry (rule 13) the goal's pose is the true goal node's, not that of the
+        view the goal image looks most like."""
         n = None if self.true_goal is None else self.truth.nearest(*self.true_goal)
-        if n is not None and self.goal_pose is not None and self.poses is not None:
-            self.state.goal_node = n
-            self._goals_tried = [n]
-            x, y, yaw = (float(v) for v in self.poses[self._index[n]])
-            self.goal_pose = (x, y, yaw)
-            self._goal_poses = [self.goal_pose]
+        if n is None or self.poses is None:
+            super()._set_goal_pose(frame)
+            return
+        self.state.goal_node = n
+        self._goals_tried = [n]
+        x, y, yaw = (float(v) for v in self.poses[self._index[n]])
+        self.goal_pose = (x, y, yaw)
+        self._goal_poses = [self.goal_pose]
+        self._plans, self._spin = {}, 0
 
     def _keep_local(self, obs: np.ndarray, here: int) -> int:
         return here

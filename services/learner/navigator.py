@@ -174,6 +174,7 @@ class Navigator:
         self._last_action = -1
         self._planned, self._last_key = False, (-1, -1)
         self._obs = np.zeros(self.feats.shape[1], np.float32)
+        self._goal_frame = -1
 
     # -- localization -----------------------------------------------------------------
     def _values(self, obs: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -277,8 +278,8 @@ class Navigator:
         self.where, self._look, self._spin = None, 0, 0
         self._goals_tried = [self.state.goal_node]
         self.goal_pose, self._goal_poses = None, []
-        if len(self.frame_feats):                            # rule 13: the finest view
-            self._set_goal_pose(int(np.argmax(self.frame_feats @ self.goal)))
+        self._goal_frame = int(np.argmax(self.frame_feats @ self.goal)) \
+            if len(self.frame_feats) else -1               # rule 13, once odometry comes
         self._detour, self._last_action = [], -1
         self._planned, self._last_key = False, (-1, -1)
         self._approach, self._approach_cos = [], -1.0
@@ -398,6 +399,9 @@ class Navigator:
         s = self.state
         obs = np.asarray(obs_feature, np.float32)
         self._obs = obs
+        if odom is not None and self._goal_frame >= 0:      # rule 13: the finest view
+            self._set_goal_pose(self._goal_frame)
+            self._goal_frame = -1
         self._track(obs, odom)
         s.tracked = self.where is not None
         if self.where is not None:

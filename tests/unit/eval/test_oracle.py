@@ -178,8 +178,8 @@ def test_with_odometry_the_oracle_tracks_and_aims_at_the_truth(cfg):
                              origin=origin)
     oracle.true_goal = (2.4, 1.4, 0.0)
     oracle.reset(feats[0])                              # the image looks like node 0
+    oracle.pose = (2.5, 0.5, 0.0)
+    oracle.step(feats[1], (9.0, 9.0, 1.0), False)       # whatever the odometry says
     assert oracle.state.goal_node == 3
     assert oracle.goal_pose == pytest.approx((1.0, -2.0, -math.pi / 2))
-    oracle.pose = (2.5, 0.5, 0.0)
-    oracle._track(feats[2], (9.0, 9.0, 1.0))            # whatever the odometry says
     assert oracle.where == pytest.approx((0.0, -2.0, -math.pi / 2))

@@ -185,3 +185,16 @@ def test_without_odometry_the_navigator_uses_images_only(world):
     nav.reset(views(2.0, 1.0, 0.0))
     nav.step(robot.view())                            # no odometry given
     assert nav.where is None and not nav.state.tracked
+
+
+def test_the_goal_comes_from_the_views_only_once_odometry_does(world):
+    """Rule 13 re-localizes the goal by its finest view only for a robot with odometry; the
+    images-only navigator keeps rule 1's goal node."""
+    views, graph, policy, params = world
+    nav = Navigator(graph, policy, params, turn_deg=30.0)
+    nav.reset(views(2.0, 1.0, 0.0))
+    rule1 = nav.state.goal_node
+    nav.step(views(0.0, 0.0, 0.0))                    # no odometry: nothing changes
+    assert nav.goal_pose is None and nav.state.goal_node == rule1
+    nav.step(views(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False)
+    assert nav.goal_pose == pytest.approx((2.0, 1.0, 0.0))
