@@ -408,6 +408,10 @@ class StatsReply(Reply, kw_only=True):
         description="the graph database's writer: `commits`, `commit_failures` (a full disk, "
                     "an I/O error: the batch is kept and retried), `pending_nodes`, "
                     "`pending_edges`, `pending_visits` (empty for a memory-only graph)")] = {}
+    query_errors: Annotated[dict[str, int], msgspec.Meta(
+        description="queries answered with an error, by reason (the wire's for bad "
+                    "parameters, `busy` for a search over its time budget, the memory's "
+                    "own, e.g. `UnknownNode`)")] = {}
     evicted: Annotated[dict[str, int], msgspec.Meta(
         description="actors whose state the memory dropped, by reason (`gone`: its "
                     "liveliness token went; `lru`: more than memory.max_actors)")] = {}

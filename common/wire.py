@@ -128,7 +128,11 @@ def _kinds(cls: type) -> dict[str, str]:
 def _why(cls: type, payload: bytes, exc: Exception) -> WireError:
     """Classify a message msgspec refused (the slow path: only bad messages take it)."""
     tag = getattr(getattr(cls, "__struct_config__", None), "tag", None)
-    reason = getattr(exc.__cause__ or exc.__context__, "reason", None)
+    # the check that failed (``Invalid``, from a record's own checks or the array hook); never
+    # an exception that happened to be handled when decode was called (found by the fuzzer: a
+    # decode inside an ``except`` block took that exception's reason)
+    cause = exc.__cause__ or exc.__context__
+    reason = cause.reason if isinstance(cause, Invalid) else None
     try:
         raw = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several kinds on garbage
@@ -165,6 +169,10 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview, max_bytes: int
         msg = _decoder(cls).decode(payload)
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
         raise _why(cls, bytes(payload), exc) from None
+    except RecursionError:          # containers nested thousands deep (found by the fuzzer)
+        raise WireError("malformed", "containers nested too deeply") from None
+    except UnicodeDecodeError:      # a string that is not UTF-8 (found by the fuzzer)
+        raise WireError("malformed", "a string is not valid UTF-8") from None
     finally:
         RECEIVING.reset(token)
     if isinstance(msg, Message) and msg.v != VERSION:

@@ -89,8 +89,10 @@ class WeightsSync:
         try:
             core.apply_weights(blob)
             return 1
-        except InvalidInput as exc:
-            log.warning("weights refused: %s", exc)
+        except InvalidInput as exc:    # complete and as announced, but not for this policy
+            self.rx.dropped["refused"] += 1
+            if self.rx.dropped["refused"] == 1:
+                log.warning("weights refused: %s (further ones are only counted)", exc)
             return 0
 
     def _poll_fetch(self) -> bytes | None:
@@ -224,7 +226,16 @@ class ActorService:
         _drain(self._goal_sub, Goal, self._take_goal, self.bad)
 
     def _take_goal(self, m: Goal) -> None:
-        if m.feature.shape == (self.core.encoder.dim,) and m.actor == self.ident:
+        """Take a goal meant for this actor with a feature of this encoder's length; any
+        other is counted (bad_shape, bad_field) and dropped (it once went uncounted)."""
+        if m.actor != self.ident:
+            self.bad.drop(keys.goal(self.ns, self.ident), "bad_field",
+                          f"a goal for actor {m.actor!r} on {self.ident!r}'s key")
+        elif m.feature.shape != (self.core.encoder.dim,):
+            self.bad.drop(keys.goal(self.ns, self.ident), "bad_shape",
+                          f"goal feature of shape {m.feature.shape}, this encoder gives "
+                          f"({self.core.encoder.dim},)")
+        else:
             self.core.set_goal(m)
 
     def _publish_metrics(self, final: bool = False) -> None:

@@ -21,6 +21,7 @@ segments, policy lag, dropped stale steps and bad messages by reason.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import logging
@@ -44,6 +45,52 @@ from services.learner.weights import encode_weights
 
 log = logging.getLogger("dgmem.learner")
 M = TypeVar("M", Segment, ImitationBatch)
+
+
+FEATURE_BOUND = 1e3
+"""|feature| bound of segments and imitation batches (the encoders' features are unit rows)."""
+VALUE_BOUND = 1e6
+"""|value|, |bootstrap| and |reward| bound (the obs message's value bound; DGMem's rewards are
+a few units); beyond, a segment is refused at receipt: huge finite numbers once turned the
+policy's weights into NaN, which every actor would then have loaded (found by the fuzzer)."""
+
+
+def _bounded(a: np.ndarray, lo: float, hi: float) -> bool:
+    return a.size == 0 or (float(a.min()) >= lo and float(a.max()) <= hi)
+
+
+def check_segment(s: Segment, feature_dim: int, hidden: int, n_actions: int) -> None:
+    """:class:`wire.WireError` unless ``s`` fits this learner and its numbers are in bounds."""
+    try:
+        s.validate(feature_dim, hidden, n_actions)
+    except ValueError as exc:
+        raise wire.WireError("bad_shape", str(exc)) from None
+    if not (_bounded(s.obs, -FEATURE_BOUND, FEATURE_BOUND)
+            and _bounded(s.goal, -FEATURE_BOUND, FEATURE_BOUND)
+            and _bounded(s.h0, -FEATURE_BOUND, FEATURE_BOUND)):
+        raise wire.WireError("bad_number", f"segment features beyond +-{FEATURE_BOUND:g}")
+    if not (_bounded(s.values, -VALUE_BOUND, VALUE_BOUND)
+            and _bounded(s.rewards, -VALUE_BOUND, VALUE_BOUND)
+            and abs(s.bootstrap) <= VALUE_BOUND):
+        raise wire.WireError("bad_number", f"segment values, rewards or bootstrap beyond "
+                                           f"+-{VALUE_BOUND:g}")
+    if not _bounded(s.logp, -50.0, 0.0):
+        raise wire.WireError("bad_number", "segment logp outside [-50, 0] (as obs.logp)")
+    if not _bounded(s.versions, 0, 2 ** 62):
+        raise wire.WireError("bad_number", "segment versions must be >= 0")
+
+
+def check_imitation(b: ImitationBatch, feature_dim: int, n_actions: int) -> None:
+    """:class:`wire.WireError` unless ``b`` fits this learner (feature length, actions)."""
+    B, T, D = b.obs.shape
+    if B < 1 or T < 1 or D != feature_dim:
+        raise wire.WireError("bad_shape", f"imitation batch of shape {b.obs.shape}, this "
+                                          f"learner takes (B >= 1, T >= 1, {feature_dim})")
+    if not (_bounded(b.obs, -FEATURE_BOUND, FEATURE_BOUND)
+            and _bounded(b.goal, -FEATURE_BOUND, FEATURE_BOUND)):
+        raise wire.WireError("bad_number", f"imitation features beyond +-{FEATURE_BOUND:g}")
+    if not _bounded(b.actions[b.mask], 0, n_actions - 1):
+        raise wire.WireError("bad_field", f"imitation actions outside 0..{n_actions - 1}")
 
 
 def chunk(blob: bytes, size: int) -> list[bytes]:
@@ -104,6 +151,7 @@ class LearnerService:
         self.imitation: deque[ImitationBatch] = deque(maxlen=max(1, 4 * self.imitation_batches))
         self.imitation_per_update: list[int] = []    # batches each update trained on
         self.last_stats: dict[str, float] | None = None
+        self.nonfinite_updates = 0
         self._first_wait: float | None = None
         self._token = bus.token(keys.alive(ns, "learner", ident))
         qb = cfg.transport.queue_bytes
@@ -136,7 +184,7 @@ class LearnerService:
         fetches; True when there was work."""
         busy = self._drain_imitation()
         self._queue_drops.sync()
-        if self._drain(self._seg_sub, Segment, self.segments.append):
+        if self._drain(self._seg_sub, Segment, self._take_segment):
             busy = True
             if self.segments and self._first_wait is None:
                 self._first_wait = self.clock()
@@ -164,11 +212,20 @@ class LearnerService:
             self._metrics.put(wire.encode(Metrics(
                 role="learner", id=self.ident, t=time.time(),
                 values={"version": c.version, "updates": c.updates, "env_steps": c.env_steps,
-                        "dropped_stale": c.dropped_stale, "bad_messages": self.bad.total})))
+                        "dropped_stale": c.dropped_stale, "bad_messages": self.bad.total,
+                        "nonfinite_updates": self.nonfinite_updates})))
         return busy
 
     def _drain_imitation(self) -> bool:
-        return self._drain(self._il_sub, ImitationBatch, self.imitation.append)
+        return self._drain(self._il_sub, ImitationBatch, self._take_imitation)
+
+    def _take_segment(self, s: Segment) -> None:
+        check_segment(s, self.feature_dim, self.learner.net.gru_size, self.n_actions)
+        self.segments.append(s)
+
+    def _take_imitation(self, b: ImitationBatch) -> None:
+        check_imitation(b, self.feature_dim, self.n_actions)
+        self.imitation.append(b)
 
     def _drain(self, sub: Subscription, cls: type[M], sink: Callable[[M], None]) -> bool:
         """Decode every waiting message of ``sub`` into ``sink``; bad ones are dropped and
@@ -192,8 +249,19 @@ class LearnerService:
         self.imitation_per_update.append(len(il))
         self._first_wait = self.clock() if len(segments) < len(self.segments) else None
         behaviour = self._behaviour(segments)      # before the update: its version counts
+        lr = self.learner
+        before = copy.deepcopy((lr.net.state_dict(), lr.opt.state_dict()))
         with heartbeat.long_operation("a learner update"):
             stats = self.learner.update(segments, il)
+        if not all(bool(torch.isfinite(p).all()) for p in self.learner.net.parameters()):
+            # never broadcast NaN weights: back to the weights before, counted (the version
+            # still moves on, so the cadence and the actors' versions stay as they were)
+            version = self.learner.c.version
+            lr.net.load_state_dict(before[0])
+            lr.opt.load_state_dict(before[1])
+            self.nonfinite_updates += 1
+            log.error("version %d: the update made the weights non-finite; kept the previous "
+                      "weights (%d such updates)", version, self.nonfinite_updates)
         self.last_stats = stats
         c = self.learner.c
         with open(self.run_dir / "learner_log.jsonl", "a") as f:      # one row per update

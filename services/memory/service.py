@@ -76,6 +76,7 @@ class QueryHandler:
         self.mem = mem
         self.timeout_s = timeout_s            # a path search's time budget (None: unbounded)
         self.busy = 0                         # queries cut off by it
+        self.errors: Counter[str] = Counter()  # error replies by reason (stats.query_errors)
         self.dropped = dropped if dropped is not None else BadInput()
         self.evicted = evicted if evicted is not None else Counter()
 
@@ -83,7 +84,8 @@ class QueryHandler:
         mem, g = self.mem, self.mem.graph
         if name == "stats":
             return msgspec.convert({**mem.stats(), "dropped": dict(self.dropped.counts),
-                                    "evicted": dict(self.evicted)}, StatsReply)
+                                    "evicted": dict(self.evicted),
+                                    "query_errors": dict(self.errors)}, StatsReply)
         if name == "nodes":
             lo, hi, nxt = _page(params, g.n)
             return NodesReply(nodes=[NodeInfo(id=i, pose=[float(v) for v in g.poses[i]][:4],
@@ -124,6 +126,7 @@ class QueryHandler:
         except Exception as exc:  # noqa: BLE001 - any failure is the asker's answer
             if isinstance(exc, Busy):
                 self.busy += 1
+            self.errors[str(getattr(exc, "reason", None) or type(exc).__name__)] += 1
             text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             answer = QueryError(error=text[:400])
         return wire.encode(answer)

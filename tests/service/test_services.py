@@ -176,11 +176,12 @@ def test_learner_service_updates_per_group_and_serves_weights(cfg, tmp_path):
         lrn.step()
         assert lrn.learner.c.updates == 0          # one segment of the two a group needs
         seg_pub.put(wire.encode(_segment(4, "a1")))
-        seg_pub.put(wire.encode(_segment(5, "a1")))        # wrong feature size: rejected
+        seg_pub.put(wire.encode(_segment(5, "a1")))        # wrong feature size: refused
         seg_pub.put(b"\x00")                               # not a message: counted, dropped
         lrn.step()
         assert lrn.learner.c.updates == 1 and lrn.imitation_per_update == [2]
-        assert lrn.bad.total == 1
+        # both counted at receipt (the misfit segment never takes a place in a group)
+        assert dict(lrn.bad.counts) == {"bad_shape": 1, "malformed": 1}
         rows = [json.loads(x) for x in (tmp_path / "learner_log.jsonl").read_text().splitlines()]
         assert rows[-1]["imitation_batches"] == 2 and rows[-1]["segments"] == 2
         # a late joiner fetches the current version's chunks
