@@ -109,14 +109,16 @@ class Malformed:
     def __init__(self, base: msgspec.Struct, seed: int = SEED,
                  image_fields: tuple[tuple[str, str | None, str | None], ...] = (),
                  oversize: int | None = None, extra: list[Callable[[random.Random], Variant]]
-                 | None = None) -> None:
+                 | None = None, plain: dict | None = None,
+                 fresh: Callable[[dict, int], None] | None = None) -> None:
         self.cls = type(base)
-        self.base = _plain(base)
+        self.base = _plain(base) if plain is None else dict(plain)
         self.rng = random.Random(seed)
         self.fields = {f.name: f for f in msgspec.structs.fields(self.cls)}
         self.image_fields = image_fields
         self.oversize = oversize
         self.extra = extra or []
+        self.fresh = fresh          # updates the base before each variant (a new seq, ...)
 
     # -- helpers --------------------------------------------------------------------------
     def _field(self, pred: Callable[[str, object], bool] = lambda k, v: True) -> str | None:
@@ -276,6 +278,8 @@ class Malformed:
             kinds += [self.image] * 4
         kinds += [lambda f=f: f(self.rng) for f in self.extra]
         for i in range(n):
+            if self.fresh is not None:
+                self.fresh(self.base, i)
             if self.oversize is not None and i % 200 == 199:
                 yield self.oversized()
             else:
