@@ -243,8 +243,12 @@ def protocol_markdown() -> str:
               f"tables say and take at most {MAX_QUERY_BYTES} bytes; `nodes` and `edges` "
               f"answer a page at a time (`limit` at most {MAX_PAGE}, from `offset`; `next` is "
               "the next page's `offset`, null after the last; ask again until it is null). "
-              "The memory answers a bounded number of queries between ingest steps, so a "
-              "flood of queries delays replies, not observations.", ""]
+              "The memory answers a bounded number of queries, for a bounded time "
+              "(`memory.query_budget_s`), between ingest steps, so a flood of queries or slow "
+              "ones delay replies, not observations; a `path` search running past "
+              "`memory.query_timeout_s` is cut off with the error `busy: ... busy, retry` "
+              "(ask again, or for a nearer goal). Error replies are counted by reason in "
+              "`stats.query_errors`.", ""]
     for name, (params, reply, what) in QUERIES.items():
         lines += [f"#### `{name}`: {what}", ""]
         p = _field_rows(params)
