@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from common import heartbeat
 from common.config import Config
 from common.errors import InvalidInput
 from common.service import run_service
@@ -43,8 +44,9 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
     check_name(ident, "actor id")
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
-    enc = make_encoder(cfg.memory)
-    robot = make_robot_for(cfg, robot_kind, robot_key, connect, seed)
+    with heartbeat.long_operation("loading the encoder and the robot"):
+        enc = make_encoder(cfg.memory)
+        robot = make_robot_for(cfg, robot_kind, robot_key, connect, seed)
     try:
         core = ActorCore(enc, build_policy(enc.dim, len(robot.action_names), cfg.learner.fc_sizes,
                                            cfg.learner.gru_size), seed=seed)
@@ -52,8 +54,9 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
         if robot_kind == "sim":   # ground truth for the run's metrics only, never for learning
             from services.actor.sim.groundtruth import Coverage, GroundTruth
             s = cfg.sim
-            coverage = Coverage(GroundTruth(robot.scene, s.occupancy_res, s.robot_radius,
-                                            s.robot_height), s.coverage_cell)
+            with heartbeat.long_operation("building the ground truth"):
+                coverage = Coverage(GroundTruth(robot.scene, s.occupancy_res, s.robot_radius,
+                                                s.robot_height), s.coverage_cell)
         with ZenohBus.open(cfg.transport, connect) as bus:
             svc = ActorService(
                 cfg, bus, robot, ident, core,
