@@ -123,6 +123,7 @@ def test_fuzz_weights_fetch(learner):
         assert c.version == lrn.learner.c.version
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")   # the point of it
 def test_an_update_that_would_make_the_weights_non_finite_is_undone(learner):
     """Defence in depth behind the receipt bounds: a group built in-process with rewards of
     3e38 (the float32 maximum) is trained on, and the weights it would leave are not kept."""
