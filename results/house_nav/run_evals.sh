@@ -1,25 +1,31 @@
 #!/bin/bash
-# The house-navigation table (docs/learning.md, "Navigating by odometry"): 100 held-out episodes
-# (seed 1; seed 0 was used while tuning the navigator) per house and navigator variant.
-# Resumable: a row whose JSON exists is skipped. Usage: run_evals.sh RUNS_DIR [houses...]
+# The house-navigation table (docs/learning.md, "Navigating by odometry"): held-out episodes
+# (seed 1 = deploy/episodes/<house>.json; seed 0 was used while tuning the navigator) per
+# house and navigator variant. Resumable: a row whose JSON exists is skipped.
+# Usage: run_evals.sh RUNS_DIR   (then: .venv/bin/python results/house_nav/table.py)
+# Runs: studio20k_new = dgmem train --scene studio --steps 20000, apartment50k = --scene
+# apartment --steps 50000, villa50k = --scene villa --steps 50000, villa120k = villa50k
+# resumed for 70000 more steps, up20k = dgmem up --steps 20000 (the studio through the stack).
 set -u
-runs=${1:-/work/runs}; shift || true
-houses=${*:-"studio20k_new apartment50k villa50k"}
+runs=${1:-/work/runs}
 out=$(dirname "$0")
-n=100; seed=1
-common="--set eval.sim_margin=0.0"     # these runs recorded the earlier default (0.05)
-for run in $houses; do
-  for row in default policy_tracked paper oracle_both; do
-    f=$out/$run.$row.json
-    [ -s "$f" ] && continue
-    case $row in
-      default) extra="";;
-      policy_tracked) extra="--set eval.controller=policy";;
-      paper) extra="--set eval.odometry=false --set eval.controller=policy";;
-      oracle_both) extra="--set eval.odometry=false --set eval.controller=policy --oracle localize,policy";;
-    esac
-    echo "$(date +%T) $run $row"
-    dgmem eval --run-dir "$runs/$run" --episodes $n --seed $seed --json $common $extra \
-      2>"$out/$run.$row.log" | tail -1 > "$f.tmp" && mv "$f.tmp" "$f"
-  done
+common="--seed 1 --json --set eval.sim_margin=0.0"   # these runs recorded the earlier 0.05
+row() {   # row RUN NAME EPISODES [flags]
+  local run=$1 name=$2 n=$3; shift 3
+  local f=$out/$run.$name.json
+  [ -s "$f" ] && return
+  echo "$(date +%T) $run $name"
+  dgmem eval --run-dir "$runs/$run" --episodes "$n" $common "$@" 2>"$out/$run.$name.log" \
+    | tail -1 > "$f.tmp" && mv "$f.tmp" "$f"
+}
+images="--set eval.odometry=false --set eval.controller=policy"
+for run in studio20k_new apartment50k villa50k villa120k up20k; do
+  row $run default 100
+  row $run oracle_both_odometry 100 --oracle localize,policy
 done
+for run in studio20k_new apartment50k villa50k; do
+  row $run oracle_both 100 $images --oracle localize,policy
+done
+row studio20k_new paper 100 $images
+row studio20k_new policy_tracked 100 --set eval.controller=policy
+row apartment50k paper 50 $images        # the learned policy walks to the step limit: slow

@@ -17,7 +17,9 @@ from services.learner.metrics import mean_interval, wilson_interval
 ROWS = {"default": "odometry navigator (rules 1-13, the default)",
         "policy_tracked": "tracked localization, learned local policy (`controller = policy`)",
         "paper": "images only, learned local policy (rules 1-10, `odometry = false`)",
-        "oracle_both": "images only + `--oracle localize,policy` (what the graph allows)"}
+        "oracle_both": "images only + `--oracle localize,policy`",
+        "oracle_both_odometry": "odometry navigator + `--oracle localize,policy` (what the graph "
+                                "allows)"}
 
 
 def row(path: Path) -> str:
