@@ -26,6 +26,10 @@ done
 for run in studio20k_new apartment50k villa50k; do
   row $run oracle_both 100 $images --oracle localize,policy
 done
+for run in studio20k_new apartment50k villa120k; do     # the decomposition, one oracle each
+  row $run oracle_localize_odometry 100 --oracle localize
+  row $run oracle_policy_odometry 100 --oracle policy
+done
 row studio20k_new paper 100 $images
 row studio20k_new policy_tracked 100 --set eval.controller=policy
 row apartment50k paper 50 $images        # the learned policy walks to the step limit: slow

@@ -18,6 +18,8 @@ ROWS = {"default": "odometry navigator (rules 1-13, the default)",
         "policy_tracked": "tracked localization, learned local policy (`controller = policy`)",
         "paper": "images only, learned local policy (rules 1-10, `odometry = false`)",
         "oracle_both": "images only + `--oracle localize,policy`",
+        "oracle_localize_odometry": "odometry navigator + `--oracle localize`",
+        "oracle_policy_odometry": "odometry navigator + `--oracle policy`",
         "oracle_both_odometry": "odometry navigator + `--oracle localize,policy` (what the graph "
                                 "allows)"}
 
