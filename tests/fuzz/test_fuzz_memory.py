@@ -36,6 +36,9 @@ from common.messages import (
 from services.memory.service import MemoryService
 from tests.fuzz.conftest import NS
 from tests.fuzz.malformed import Malformed, N, jpeg, rss_bytes, wire_verdict
+from tests.memory_obs import drain as _drain
+from tests.memory_obs import make_obs
+from tests.memory_obs import unit as _unit
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
@@ -52,23 +55,10 @@ oversize payload, 200,000-element containers)."""
 WARM_UP = 200
 
 
-def _unit(dim: int, seed: int) -> np.ndarray:
-    f = np.random.default_rng(seed).standard_normal(dim).astype(np.float32)
-    return f / np.linalg.norm(f)
 
 
 def _obs(actor: str, seq: int, pose, feature, **kw) -> Obs:
-    o = dict(actor=actor, seq=seq, t=1.0, image=b"", width=32, height=32, pose=list(pose),
-             prev_action=-1 if seq == 0 else 0, collided=False, action=0, logp=-1.0,
-             value=0.0, version=0, episode=0, subgoal=-1, start=seq == 0,
-             hidden=np.zeros(8, np.float32), feature=feature)
-    o.update(kw)
-    return Obs(**o)  # type: ignore[arg-type]
-
-
-def _drain(mem: MemoryService) -> None:
-    while mem.step():
-        pass
+    return make_obs(actor, seq, pose, feature, **{"width": 32, "height": 32, **kw})
 
 
 def _snapshot(mem: MemoryService) -> dict:

@@ -11,8 +11,10 @@ import pytest
 from common import keys, wire
 from common.bus import LocalBus
 from common.config import load_config, with_overrides
-from common.messages import Obs
 from services.memory.service import MemoryService
+from tests.memory_obs import drain as _drain
+from tests.memory_obs import make_obs as _obs
+from tests.memory_obs import unit as _unit
 
 NS = "default"
 
@@ -32,23 +34,6 @@ def memory(cfg, tmp_path):
     mem.close()
 
 
-def _unit(dim: int, seed: int) -> np.ndarray:
-    f = np.random.default_rng(seed).standard_normal(dim).astype(np.float32)
-    return f / np.linalg.norm(f)
-
-
-def _obs(actor: str, seq: int, pose, feature: np.ndarray, **kw) -> Obs:
-    o = dict(actor=actor, seq=seq, t=1.0, image=b"", width=8, height=8, pose=list(pose),
-             prev_action=-1 if seq == 0 else 0, collided=False, action=0, logp=-1.0,
-             value=0.0, version=0, episode=0, subgoal=-1, start=seq == 0,
-             hidden=np.zeros(8, np.float32), feature=feature)
-    o.update(kw)
-    return Obs(**o)  # type: ignore[arg-type]
-
-
-def _drain(mem: MemoryService) -> None:
-    while mem.step():
-        pass
 
 
 def test_a_finite_but_absurd_pose_is_a_counted_drop_not_a_node(memory):
