@@ -68,8 +68,12 @@ def make_episode_set(gt: Any, scene: str, layout_seed: int, n: int, seed: int,
 
 
 def write_episode_set(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1) + "\n")
+    """Write the file; :class:`InvalidInput` (one line) when it cannot be written."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    except OSError as exc:
+        raise InvalidInput(f"cannot write episode set {path}: {exc.strerror or exc}") from None
 
 
 def _triple(v: object, what: str) -> tuple[float, float, float]:

@@ -144,6 +144,12 @@ def test_eval_refuses_a_foreign_or_malformed_episode_set(run_dir: Path, tmp_path
                                 str(mine)), "episode 0 start must be 3 finite numbers")
     assert_one_line_error(dgmem("episodes", "--scene", "studio", "--episodes", "0", "--seed",
                                 "0", "--out", str(mine)), "--episodes must be >= 1")
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert_one_line_error(dgmem("episodes", "--scene", "studio", "--episodes", "1", "--seed",
+                                "0", "--out", str(blocker / "x.json")), "cannot write episode set")
+    assert_one_line_error(dgmem("episodes", "--scene", "nowhere", "--seed", "0", "--out",
+                                str(mine)), "unknown preset")
 
 
 def test_train_eval_every_writes_a_learning_curve(tmp_path: Path):
