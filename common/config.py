@@ -58,6 +58,8 @@ class SimConfig:
     robot_radius: float = doc("robot collision radius in metres")
     robot_height: float = doc("robot collision height in metres")
     odom_noise_tau: float = doc("odometry noise scale tau; 0 is exact (paper ablates 0.1-0.3)")
+    odom_model: str = doc("how tau enters the pose estimate: 'drift' (motion-proportional, "
+                          "accumulating) or 'reading' (Gaussian error per reading, m and rad)")
     occupancy_res: float = doc("ground-truth occupancy grid cell size in metres")
     coverage_cell: float = doc("coverage metric cell size in metres")
 
@@ -246,6 +248,35 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
+class ExperimentConfig:
+    """The paper's experiments (deploy/experiments/, ``dgmem experiment``): budgets of every
+    cell and the baselines' own training values; docs/experiments.md."""
+
+    presets: list[str] = doc("houses of a table when --presets is not given")
+    seeds: list[int] = doc("training seeds of a table when --seeds is not given")
+    explore_steps: int = doc("environment steps of one exploration cell (all actors)")
+    navigate_steps: int = doc("environment steps of DGMem's training and of the RL and DAgger "
+                              "baselines in one navigation cell (all actors)")
+    coverage_every: int = doc("environment steps between two samples of the coverage curve")
+    eval_episodes: int = doc("episodes of the house's episode-set file each navigation cell "
+                             "is scored on (its first so many)")
+    noise_taus: list[float] = doc("pose-noise scales tau of the noise ablation")
+    noise_models: list[str] = doc("sim.odom_model values of the noise ablation")
+    curiosity_lr: float = doc("RND / DP: learning rate of the curiosity model")
+    curiosity_epochs: int = doc("RND / DP: passes over each rollout when fitting the model")
+    bc_demos: int = doc("bc: expert demonstrations per house (paper: 500)")
+    bc_lr: float = doc("bc / dagger: Adam learning rate of behaviour cloning")
+    bc_batch: int = doc("bc / dagger: trajectories per gradient step")
+    bc_max_epochs: int = doc("bc: at most this many passes over the demonstrations")
+    bc_patience: int = doc("bc: stop after this many epochs without a better held-out loss")
+    bc_holdout: float = doc("bc: share of demonstrations held out to decide convergence")
+    dagger_iterations: int = doc("dagger: data-collection rounds sharing navigate_steps")
+    dagger_decay: float = doc("dagger: beta_i = dagger_decay ** i, the chance the expert acts "
+                              "in round i (round 0: the expert alone)")
+    dagger_epochs: int = doc("dagger: passes over the aggregated data after each round")
+
+
+@dataclass(frozen=True)
 class TransportConfig:
     """Zenoh sessions of every process; docs/protocol.md and docs/deploy.md."""
 
@@ -337,6 +368,7 @@ class Config:
     train: TrainConfig
     eval: EvalConfig
     reward: RewardConfig
+    experiment: ExperimentConfig
     transport: TransportConfig
     robot: RobotConfig
     stack: StackConfig
@@ -572,6 +604,7 @@ def _validate_sim(s: SimConfig) -> list[str]:
     c.within(8, 2048, "width", "height")
     c.within(10.0, 170.0, "hfov_deg")
     c.one_of("renderer", ("tiny", "egl"))
+    c.one_of("odom_model", ("drift", "reading"))
     c.nonempty("preset")
     c.at_least(-1, "seed")
     c.positive("move_step", "turn_deg", "robot_radius", "robot_height", "camera_height",
@@ -829,10 +862,36 @@ def _validate_stack(s: StackConfig) -> list[str]:
     return c.errs
 
 
+def _validate_experiment(x: ExperimentConfig) -> list[str]:
+    """[experiment]: budgets and baseline values (deploy/experiments/)."""
+    from services.actor.sim.presets import PRESETS     # the house names, no simulator import
+    c = _Checks("experiment", x)
+    c.at_least(1, "explore_steps", "navigate_steps", "coverage_every", "eval_episodes",
+               "curiosity_epochs", "bc_demos", "bc_batch", "bc_max_epochs", "bc_patience",
+               "dagger_iterations", "dagger_epochs")
+    c.positive("curiosity_lr", "bc_lr")
+    c.within(0.0, 0.9, "bc_holdout")
+    c.within(0.0, 1.0, "dagger_decay")
+    for name in x.presets:
+        if name not in PRESETS:
+            c.fail(f"experiment.presets: unknown preset {name!r} (known: {', '.join(PRESETS)})")
+    if not x.presets or not x.seeds:
+        c.fail("experiment.presets and experiment.seeds must not be empty")
+    if any(s < 0 for s in x.seeds):
+        c.fail("experiment.seeds must be >= 0")
+    if any(t < 0 for t in x.noise_taus):
+        c.fail("experiment.noise_taus must be >= 0")
+    for m in x.noise_models:
+        if m not in ("drift", "reading"):
+            c.fail(f"experiment.noise_models: unknown model {m!r} (known: drift, reading)")
+    return c.errs
+
+
 VALIDATORS: dict[str, Callable[[Any], list[str]]] = {
     "sim": _validate_sim, "gridworld": _validate_gridworld, "memory": _validate_memory,
     "learner": _validate_learner, "coach": _validate_coach, "train": _validate_train,
-    "eval": _validate_eval, "reward": _validate_reward, "transport": _validate_transport,
+    "eval": _validate_eval, "reward": _validate_reward, "experiment": _validate_experiment,
+    "transport": _validate_transport,
     "robot": _validate_robot, "stack": _validate_stack,
 }
 

@@ -45,7 +45,7 @@ from common.config import Config, load_config
 from common.robot import ACTION_NAMES
 from deploy.cli.options import scene_config
 from services.actor.sim.groundtruth import Coverage, GroundTruth
-from services.actor.sim.odometry import Odometry
+from services.actor.sim.odometry import make_odometry
 from services.actor.sim.reward import DenseReward, NewCells
 from services.actor.sim.world import make_robot
 from services.learner.metrics import EpisodeResult
@@ -127,7 +127,8 @@ class _HouseEnv(gym.Env):
         """Put the robot at ``pose`` with a fresh odometry (its estimate starts at 0 here)."""
         self.robot.place(float(pose[0]), float(pose[1]), float(pose[2]))
         seed = int(self.np_random.integers(2 ** 63 - 1))
-        self.robot.odometry = Odometry(self.cfg.sim.odom_noise_tau, np.random.default_rng(seed))
+        self.robot.odometry = make_odometry(self.cfg.sim.odom_model, self.cfg.sim.odom_noise_tau,
+                                            np.random.default_rng(seed))
         self.steps, self.path_length = 0, 0.0
 
     def _act(self, action: Any) -> bool:

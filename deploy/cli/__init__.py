@@ -21,10 +21,11 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from common.errors import DgmemError, RuntimeFailure
-from deploy.cli import bench, graph, info, learning, replay, scene, stack
+from deploy.cli import bench, experiment, graph, info, learning, replay, scene, stack
 from deploy.cli.options import EXIT_FAILURE, EXIT_USAGE, Parser
 
-GROUPS: tuple[ModuleType, ...] = (scene, bench, learning, stack, graph, replay, info)
+GROUPS: tuple[ModuleType, ...] = (scene, bench, learning, experiment, stack, graph, replay,
+                                  info)
 """The command groups, in the order ``dgmem --help`` lists their commands."""
 
 __all__ = ["GROUPS", "build_parser", "main"]

@@ -10,12 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torch import nn
 
-
-def _mlp(d_in: int, d_out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(d_in, 128), nn.ReLU(), nn.Linear(128, 128), nn.ReLU(),
-                         nn.Linear(128, d_out))
+from services.learner.curiosity import ReturnScale
+from services.learner.curiosity import mlp as _mlp
 
 
 class RND:
@@ -32,9 +29,7 @@ class RND:
         self.predictor = _mlp(feature_dim, embed)
         self.opt = torch.optim.Adam(self.predictor.parameters(), lr=lr)
         self.discount = discount
-        self._ret = 0.0
-        self._m2 = self._mean = 0.0
-        self._n = 0
+        self.returns = ReturnScale(discount)
 
     def error(self, feats: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(np.asarray(feats, np.float32))
@@ -43,14 +38,7 @@ class RND:
 
     def reward(self, feat: np.ndarray) -> float:
         """Normalised intrinsic reward of one observation (running std of returns)."""
-        r = float(self.error(feat[None])[0])
-        self._ret = self._ret * self.discount + r
-        self._n += 1
-        d = self._ret - self._mean
-        self._mean += d / self._n
-        self._m2 += d * (self._ret - self._mean)
-        std = (self._m2 / max(1, self._n - 1)) ** 0.5 if self._n > 1 else 1.0
-        return r / (std + 1e-8)
+        return self.returns.scale(float(self.error(feat[None])[0]))
 
     def fit(self, feats: np.ndarray, epochs: int = 4) -> float:
         """Train the predictor on a batch of observations; returns the last loss."""

@@ -30,7 +30,7 @@ from common.robot import (
     check_action,
     wrap_angle,
 )
-from services.actor.sim.odometry import Odometry
+from services.actor.sim.odometry import make_odometry
 from services.actor.sim.pb import p
 from services.actor.sim.scene import Scene
 
@@ -96,7 +96,7 @@ class SimRobot:
         self.x, self.y, self.yaw = (float(v) for v in start)
         if self.collides(self.x, self.y):
             raise InvalidInput(f"start pose ({self.x:.2f}, {self.y:.2f}) is inside an obstacle")
-        self.odometry = Odometry(cfg.odom_noise_tau, self.rng)
+        self.odometry = make_odometry(cfg.odom_model, cfg.odom_noise_tau, self.rng)
         self.steps = 0
         self.collisions = 0
         self._last_collided = False

@@ -1,0 +1,228 @@
+"""Tables and plots of the experiment cells: ``<results>/results.md`` and ``<results>/plots/``.
+
+Rendered from the cell rows alone (``<results>/<experiment>/cells/*.json``), so a table is
+always what the rows say, whichever session or machine produced them. Beside our numbers:
+the paper's (DGMem.tex Table II, means over its eight Gibson scenes; the pose-noise table).
+Plots are drawn with matplotlib (Agg, files only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from services.actor.sim.presets import PRESETS
+from services.learner.checkpoint import atomic_write
+
+# DGMem.tex Table II, mean over its eight scenes (success, SPL, distance to goal); "-" cells of
+# the sparse row (no success) count as SPL 0 and are left out of the distance mean.
+PAPER_NAV = {"bc": (0.191, 0.376, 4.65), "dagger": (0.350, 0.558, 3.17),
+             "ppo_dense": (0.100, 0.273, 5.32), "ppo_sparse": (0.004, 0.006, 5.06),
+             "dgmem": (0.579, 0.541, 2.07)}
+# DGMem.tex, "Ablation Study on Pose Estimation Error" (success %, SPL %, distance)
+PAPER_NOISE = {0.1: (55.0, 52.1, 2.29), 0.2: (54.6, 51.6, 2.46), 0.3: (51.7, 49.1, 2.57)}
+EXPLORE_ORDER = ("dgmem", "rnd", "dp", "straight", "random")
+NAV_ORDER = ("dgmem", "dagger", "bc", "ppo_dense", "ppo_sparse")
+
+
+def load_rows(results: Path, experiment: str) -> list[dict[str, Any]]:
+    rows = []
+    for p in sorted((Path(results) / experiment / "cells").glob("*.json")):
+        try:
+            rows.append(json.loads(p.read_text()))
+        except (OSError, ValueError):
+            continue                      # a row being written by another runner
+    return rows
+
+
+def _preset_order(presets: set[str]) -> list[str]:
+    known = [p for p in PRESETS if p in presets]
+    return known + sorted(presets - set(known))
+
+
+def _mean(xs: list[float]) -> float:
+    xs = [x for x in xs if isinstance(x, (int, float)) and math.isfinite(x)]
+    return sum(xs) / len(xs) if xs else math.nan
+
+
+def _fmt(x: float, nd: int = 2) -> str:
+    return "–" if not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def explore_table(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by[(r["preset"], r["method"])].append(r)
+    methods = [m for m in EXPLORE_ORDER if any(k[1] == m for k in by)]
+    presets = _preset_order({k[0] for k in by})
+    out = ["## Exploration: coverage at equal steps", "",
+           "Share of the house's reachable 0.25 m cells visited by any robot after the cell's "
+           "budget (mean over seeds; seeds and steps per cell in brackets). Paper: DGMem "
+           "ahead of every baseline, \"especially in complicated scenarios\".", "",
+           "| house | " + " | ".join(methods) + " | budget |",
+           "|---" * (len(methods) + 2) + "|"]
+    for p in presets:
+        cells, budget = [], set()
+        best = max((_mean([r["coverage"] for r in by[(p, m)]]) for m in methods
+                    if by.get((p, m))), default=math.nan)
+        for m in methods:
+            rs = by.get((p, m), [])
+            v = _mean([r["coverage"] for r in rs])
+            budget |= {r["steps"] for r in rs}
+            s = _fmt(v, 3) + (f" ({len(rs)})" if len(rs) > 1 else "")
+            cells.append(f"**{s}**" if rs and math.isclose(v, best) else s)
+        out.append(f"| {p} | " + " | ".join(cells) + f" | {', '.join(map(str, sorted(budget)))} |")
+    out.append("")
+    return out
+
+
+def navigate_table(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by[(r["preset"], r["method"])].append(r)
+    methods = [m for m in NAV_ORDER if any(k[1] == m for k in by)]
+    presets = _preset_order({k[0] for k in by})
+    out = ["## Navigation: success / SPL / DTS (m)", "",
+           "Each cell: the house's shipped episode set (`deploy/episodes/<house>.json`, seed 1, "
+           "never used for tuning), success = geodesic distance < 1 m at the end; 95 % "
+           "Wilson interval of success in brackets for one seed. The baselines end an episode "
+           "on arrival (an oracle stop DGMem does not get). `bc` is trained on its 500 "
+           "demonstrations, the others on the cell's env-step budget.", "",
+           "| house | budget | " + " | ".join(methods) + " |",
+           "|---" * (len(methods) + 2) + "|"]
+    for p in presets:
+        cells, budget = [], set()
+        for m in methods:
+            rs = by.get((p, m), [])
+            if not rs:
+                cells.append("–")
+                continue
+            budget |= {r["steps"] for r in rs}
+            s, spl, d = (_mean([r[k] for r in rs]) for k in ("success", "spl", "dts"))
+            ci = rs[0].get("success_ci95") if len(rs) == 1 else None
+            cells.append(f"{s:.2f}" + (f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else
+                                       f" ({len(rs)} seeds)") + f" / {spl:.2f} / {_fmt(d)}")
+        out.append(f"| {p} | {', '.join(map(str, sorted(budget)))} | " + " | ".join(cells) + " |")
+    means = []
+    for m in methods:
+        succ = [_mean([r["success"] for r in by[(p, m)]]) for p in presets if by.get((p, m))]
+        spls = [_mean([r["spl"] for r in by[(p, m)]]) for p in presets if by.get((p, m))]
+        means.append(f"{_mean(succ):.2f} / {_mean(spls):.2f} ({len(succ)} houses)")
+    out.append("| **mean** | | " + " | ".join(means) + " |")
+    out.append("| paper (8 Gibson scenes, 1M steps) | | " + " | ".join(
+        f"{PAPER_NAV[m][0]:.2f} / {PAPER_NAV[m][1]:.2f} / {PAPER_NAV[m][2]:.2f}"
+        for m in methods) + " |")
+    out.append("")
+    return out
+
+
+def noise_table(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    by: dict[tuple[str, str, float], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by[(r["preset"], r.get("model", ""), float(r.get("tau", 0.0)))].append(r)
+    taus = sorted({k[2] for k in by})
+    out = ["## Pose-noise ablation: DGMem success / SPL / DTS (m) against tau", "",
+           "`reading`: a Gaussian error on each pose reading (m, rad), not accumulated; "
+           "`drift`: motion-proportional error integrated along the path (docs/simulator.md). "
+           "tau = 0 is the same run under both models.", "",
+           "| house | model | " + " | ".join(f"tau = {t:g}" for t in taus) + " |",
+           "|---" * (len(taus) + 2) + "|"]
+    for p in _preset_order({k[0] for k in by}):
+        for model in sorted({k[1] for k in by if k[0] == p}):
+            cells = []
+            for t in taus:
+                rs = by.get((p, model, t), [])
+                if not rs:
+                    cells.append("–")
+                    continue
+                s, spl, d = (_mean([r[k] for r in rs]) for k in ("success", "spl", "dts"))
+                cells.append(f"{s:.2f} / {spl:.2f} / {_fmt(d)}")
+            out.append(f"| {p} | {model} | " + " | ".join(cells) + " |")
+    out.append("| paper (mean of 8 scenes) | ? | " + " | ".join(
+        (f"{PAPER_NOISE[t][0] / 100:.3f} / {PAPER_NOISE[t][1] / 100:.3f} / "
+         f"{PAPER_NOISE[t][2]:.2f}") if t in PAPER_NOISE else "–" for t in taus) + " |")
+    out.append("")
+    return out
+
+
+def _plots(results: Path, explore: list[dict[str, Any]], navigate: list[dict[str, Any]]
+           ) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out_dir = Path(results) / "plots"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lines = []
+    presets = _preset_order({r["preset"] for r in explore})
+    if presets:
+        cols = min(4, len(presets))
+        rows_n = math.ceil(len(presets) / cols)
+        fig, axes = plt.subplots(rows_n, cols, figsize=(4 * cols, 3.2 * rows_n), squeeze=False)
+        for ax, p in zip(axes.flat, presets):
+            for m in EXPLORE_ORDER:
+                for r in (r for r in explore if r["preset"] == p and r["method"] == m):
+                    xs, ys = zip(*r["curve"])
+                    ax.plot(xs, ys, label=f"{m} s{r['seed']}", lw=1.6 if m == "dgmem" else 1)
+            ax.set_title(p)
+            ax.set_xlabel("env steps")
+            ax.set_ylabel("coverage")
+            ax.set_ylim(0, 1)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        for ax in list(axes.flat)[len(presets):]:
+            ax.axis("off")
+        fig.tight_layout()
+        fig.savefig(out_dir / "coverage.png", dpi=110)
+        plt.close(fig)
+        lines.append("![coverage curves](plots/coverage.png)")
+    presets = _preset_order({r["preset"] for r in navigate})
+    if presets:
+        methods = [m for m in NAV_ORDER if any(r["method"] == m for r in navigate)]
+        fig, axes = plt.subplots(1, 2, figsize=(max(6, 1.6 * len(presets) + 2) * 2, 3.4))
+        width = 0.8 / max(1, len(methods))
+        for ax, key in zip(axes, ("success", "spl")):
+            for k, m in enumerate(methods):
+                vals = [_mean([r[key] for r in navigate if r["preset"] == p and
+                               r["method"] == m]) for p in presets]
+                ax.bar([i + k * width for i in range(len(presets))],
+                       [0 if not math.isfinite(v) else v for v in vals], width, label=m)
+            ax.set_xticks([i + width * (len(methods) - 1) / 2 for i in range(len(presets))],
+                          presets)
+            ax.set_ylim(0, 1)
+            ax.set_ylabel(key)
+            ax.grid(axis="y", alpha=0.3)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out_dir / "navigate.png", dpi=110)
+        plt.close(fig)
+        lines.append("![success and SPL](plots/navigate.png)")
+    return lines
+
+
+def render(results: Path, experiment: str | None = None) -> Path:
+    """Write ``<results>/results.md`` (all three tables) and the plots; returns the path."""
+    results = Path(results)
+    explore, navigate, noise = (load_rows(results, e) for e in ("explore", "navigate", "noise"))
+    text = ["# The paper's experiments on dgmem's houses", "",
+            "Generated by `dgmem experiment` from the cell rows under this directory "
+            "(`<experiment>/cells/*.json`); commands, budgets and wall times: "
+            "docs/experiments.md.", ""]
+    for part in (explore_table(explore), navigate_table(navigate), noise_table(noise)):
+        text += part
+    try:
+        text += _plots(results, explore, navigate)
+    except (ImportError, OSError) as exc:      # the tables matter more than the figures
+        text.append(f"(plots not drawn: {exc})")
+    path = results / "results.md"
+    results.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, ("\n".join(text) + "\n").encode())
+    return path

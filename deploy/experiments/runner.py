@@ -1,0 +1,210 @@
+"""``dgmem experiment explore|navigate|noise``: every cell of the paper's three tables.
+
+A *cell* is one method in one house with one seed at one budget (and, for the noise
+ablation, one odometry model and tau). Its row is written to
+``<results>/<experiment>/cells/<cell>.json`` the moment it finishes; a finished cell is never
+rerun. The working state lives under ``<runs>/`` (not committed: graphs, checkpoints):
+
+- DGMem training runs are ``dgmem train`` run directories, keyed by house, seed, budget and
+  odometry noise (``runs/dgmem/<key>``), shared between tables whose cells agree on all four
+  (the tau = 0 noise cell is the navigation table's DGMem run). ``dgmem train`` resumes from
+  its checkpoint, so a killed DGMem cell resumes where its last checkpoint was.
+- The PPO baselines checkpoint their learner (``runs/<experiment>/<cell>/checkpoint.pt``)
+  every ``train.checkpoint_every`` updates and resume from it.
+- The other baseline cells (random, straight, RND, DP, BC, DAgger) are minutes long and start
+  again from their beginning when killed (their row is only written once complete).
+
+After every cell the tables (``results.md``) and the plots are rendered again from all rows
+present (:mod:`deploy.experiments.report`), so a table stopped half-way is still readable.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from common.config import Config, save_config, with_overrides
+from common.errors import InvalidInput
+from deploy.experiments.explore import EXPLORE_METHODS, explore_cell
+from deploy.experiments.navigate import NAV_BASELINES
+from services.learner.checkpoint import atomic_write
+
+EXPERIMENTS = ("explore", "navigate", "noise")
+NAV_METHODS = ("dgmem", *NAV_BASELINES)
+QUICK_PROFILE = Path(__file__).resolve().parent.parent / "config" / "experiment_quick.toml"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell of a table."""
+
+    experiment: str
+    method: str
+    preset: str
+    seed: int
+    steps: int
+    model: str = ""          # noise: sim.odom_model
+    tau: float = 0.0         # noise: sim.odom_noise_tau
+
+    @property
+    def name(self) -> str:
+        base = f"{self.method}__{self.preset}__s{self.seed}__{self.steps}"
+        return base + (f"__{self.model}-t{self.tau:g}" if self.experiment == "noise" else "")
+
+    def dgmem_key(self) -> str:
+        """The DGMem training run this cell uses: noise 0 is one run whatever the model."""
+        noise = f"__{self.model}-t{self.tau:g}" if self.tau > 0 else ""
+        return f"{self.preset}__s{self.seed}__{self.steps}{noise}"
+
+
+def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
+          seeds: Sequence[int], steps: int, taus: Sequence[float] = (),
+          models: Sequence[str] = ()) -> list[Cell]:
+    """The table's cells, house by house (every method of a house before the next house)."""
+    out = []
+    for seed in seeds:
+        for preset in presets:
+            if experiment == "noise":
+                for model in models:
+                    for tau in taus:
+                        out.append(Cell(experiment, "dgmem", preset, seed, steps, model, tau))
+            else:
+                out += [Cell(experiment, m, preset, seed, steps) for m in methods]
+    return out
+
+
+def check_methods(experiment: str, methods: Sequence[str]) -> None:
+    known = {"explore": EXPLORE_METHODS, "navigate": NAV_METHODS, "noise": ("dgmem",)}
+    if experiment not in known:
+        raise InvalidInput(f"unknown experiment {experiment!r} (known: {', '.join(EXPERIMENTS)})")
+    bad = [m for m in methods if m not in known[experiment]]
+    if bad:
+        raise InvalidInput(f"unknown {experiment} method {', '.join(bad)} "
+                           f"(known: {', '.join(known[experiment])})")
+
+
+class Runner:
+    """Runs the missing cells of one experiment, one at a time, writing each row at once."""
+
+    def __init__(self, cfg: Config, results: Path, runs: Path, log: Callable[[str], None] = print,
+                 progress: bool = False) -> None:
+        self.cfg, self.results, self.runs = cfg, Path(results), Path(runs)
+        self.log, self.progress = log, progress
+
+    def row_path(self, cell: Cell) -> Path:
+        return self.results / cell.experiment / "cells" / f"{cell.name}.json"
+
+    def done(self, cell: Cell) -> bool:
+        return self.row_path(cell).is_file()
+
+    def run(self, todo: list[Cell]) -> dict[str, int]:
+        """Run every cell of ``todo`` without a row yet; renders the tables after each."""
+        from deploy.experiments.report import render
+        ran = skipped = 0
+        for k, cell in enumerate(todo):
+            if self.done(cell):
+                skipped += 1
+                self.log(f"[{k + 1}/{len(todo)}] {cell.name}: done, kept")
+                continue
+            self.log(f"[{k + 1}/{len(todo)}] {cell.name}: running")
+            t0 = time.time()
+            row = self.run_cell(cell)
+            row.update({"cell": cell.name, "experiment": cell.experiment,
+                        "cell_wall_s": round(time.time() - t0, 1),
+                        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+            path = self.row_path(cell)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(path, (json.dumps(row, indent=1) + "\n").encode())
+            ran += 1
+            render(self.results, cell.experiment)
+            self.log(f"[{k + 1}/{len(todo)}] {cell.name}: {_brief(row)} "
+                     f"({row['cell_wall_s']:.0f} s)")
+        if todo:
+            render(self.results, todo[0].experiment)
+        return {"ran": ran, "kept": skipped}
+
+    # -- one cell -------------------------------------------------------------------------
+    def run_cell(self, cell: Cell) -> dict[str, object]:
+        work = self.runs / cell.experiment / cell.name
+        if cell.experiment == "explore":
+            run_dir = self._dgmem_dir(cell) if cell.method == "dgmem" else work
+            run_dir.mkdir(parents=True, exist_ok=True)
+            return explore_cell(self.cfg, cell.preset, cell.method, cell.steps, cell.seed,
+                                run_dir, self.progress, self.log)
+        if cell.method == "dgmem":
+            return self._dgmem_navigate(cell)
+        from deploy.experiments.navigate import run_baseline
+        cfg = self._house_cfg(cell)
+        return {"method": cell.method, "preset": cell.preset, "seed": cell.seed,
+                "steps": cell.steps,
+                **run_baseline(cfg, cell.method, cell.steps, cell.seed, work,
+                               self._episodes(cfg, cell.preset), self.log, self.progress)}
+
+    def _house_cfg(self, cell: Cell) -> Config:
+        sim: dict[str, object] = {"preset": cell.preset, "scene_file": ""}
+        if cell.tau > 0:
+            sim.update(odom_noise_tau=cell.tau, odom_model=cell.model)
+        return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed})
+
+    def _dgmem_dir(self, cell: Cell) -> Path:
+        return self.runs / "dgmem" / cell.dgmem_key()
+
+    def _episodes(self, cfg: Config, preset: str) -> list:
+        from deploy.episodes import EPISODE_DIR, load_episode_set
+        from services.actor.sim.groundtruth import GroundTruth
+        from services.actor.sim.world import make_robot
+        path = EPISODE_DIR / f"{preset}.json"
+        if not path.is_file():
+            raise InvalidInput(f"no episode set for {preset} ({path}); write one with "
+                               f"`dgmem episodes --scene {preset} --seed 1 --out {path}`")
+        sim = cfg.sim
+        robot = make_robot(sim)
+        try:
+            gt = GroundTruth(robot.scene, sim.occupancy_res, sim.robot_radius, sim.robot_height)
+            eps = load_episode_set(path, gt, preset)[1]
+        finally:
+            robot.close()
+        return eps[:cfg.experiment.eval_episodes]
+
+    def _dgmem_navigate(self, cell: Cell) -> dict[str, object]:
+        """Train DGMem (or resume, or reuse a finished run of the same key), then evaluate
+        on the house's episode set, as ``dgmem eval --episodes-file`` does."""
+        from deploy.episodes import EPISODE_DIR
+        from deploy.evaluate import evaluate
+        from deploy.train import train
+        cfg = self._house_cfg(cell)
+        run_dir = self._dgmem_dir(cell)
+        summary_path = run_dir / "summary.json"
+        summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+        t0 = time.time()
+        if int(summary.get("env_steps", 0)) < cell.steps:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            summary = train(cfg, run_dir, cell.preset, cell.steps, log=self.log,
+                            progress=self.progress, progress_desc=f"dgmem {cell.preset}")
+        else:
+            self.log(f"{run_dir}: trained already ({summary['env_steps']} steps), evaluating")
+        train_s = time.time() - t0
+        save_config(cfg, run_dir / "experiment_config.toml")
+        r = evaluate(run_dir, episodes=cfg.experiment.eval_episodes, scene=cell.preset,
+                     episodes_file=EPISODE_DIR / f"{cell.preset}.json")
+        keep = ("episodes", "success", "spl", "dts", "mean_steps", "success_ci95", "spl_ci95",
+                "dts_ci95", "spl_over_successes", "failures", "nodes", "by_range")
+        return {"method": "dgmem", "preset": cell.preset, "seed": cell.seed,
+                "steps": cell.steps, **({"model": cell.model, "tau": cell.tau}
+                                        if cell.experiment == "noise" else {}),
+                **{k: r[k] for k in keep if k in r},
+                "per_episode": [{k: e[k] for k in ("episode", "success", "spl", "dts", "steps")}
+                                for e in r["per_episode"]],  # type: ignore[attr-defined]
+                "train": {k: summary.get(k) for k in ("env_steps", "wall_s", "steps_per_s",
+                                                      "nodes", "edges", "coverage")},
+                "train_s_this_session": round(train_s, 1), "run_dir": str(run_dir)}
+
+
+def _brief(row: dict[str, object]) -> str:
+    if "coverage" in row and "success" not in row:
+        return f"coverage {float(row['coverage']):.3f}"  # type: ignore[arg-type]
+    return (f"success {float(row['success']):.2f} SPL "  # type: ignore[arg-type]
+            f"{float(row['spl']):.2f} DTS {float(row['dts']):.2f} m")  # type: ignore[arg-type]
