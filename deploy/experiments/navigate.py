@@ -260,8 +260,10 @@ def train_bc(house: House, seed: int, log: Callable[[str], None] = print,
 
 
 def train_dagger(house: House, steps: int, seed: int, log: Callable[[str], None] = print,
-                 progress: bool = False) -> tuple[PolicyNet, dict[str, object]]:
-    """DAgger with a beta-mixture: ``steps`` env steps in ``dagger_iterations`` rounds."""
+                 progress: bool = False, trace: list[tuple] | None = None
+                 ) -> tuple[PolicyNet, dict[str, object]]:
+    """DAgger with a beta-mixture: ``steps`` env steps in ``dagger_iterations`` rounds.
+    ``trace`` (tests): gets (round, pose, expert label, policy's action, executed) per step."""
     cfg, x, ec = house.cfg, house.cfg.experiment, house.cfg.eval
     n_actions = len(house.robot.action_names)
     net = _new_policy(cfg, house.enc.dim, n_actions, seed)
@@ -294,6 +296,8 @@ def train_dagger(house: House, steps: int, seed: int, log: Callable[[str], None]
                         obs.append(f)
                         labels.append(label)
                     a = label if label is not None and rng.random() < beta else int(a_net[0])
+                    if trace is not None:
+                        trace.append((i, house.pose(), label, int(a_net[0]), a))
                     f = house.enc.encode([house.robot.act(a).observation.image])[0]
                     done += 1
                     bar.set(done)

@@ -1,0 +1,106 @@
+"""``dgmem experiment`` as a user runs it: quick budgets, a finished cell kept, a killed cell
+resumed from its checkpoint, the tables rendered, bad input refused in one line."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.smoke.test_cli import assert_one_line_error, dgmem
+from tests.wait import wait_until
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _dirs(tmp: Path) -> list[str]:
+    return ["--results", str(tmp / "res"), "--runs", str(tmp / "runs")]
+
+
+def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_path: Path):
+    args = ["experiment", "explore", "--quick", "--methods", "random,straight,dp",
+            *_dirs(tmp_path)]
+    res = dgmem(*args)
+    assert res.returncode == 0, res.stderr
+    rows = sorted((tmp_path / "res" / "explore" / "cells").glob("*.json"))
+    assert [p.name.split("__")[0] for p in rows] == ["dp", "random", "straight"]
+    for p in rows:
+        row = json.loads(p.read_text())
+        curve = row["curve"]
+        assert curve[0][0] == 0 and curve[-1][0] == row["steps"] == 256
+        assert all(b[1] >= a[1] for a, b in zip(curve, curve[1:]))   # coverage only grows
+        assert 0 < row["coverage"] <= 1
+    md = (tmp_path / "res" / "results.md").read_text()
+    assert "| studio |" in md and "straight" in md
+    assert (tmp_path / "res" / "plots" / "coverage.png").stat().st_size > 1000
+    mtimes = [p.stat().st_mtime_ns for p in rows]
+    again = dgmem(*args)
+    assert again.returncode == 0, again.stderr
+    assert "3 cells run" not in again.stdout and "0 cells run, 3 kept" in again.stdout
+    assert [p.stat().st_mtime_ns for p in rows] == mtimes
+
+
+def _start(args: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "deploy.cli", *args], cwd=ROOT,
+                            stdout=log.open("w"), stderr=subprocess.STDOUT,
+                            env={**os.environ, "DGMEM_PROGRESS": "lines"},
+                            start_new_session=True)
+
+
+def test_a_dgmem_cell_killed_mid_run_resumes_from_its_checkpoint(tmp_path: Path):
+    args = ["experiment", "navigate", "--quick", "--methods", "dgmem", "--steps", "1200",
+            *_dirs(tmp_path)]
+    run = tmp_path / "runs" / "dgmem" / "studio__s0__1200"
+    proc = _start(args, tmp_path / "first.log")
+    try:
+        def trained_some() -> bool:
+            log = run / "train_log.jsonl"
+            return (run / "checkpoint.pt").is_file() and log.is_file() and \
+                len(log.read_text().splitlines()) >= 3
+        wait_until(trained_some, 240, "a checkpoint of the DGMem run")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not (tmp_path / "res" / "navigate" / "cells").exists() or \
+        not list((tmp_path / "res" / "navigate" / "cells").glob("*.json"))
+    res = dgmem(*args)
+    assert res.returncode == 0, res.stderr
+    assert "resumed from" in res.stdout
+    (row_path,) = (tmp_path / "res" / "navigate" / "cells").glob("*.json")
+    row = json.loads(row_path.read_text())
+    assert row["train"]["env_steps"] >= 1200 and row["episodes"] == 3
+    assert "| studio | 1200 |" in (tmp_path / "res" / "results.md").read_text()
+
+
+def test_a_ppo_cell_killed_mid_run_resumes_from_its_learner_checkpoint(tmp_path: Path):
+    args = ["experiment", "navigate", "--quick", "--methods", "ppo_dense", "--steps", "1500",
+            *_dirs(tmp_path)]
+    ckpt = tmp_path / "runs" / "navigate" / "ppo_dense__studio__s0__1500" / "checkpoint.pt"
+    proc = _start(args, tmp_path / "first.log")
+    try:
+        wait_until(ckpt.is_file, 240, "the PPO cell's checkpoint")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    res = dgmem(*args)
+    assert res.returncode == 0, res.stderr
+    assert "resumed" in res.stdout
+    (row_path,) = (tmp_path / "res" / "navigate" / "cells").glob("*.json")
+    row = json.loads(row_path.read_text())
+    assert row["method"] == "ppo_dense" and row["train"]["env_steps"] >= 1500
+
+
+def test_bad_experiment_input_is_one_line_and_exit_2(tmp_path: Path):
+    assert_one_line_error(dgmem("experiment", "explore", "--methods", "teleport",
+                                *_dirs(tmp_path)), "teleport")
+    assert_one_line_error(dgmem("experiment", "navigate", "--presets", "castle",
+                                *_dirs(tmp_path)), "castle")
+    assert_one_line_error(dgmem("experiment", "noise", "--models", "gps", *_dirs(tmp_path)),
+                          "gps")
+    assert_one_line_error(dgmem("experiment", "explore", "--seeds", "x", *_dirs(tmp_path)),
+                          "--seeds")
+    assert_one_line_error(dgmem("experiment", "explore", "--steps", "0", *_dirs(tmp_path)),
+                          "--steps")

@@ -1,0 +1,153 @@
+"""The experiment baselines' cores on tiny budgets: straight's rule, the curiosity models,
+the expert demonstrations, DAgger's relabelling, the per-reading pose noise."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from common.config import load_config, with_overrides
+from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+from deploy.experiments.explore import Curve, Straight
+from services.actor.sim.odometry import Odometry, PoseReadings, make_odometry
+from services.learner.curiosity import ForwardDynamics, ReturnScale
+
+
+def test_straight_moves_ahead_until_a_collision_then_turns_one_way_a_random_count():
+    rule = Straight(12, np.random.default_rng(0))
+    assert [rule.act(False) for _ in range(5)] == [MOVE_AHEAD] * 5
+    counts, dirs = set(), set()
+    for _ in range(300):
+        turns = [rule.act(True)]
+        while (a := rule.act(False)) != MOVE_AHEAD:
+            turns.append(a)
+        assert len(set(turns)) == 1 and turns[0] in (TURN_LEFT, TURN_RIGHT)
+        assert 1 <= len(turns) <= 11          # never a full circle: it would face the wall
+        counts.add(len(turns))
+        dirs.add(turns[0])
+    assert counts == set(range(1, 12)) and dirs == {TURN_LEFT, TURN_RIGHT}
+
+
+def test_straight_ignores_a_collision_while_it_is_still_turning():
+    rule = Straight(12, np.random.default_rng(3))
+    first = rule.act(True)
+    pending = len(rule.pending)
+    if pending:
+        assert rule.act(True) == first and len(rule.pending) == pending - 1
+
+
+def test_coverage_curve_samples_every_interval_and_the_last_step():
+    v = [0.0]
+    c = Curve(100, lambda: v[0])
+    for step in range(1, 351):
+        v[0] = step / 1000
+        c.at(step)
+    c.at(350, force=True)
+    assert [p[0] for p in c.points] == [0, 100, 200, 300, 350]
+    assert c.points[-1][1] == pytest.approx(0.35)
+
+
+def test_forward_dynamics_error_falls_on_what_it_has_seen_and_stays_on_the_novel():
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(64, 16)).astype(np.float32)
+    actions = rng.integers(0, 3, 64)
+    nxt = np.roll(feats, 1, axis=1) + 0.5 * actions[:, None]      # a fixed dynamics
+    dp = ForwardDynamics(16, 3, lr=3e-3, seed=0)
+    before = dp.error(feats, actions, nxt).mean()
+    for _ in range(60):
+        dp.fit(feats, actions, nxt)
+    seen = dp.error(feats, actions, nxt).mean()
+    novel = rng.normal(size=(64, 16)).astype(np.float32)
+    assert seen < 0.2 * before
+    assert dp.error(novel, actions, novel * 3).mean() > 5 * seen
+
+
+def test_return_scale_divides_by_the_running_std_of_returns():
+    s = ReturnScale(0.0)                      # discount 0: the return is the reward itself
+    out = [s.scale(r) for r in [1.0, 3.0, 1.0, 3.0] * 50]
+    assert out[-1] == pytest.approx(3.0 / np.std([1.0, 3.0] * 100, ddof=1), rel=0.02)
+
+
+def _walk(odo, n: int) -> list[float]:
+    """Errors of ``odo`` against exact integration over a fixed square-ish walk."""
+    exact = Odometry(0.0, np.random.default_rng(0))
+    errs = []
+    for k in range(n):
+        fwd, turn = (0.25, 0.0) if k % 5 else (0.0, math.radians(30))
+        odo.update(fwd, turn)
+        exact.update(fwd, turn)
+        errs.append(math.hypot(odo.x - exact.x, odo.y - exact.y))
+    return errs
+
+
+def test_per_reading_noise_does_not_accumulate_and_drift_does():
+    reading = _walk(PoseReadings(0.2, np.random.default_rng(1)), 2000)
+    drift = _walk(Odometry(0.2, np.random.default_rng(1)), 2000)
+    early, late = np.mean(reading[:500]), np.mean(reading[-500:])
+    assert late == pytest.approx(early, rel=0.2)                  # the same error scale
+    assert early == pytest.approx(0.2 * math.sqrt(math.pi / 2), rel=0.15)   # Rayleigh mean
+    assert np.mean(drift[-500:]) > 3 * np.mean(drift[:100])       # drift grows with the path
+
+
+def test_zero_tau_is_exact_under_both_models_and_the_config_picks_one():
+    for model in ("reading", "drift"):
+        assert max(_walk(make_odometry(model, 0.0, np.random.default_rng(0)), 200)) < 1e-9
+    with pytest.raises(ValueError, match="unknown odometry model"):
+        make_odometry("gps", 0.1, np.random.default_rng(0))
+    cfg = load_config(overrides=["sim.odom_model=reading", "sim.odom_noise_tau=0.1"])
+    assert (cfg.sim.odom_model, cfg.sim.odom_noise_tau) == ("reading", 0.1)
+
+
+@pytest.fixture(scope="module")
+def studio():
+    from deploy.experiments.navigate import House
+    cfg = with_overrides(load_config(), sim={"preset": "studio"},
+                         experiment={"dagger_iterations": 2, "dagger_decay": 0.0,
+                                     "dagger_epochs": 1},
+                         eval={"max_steps": 30})
+    h = House.open(cfg, 0)
+    yield h
+    h.close()
+
+
+def test_expert_demonstrations_all_arrive_with_valid_labels(studio):
+    from deploy.experiments.navigate import expert_demos
+    trajs, stats = expert_demos(studio, 4, seed=0, log=lambda m: None)
+    assert stats["demos"] == 4 and stats["expert_failed"] == 0
+    for t in trajs:
+        assert t.obs.shape == (len(t.actions), studio.enc.dim)
+        assert set(t.actions.tolist()) <= {MOVE_AHEAD, TURN_LEFT, TURN_RIGHT}
+    assert stats["demo_steps"] == sum(len(t.actions) for t in trajs)
+
+
+def test_dagger_round_zero_is_the_expert_and_later_rounds_label_the_policys_states(studio):
+    from deploy.experiments.navigate import train_dagger
+    trace: list[tuple] = []
+    _, stats = train_dagger(studio, 60, seed=0, log=lambda m: None, trace=trace)
+    assert stats["env_steps"] == 60 and len(trace) == 60
+    r0 = [t for t in trace if t[0] == 0]
+    r1 = [t for t in trace if t[0] == 1]
+    assert r0 and r1
+    assert all(t[4] == t[2] for t in r0 if t[2] is not None)      # beta_0 = 1: expert acts
+    assert all(t[4] == t[3] for t in r1)                          # beta_1 = 0: policy acts
+    # in the policy's round the labels are still the expert's: an untrained policy's actions
+    # disagree with them, and every state it visited with a plan got a label
+    labelled = [t for t in r1 if t[2] is not None]
+    assert labelled and any(t[2] != t[4] for t in labelled)
+    assert stats["labels"] == sum(t[2] is not None for t in trace)
+
+
+def test_the_policy_is_dgmem_s_network_conditioned_on_the_goal_feature(studio):
+    from deploy.experiments.navigate import _new_policy
+    from services.learner.policy import PolicyNet
+    net = _new_policy(studio.cfg, studio.enc.dim, 3, 0)
+    assert isinstance(net, PolicyNet) and net.feature_dim == studio.enc.dim
+    obs = torch.zeros(1, studio.enc.dim)
+    g1, g2 = torch.zeros(1, studio.enc.dim), torch.ones(1, studio.enc.dim)
+    with torch.no_grad():
+        l1 = net(obs[:, None], g1[:, None], net.initial_state(1))[0]
+        l2 = net(obs[:, None], g2[:, None], net.initial_state(1))[0]
+    assert not torch.allclose(l1, l2)
