@@ -1,0 +1,43 @@
+"""The tables render from the cell rows alone, and the targets read them right."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from deploy.experiments.report import render
+
+
+def _row(tmp: Path, experiment: str, name: str, **row) -> None:
+    d = tmp / experiment / "cells"
+    d.mkdir(parents=True, exist_ok=True)
+    (d / f"{name}.json").write_text(json.dumps(row))
+
+
+def test_tables_and_targets_from_rows(tmp_path: Path):
+    for m, c in (("dgmem", 0.9), ("random", 0.5), ("straight", 0.6), ("rnd", 0.7), ("dp", 0.4)):
+        _row(tmp_path, "explore", f"{m}__villa", method=m, preset="villa", seed=0,
+             steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]])
+    _row(tmp_path, "explore", "random__manor", method="random", preset="manor", seed=0,
+         steps=1000, coverage=0.3, curve=[[0, 0.0], [1000, 0.3]])
+    _row(tmp_path, "explore", "dgmem__manor", method="dgmem", preset="manor", seed=0,
+         steps=1000, coverage=0.2, curve=[[0, 0.0], [1000, 0.2]])
+    for m, s in (("dgmem", 0.8), ("bc", 0.3), ("dagger", 0.82), ("ppo_dense", 0.1),
+                 ("ppo_sparse", 0.0)):
+        _row(tmp_path, "navigate", f"{m}__studio", method=m, preset="studio", seed=0,
+             steps=2000, success=s, spl=s / 2, dts=1.0, success_ci95=[0.1, 0.9])
+    for tau, s in ((0.0, 0.8), (0.3, 0.77)):
+        _row(tmp_path, "noise", f"dgmem__studio__reading-t{tau}", method="dgmem",
+             preset="studio", seed=0, steps=2000, model="reading", tau=tau, success=s,
+             spl=0.5, dts=1.0)
+    md = render(tmp_path).read_text()
+    assert "| villa | **0.900** | 0.700 | 0.400 | 0.600 | 0.500 | 1000 |" in md
+    assert "exploration, villa: DGMem 0.900 ahead of" in md
+    assert "exploration, manor: DGMem 0.200 NOT ahead of random 0.300 (3 baselines missing)" \
+        in md
+    assert "navigation, studio: DGMem success 0.80 ahead of bc, ppo_dense, ppo_sparse; " \
+           "dagger 0.82" in md
+    assert "noise, studio, reading: tau 0.3 costs 3 points" in md
+    assert "0.58 / 0.54 / 2.07" in md                       # the paper's DGMem row
+    assert (tmp_path / "plots" / "coverage.png").is_file()
+    assert (tmp_path / "plots" / "navigate.png").is_file()
