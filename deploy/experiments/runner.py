@@ -102,7 +102,11 @@ class Runner:
 
     def run(self, todo: list[Cell]) -> dict[str, int]:
         """Run every cell of ``todo`` without a row yet; renders the tables after each."""
+        import torch
+
         from deploy.experiments.report import render
+        torch.set_num_threads(1)     # one core per run, as dgmem train: intra-op threads on a
+        #                              shared 2-core machine spin and slowed RND/DP ~5x
         ran = skipped = 0
         for k, cell in enumerate(todo):
             if self.done(cell):
