@@ -246,6 +246,46 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
+class TlsConfig:
+    """``[transport.tls]``: Zenoh over TLS with mutual authentication (common/security.py,
+    docs/deploy.md "Secure multi-host"); ``dgmem certs`` writes these files."""
+
+    ca: str = doc("PEM certificate of the CA that signed every peer's certificate; '' = no "
+                  "TLS (plain TCP, for loopback only)")
+    cert: str = doc("this process's PEM certificate, whose common name is its identity (a "
+                    "role or actor id); '{id}' in the path becomes that identity")
+    key: str = doc("this process's PEM private key ('{id}' as in cert)")
+    verify_name: bool = doc("clients check that the router's certificate names the host they "
+                            "connect to (Zenoh verify_name_on_connect)")
+
+
+@dataclass(frozen=True)
+class AuthConfig:
+    """``[transport.auth]``: Zenoh user/password authentication, on its own or beside TLS."""
+
+    user: str = doc("user name this process logs in with ('{id}': its identity); '' = none")
+    password_file: str = doc("file holding that user's password (kept out of the config and "
+                             "run directory; '{id}' as in user)")
+    dictionary_file: str = doc("router: file of user:password lines it accepts; '' = no "
+                               "user/password check")
+
+
+@dataclass(frozen=True)
+class AclConfig:
+    """``[transport.acl]``: the router's access control, each role only its job
+    (common/security.py)."""
+
+    enabled: bool = doc("router: deny everything but each identity's rules (needs TLS or "
+                        "auth to know who is who)")
+    actors: list[str] = doc("router: actor ids allowed to act, each only as itself "
+                            "(obs/<id>, metrics, goal/<id>, weights)")
+    robots: list[str] = doc("router: identities of robot drivers and ROS bridges (robot "
+                            "topics only)")
+    robot_keys: list[str] = doc("router: key expressions the robots' topics live under, e.g. "
+                                "'tb4/**' (actors and robot drivers may use them)")
+
+
+@dataclass(frozen=True)
 class TransportConfig:
     """Zenoh sessions of every process; docs/protocol.md and docs/deploy.md."""
 
@@ -263,6 +303,9 @@ class TransportConfig:
     queue_bytes: int = doc("the same queue's bound in payload bytes; messages beyond either "
                            "bound are dropped and counted (queue_full)")
     jpeg_quality: int = doc("JPEG quality of the camera image in each obs message (1-100)")
+    tls: TlsConfig = doc("[transport.tls]: TLS with mutual authentication")
+    auth: AuthConfig = doc("[transport.auth]: user/password authentication")
+    acl: AclConfig = doc("[transport.acl]: the router's access control")
 
 
 @dataclass(frozen=True)
@@ -408,6 +451,8 @@ def _merge(base: dict[str, Any], over: dict[str, Any], source: str, errors: list
                 unknown_section = True
             elif key not in base[section]:
                 errors.append(f"{source}: unknown key {dotted}")
+            elif isinstance(base[section][key], dict):       # a sub-table: [transport.tls]
+                _merge_table(base[section][key], value, dotted, source, errors)
             else:
                 base[section][key] = value
         if unknown_section:
@@ -422,6 +467,71 @@ def _merge(base: dict[str, Any], over: dict[str, Any], source: str, errors: list
             continue
         log.warning("%s: config key %s is deprecated, read as %s (rename it)", source, old, new)
         base[sec][key] = value
+
+
+def _merge_table(base: dict[str, Any], over: Any, where: str, source: str,
+                 errors: list[str]) -> None:
+    """Overlay a sub-table (``[transport.tls]``) key by key, so a file giving one of its keys
+    keeps the others."""
+    if not isinstance(over, dict):
+        errors.append(f"{source}: {where} must be a table ([{where}]), got {over!r}")
+        return
+    for key, value in over.items():
+        if key not in base:
+            errors.append(f"{source}: unknown key {where}.{key}")
+        elif isinstance(base[key], dict):
+            _merge_table(base[key], value, f"{where}.{key}", source, errors)
+        else:
+            base[key] = value
+
+
+def _nested(key: str, value: Any) -> dict[str, Any]:
+    """``tls.ca``, v -> {'tls': {'ca': v}}: a ``--set`` of a sub-table's key."""
+    head, _, rest = key.partition(".")
+    return {head: _nested(rest, value) if rest else value}
+
+
+def _sub_table(typ: Any) -> bool:
+    return dataclasses.is_dataclass(typ)
+
+
+def _build(cls: type, raw: Any, where: str, errors: list[str]) -> Any:
+    """One section (or sub-table) of ``cls`` from ``raw``, every field type-checked; None
+    (errors appended) when a field is missing or of the wrong type."""
+    if not isinstance(raw, dict):
+        errors.append(f"{where} must be a table, got {raw!r}")
+        return None
+    hints = get_type_hints(cls)
+    values: dict[str, Any] = {}
+    typed = True
+    for f in dataclasses.fields(cls):
+        if f.name not in raw:
+            errors.append(f"config lacks {where}.{f.name}")
+            typed = False
+            continue
+        if _sub_table(hints[f.name]):
+            value = _build(hints[f.name], raw[f.name], f"{where}.{f.name}", errors)
+            err = None if value is not None else "(reported)"
+        else:
+            value, err = _check_value(where, f.name, raw[f.name], hints[f.name])
+            if err:
+                errors.append(err)
+        if err:
+            typed = False
+        values[f.name] = value
+    return cls(**values) if typed else None
+
+
+def _unknown_keys(cls: type, table: dict[str, Any], where: str) -> list[str]:
+    """Keys of the default file that no field declares (recursively)."""
+    hints = get_type_hints(cls)
+    out = []
+    for key, value in table.items():
+        if key not in hints:
+            out.append(f"default config has unknown key {where}.{key}")
+        elif _sub_table(hints[key]) and isinstance(value, dict):
+            out += _unknown_keys(hints[key], value, f"{where}.{key}")
+    return out
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -472,35 +582,23 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = (),
             errors.append(f"default config lacks section [{name}]")
             raw[name] = {}
     for name, table in raw.items():
-        known = get_type_hints(types[name]) if name in types else {}
-        for key in table:
-            if key not in known:
-                errors.append(f"default config has unknown key {name}.{key}")
+        if name in types:
+            errors += _unknown_keys(types[name], table, name)
+        else:
+            errors += [f"default config has unknown key {name}.{key}" for key in table]
     for profile in profiles:
         _merge(raw, _read_toml(Path(profile)), str(profile), errors)
     if path is not None:
         _merge(raw, _read_toml(Path(path)), str(path), errors)
     for text in overrides:
         section, key, value = parse_override(text)
-        _merge(raw, {section: {key: value}}, f"--set {text}", errors)
+        _merge(raw, {section: _nested(key, value)}, f"--set {text}", errors)
     sections: dict[str, Any] = {}
     for name, cls in types.items():
-        hints = get_type_hints(cls)
-        values: dict[str, Any] = {}
-        typed = True
-        for f in dataclasses.fields(cls):
-            if f.name not in raw[name]:
-                errors.append(f"config lacks {name}.{f.name}")
-                typed = False
-                continue
-            value, err = _check_value(name, f.name, raw[name][f.name], hints[f.name])
-            if err:
-                errors.append(err)
-                typed = False
-            values[f.name] = value
-        if typed:     # a section of the right types gets its range checks even if another fails
-            sections[name] = cls(**values)
-            errors += VALIDATORS[name](sections[name])
+        built = _build(cls, raw[name], name, errors)
+        if built is not None:  # a section of the right types gets its range checks anyway
+            sections[name] = built
+            errors += VALIDATORS[name](built)
     if errors:
         raise ConfigError("; ".join(errors))
     return Config(**sections)
@@ -787,6 +885,7 @@ def _validate_reward(r: RewardConfig) -> list[str]:
 # a Zenoh endpoint: protocol/address, e.g. tcp/127.0.0.1:7447, udp/[::1]:7447, unixsock-stream/x
 _ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")
 _KEY_CHUNK = re.compile(r"[A-Za-z0-9_-]{1,64}")     # common.keys.check_name's rule
+_KEY_EXPR = re.compile(r"[^/*$?#\s]+(/([^/*$?#\s]+|\*|\*\*))*")    # chunks, * and **
 
 
 def _validate_transport(tr: TransportConfig) -> list[str]:
@@ -814,6 +913,25 @@ def _validate_transport(tr: TransportConfig) -> list[str]:
     c.one_of("weights_dtype", ("float16", "float32"))
     if not 1 <= tr.jpeg_quality <= 100:
         c.fail(f"transport.jpeg_quality must be in 1..100, got {tr.jpeg_quality}")
+    t, a, acl = tr.tls, tr.auth, tr.acl
+    if bool(t.ca) != bool(t.cert) or bool(t.ca) != bool(t.key):
+        c.fail("transport.tls.ca, cert and key must be set together (mutual TLS) or all be "
+               f"empty, got ca={t.ca!r} cert={t.cert!r} key={t.key!r}")
+    if bool(a.user) != bool(a.password_file):
+        c.fail("transport.auth.user and transport.auth.password_file must be set together, "
+               f"got user={a.user!r} password_file={a.password_file!r}")
+    if acl.enabled and not (t.ca or a.dictionary_file):
+        c.fail("transport.acl.enabled needs identities: transport.tls (certificate names) or "
+               "transport.auth.dictionary_file (user names)")
+    for name in ("actors", "robots"):
+        bad = [v for v in getattr(acl, name) if not _KEY_CHUNK.fullmatch(v)]
+        if bad:
+            c.fail(f"transport.acl.{name} must be ids of 1-64 letters, digits, '-' or '_', "
+                   f"got {bad}")
+    bad = [v for v in acl.robot_keys if not _KEY_EXPR.fullmatch(v) or v.startswith("dgmem/")]
+    if bad:
+        c.fail(f"transport.acl.robot_keys must be key expressions outside dgmem/ like "
+               f"'tb4/**', got {bad}")
     return c.errs
 
 
@@ -847,11 +965,17 @@ def validate(cfg: Config) -> list[str]:
 
 def config_docs(cfg: Config) -> list[tuple[str, Any, str]]:
     """(dotted key, value, doc) for every field, for ``dgmem config``."""
-    out = []
+    out: list[tuple[str, Any, str]] = []
+
+    def walk(obj: Any, where: str) -> None:
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):        # a sub-table: its own keys
+                walk(value, f"{where}.{f.name}")
+            else:
+                out.append((f"{where}.{f.name}", value, f.metadata.get("doc", "")))
     for sf in dataclasses.fields(cfg):
-        section = getattr(cfg, sf.name)
-        for f in dataclasses.fields(section):
-            out.append((f"{sf.name}.{f.name}", getattr(section, f.name), f.metadata.get("doc", "")))
+        walk(getattr(cfg, sf.name), sf.name)
     return out
 
 

@@ -21,6 +21,7 @@ from urllib.parse import urlparse
 
 import zenoh
 
+from common import security
 from common.bus import AliveEvent, BoundedQueue, Sample
 from common.config import TransportConfig
 from common.errors import ConfigError, TransportError
@@ -37,27 +38,43 @@ def _endpoint_hostport(endpoint: str) -> tuple[str, int]:
         raise ConfigError(f"invalid Zenoh endpoint {endpoint!r}: expected tcp/HOST:PORT") from None
 
 
-def router_config(cfg: TransportConfig, listen: str | None = None) -> zenoh.Config:
-    """A router listening on ``listen`` (default ``cfg.router``) with scouting as configured."""
-    endpoint = listen or cfg.router
+def _secure(c: zenoh.Config, cfg: TransportConfig, identity: str | None, listen: bool) -> None:
+    """TLS, user/password and (for a router) access control from the config
+    (``common.security``); nothing when they are off."""
+    for path, value in security.link_settings(cfg, identity, listen).items():
+        c.insert_json5(path, json.dumps(value))
+    if listen and cfg.acl.enabled:
+        c.insert_json5("access_control", json.dumps(security.acl(cfg)))
+
+
+def router_config(cfg: TransportConfig, listen: str | None = None,
+                  identity: str | None = security.ROUTER) -> zenoh.Config:
+    """A router listening on ``listen`` (default ``cfg.router``) with scouting as configured;
+    with ``[transport.tls]`` on TLS only (``tcp/`` read as ``tls/``), checking every
+    client's certificate, with ``[transport.acl]`` enforcing each identity's rules."""
+    endpoint = security.endpoint_for(cfg, listen or cfg.router)
     _endpoint_hostport(endpoint)
     c = zenoh.Config()
     c.insert_json5("mode", '"router"')
     c.insert_json5("listen/endpoints", json.dumps([endpoint]))
     c.insert_json5("scouting/multicast/enabled", json.dumps(bool(cfg.multicast_scouting)))
     if cfg.connect:
-        c.insert_json5("connect/endpoints", json.dumps([cfg.connect]))
+        c.insert_json5("connect/endpoints", json.dumps([security.endpoint_for(cfg, cfg.connect)]))
+    _secure(c, cfg, identity, listen=True)
     return c
 
 
-def client_config(cfg: TransportConfig, connect: str | None = None) -> zenoh.Config:
-    """A client session to ``connect`` (default: ``cfg.connect`` or the local router)."""
-    endpoint = connect or cfg.connect or cfg.router
+def client_config(cfg: TransportConfig, connect: str | None = None,
+                  identity: str | None = None) -> zenoh.Config:
+    """A client session to ``connect`` (default: ``cfg.connect`` or the local router),
+    presenting ``identity``'s certificate and credentials when the config has them."""
+    endpoint = security.endpoint_for(cfg, connect or cfg.connect or cfg.router)
     _endpoint_hostport(endpoint)
     c = zenoh.Config()
     c.insert_json5("mode", '"client"')
     c.insert_json5("connect/endpoints", json.dumps([endpoint]))
     c.insert_json5("scouting/multicast/enabled", json.dumps(bool(cfg.multicast_scouting)))
+    _secure(c, cfg, identity, listen=False)
     return c
 
 
@@ -81,15 +98,23 @@ def router_reachable(endpoint: str, timeout: float = 1.0) -> bool:
         return False
 
 
-def open_client(cfg: TransportConfig, connect: str | None = None) -> zenoh.Session:
-    """A client session; a one-line :class:`TransportError` when no router answers."""
-    endpoint = connect or cfg.connect or cfg.router
+def open_client(cfg: TransportConfig, connect: str | None = None,
+                identity: str | None = None) -> zenoh.Session:
+    """A client session as ``identity`` (a role of ``common.security.ROLES`` or an actor id:
+    whose certificate and user it presents when TLS or auth is on); a one-line
+    :class:`TransportError` when no router answers or the router refuses us (a certificate
+    it does not trust, wrong credentials)."""
+    endpoint = security.endpoint_for(cfg, connect or cfg.connect or cfg.router)
     if not router_reachable(endpoint):
         raise TransportError(f"no Zenoh router reachable at {endpoint}")
+    zc = client_config(cfg, connect, identity)
     try:
-        return zenoh.open(client_config(cfg, connect))
+        return zenoh.open(zc)
     except zenoh.ZError as exc:
-        raise TransportError(f"cannot open a Zenoh session to {endpoint}: {exc}") from None
+        why = " (TLS or credentials refused?)" if security.tls_enabled(cfg) or cfg.auth.user \
+            else ""
+        raise TransportError(f"cannot open a Zenoh session to {endpoint}{why}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else exc!r}") from None
 
 
 def reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
@@ -209,8 +234,9 @@ class ZenohBus:
         self.owned = owned
 
     @classmethod
-    def open(cls, cfg: TransportConfig, connect: str | None = None) -> ZenohBus:
-        return cls(open_client(cfg, connect))
+    def open(cls, cfg: TransportConfig, connect: str | None = None,
+             identity: str | None = None) -> ZenohBus:
+        return cls(open_client(cfg, connect, identity))
 
     def publisher(self, key: str, reliable: bool = True) -> zenoh.Publisher:
         if reliable:

@@ -40,7 +40,7 @@ def query(cfg: Config, name: str, params: dict[str, Any] | None = None,
     except msgspec.ValidationError as exc:
         raise InvalidInput(f"bad parameters for {name!r}: {exc}") from None
     try:
-        bus = ZenohBus.open(cfg.transport, connect)
+        bus = ZenohBus.open(cfg.transport, connect, identity="graph")
     except DgmemError as exc:
         raise NoStack(str(exc)) from None
 

@@ -293,7 +293,7 @@ def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str
     stop = stop if stop is not None else stop_on_signals(threading.Event())
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with open_client(cfg.transport, connect) as session:
+    with open_client(cfg.transport, connect, identity="recorder") as session:
         kept = keep_previous(out)
         if kept is not None:
             log.warning("%s exists; moved it to %s", out, kept)

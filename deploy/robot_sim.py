@@ -59,7 +59,8 @@ def _drain(sub) -> list:
     return out
 
 
-def run(cfg: Config, key: str, mode: str, image: str, connect: str | None, seed: int) -> int:
+def run(cfg: Config, key: str, mode: str, image: str, connect: str | None, seed: int,
+        identity: str | None = None) -> int:
     rc = cfg.robot
     spec = RobotSpec.from_config(key, rc, mode=mode,
                                  camera_type="Image" if image == "raw" else "CompressedImage")
@@ -74,7 +75,7 @@ def run(cfg: Config, key: str, mode: str, image: str, connect: str | None, seed:
     core = DriverCore(robot, rc, cfg.sim.move_step, math.radians(cfg.sim.turn_deg))
     gid = uuid.uuid4().bytes
     try:
-        with open_client(cfg.transport, connect) as session:
+        with open_client(cfg.transport, connect, identity) as session:
             cmd_sub = session.declare_subscriber(keys.cmd_sub, zenoh.handlers.FifoChannel(256))
             estop_sub = session.declare_subscriber(keys.estop, zenoh.handlers.RingChannel(4))
             release_sub = session.declare_subscriber(keys.estop_release,
@@ -188,6 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--image", choices=("compressed", "raw"), default="compressed",
                     help="with --ros2: sensor_msgs CompressedImage (JPEG) or raw Image (rgb8)")
     ap.add_argument("--connect", metavar="ENDPOINT", help="Zenoh router, e.g. tcp/127.0.0.1:7447")
+    ap.add_argument("--identity", default="robot", metavar="NAME",
+                    help="whose certificate and user it presents when TLS or auth is on "
+                         "(one of transport.acl.robots; default robot)")
     ap.add_argument("--preset", help="house preset (default: [sim] preset)")
     ap.add_argument("--seed", type=int, default=0, help="robot seed (odometry noise)")
     ap.add_argument("--config", metavar="FILE", help="a TOML file overlaying the defaults")
@@ -199,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.preset:
             cfg = with_overrides(cfg, sim={"preset": a.preset})
         return run(cfg, a.robot_key, a.bridge if a.ros2 else "native", a.image, a.connect,
-                   a.seed)
+                   a.seed, a.identity)
     except DgmemError as exc:
         print(f"robot_sim: error: {exc}", file=sys.stderr)
         return 2

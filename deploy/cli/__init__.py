@@ -3,8 +3,9 @@
 One module per command group, each holding its subcommands' parsers beside their handlers and
 exposing ``add_parser(subparsers)``: :mod:`~deploy.cli.scene`, :mod:`~deploy.cli.bench`,
 :mod:`~deploy.cli.learning` (train, eval, gridworld), :mod:`~deploy.cli.stack` (up, actor),
-:mod:`~deploy.cli.graph`, :mod:`~deploy.cli.replay`, :mod:`~deploy.cli.info` (protocol,
-config). Handlers turn the Namespace into typed values; library code never sees argparse.
+:mod:`~deploy.cli.graph`, :mod:`~deploy.cli.replay`, :mod:`~deploy.cli.certs`,
+:mod:`~deploy.cli.info` (protocol, config). Handlers turn the Namespace into typed values;
+library code never sees argparse.
 
 Exit codes: 0 done; 2 for a usage error and for every :class:`~common.errors.DgmemError`
 (bad input or config, no router to join, a stack that does not come up); 1 for a
@@ -21,10 +22,10 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from common.errors import DgmemError, RuntimeFailure
-from deploy.cli import bench, graph, info, learning, replay, scene, stack
+from deploy.cli import bench, certs, graph, info, learning, replay, scene, stack
 from deploy.cli.options import EXIT_FAILURE, EXIT_USAGE, Parser
 
-GROUPS: tuple[ModuleType, ...] = (scene, bench, learning, stack, graph, replay, info)
+GROUPS: tuple[ModuleType, ...] = (scene, bench, learning, stack, graph, replay, certs, info)
 """The command groups, in the order ``dgmem --help`` lists their commands."""
 
 __all__ = ["GROUPS", "build_parser", "main"]

@@ -31,6 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     upp.add_argument("--robot", action="append", default=[], metavar="SPEC",
                      help="add an actor driving a real robot (docs/robots.md); repeatable")
     upp.add_argument("--actor-prefix", default=None, help="actor ids are PREFIX0, PREFIX1, ...")
+    upp.add_argument("--insecure", action="store_true",
+                     help="let the router listen beyond loopback without TLS (refused otherwise)")
     upp.add_argument("--namespace", default=None, help="key namespace (transport.namespace)")
     upp.set_defaults(func=cmd_up)
 
@@ -71,7 +73,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     from deploy.supervisor import UpOptions, parse_roles, up
     opts = UpOptions(run_dir=Path(args.run_dir), actors=actors, steps=steps, record=args.record,
                      connect=args.connect, roles=parse_roles(args.only), robots=robots,
-                     actor_prefix=args.actor_prefix)
+                     actor_prefix=args.actor_prefix, insecure=args.insecure)
     print(json.dumps(up(cfg, opts)))
     return 0
 

@@ -149,7 +149,8 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
     kids: list[Child] = []
     if "router" in roles:
         kids.append(Child("router", "router", [py, "-m", "deploy.router", "--listen", endpoint,
-                                               "--config", str(run_dir / "config.toml")],
+                                               "--config", str(run_dir / "config.toml"),
+                                               *(["--insecure"] if opts.insecure else [])],
                           logs / "router.log"))
     if opts.record and "memory" in roles:
         kids.append(Child("recorder", "recorder",

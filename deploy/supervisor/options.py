@@ -46,6 +46,8 @@ class UpOptions:
     """Which of :data:`ROLES` to start."""
     robots: tuple[str, ...] = ()
     """One actor per spec, each driving a real robot (docs/robots.md)."""
+    insecure: bool = False
+    """Let the router listen beyond loopback without TLS (refused otherwise)."""
     actor_prefix: str | None = None
     """Actor ids are PREFIX0, PREFIX1, ... (default: ``actor`` for a whole stack, else the
     host name, so actors joining from several hosts do not collide)."""

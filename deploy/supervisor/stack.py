@@ -20,7 +20,13 @@ from deploy.supervisor.options import UpOptions
 from deploy.supervisor.progress import Progress
 from deploy.supervisor.restart import Restarter, StackFailed
 from deploy.supervisor.shutdown import stop_all, stop_in_order
-from deploy.supervisor.startup import resolve_endpoint, start_actors, start_router, start_services
+from deploy.supervisor.startup import (
+    check_identities,
+    resolve_endpoint,
+    start_actors,
+    start_router,
+    start_services,
+)
 from deploy.supervisor.status import StatusLine
 from deploy.supervisor.summary import write_outputs
 
@@ -60,6 +66,7 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
     endpoint, roles = resolve_endpoint(cfg, opts)
     save_config(cfg, run_dir / "config.toml")
     kids = build_children(cfg, opts, endpoint, roles)
+    check_identities(cfg, kids, roles)
     stop = _Stop()
     progress = Progress(own=frozenset(k.name for k in kids if k.role == "actor"),
                         max_step_rate=cfg.stack.max_actor_step_rate,
@@ -73,7 +80,7 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
         groups = by_kind(kids)
         start_router(groups["router"], endpoint)
         ns = cfg.transport.namespace
-        with open_client(cfg.transport, endpoint) as session:
+        with open_client(cfg.transport, endpoint, identity="supervisor") as session:
             metrics = session.declare_subscriber(keys.metrics_all(ns),
                                                  zenoh.handlers.FifoChannel(4096))
             alive = session.liveliness().declare_subscriber(

@@ -10,9 +10,10 @@ from collections.abc import Callable
 
 import zenoh
 
-from common import keys
+from common import keys, security
 from common.config import Config
-from common.errors import StackError, TransportError
+from common.errors import ConfigError, StackError, TransportError
+from common.security import check_listen
 from common.transport import port_in_use, router_reachable
 from deploy.supervisor.children import Child
 from deploy.supervisor.options import UpOptions
@@ -38,12 +39,32 @@ def resolve_endpoint(cfg: Config, opts: UpOptions) -> tuple[str, frozenset[str]]
             raise TransportError(f"no Zenoh router reachable at {endpoint}")
     else:
         endpoint = cfg.transport.router
+        if "router" in roles:
+            check_listen(cfg.transport, endpoint, opts.insecure)
         if "router" in roles and port_in_use(endpoint):
             raise TransportError(f"cannot start the router on {endpoint}: the port is in use "
                                  f"(another stack? pass --connect {endpoint} to join it)")
         if "router" not in roles and not router_reachable(endpoint):
             raise TransportError(f"no Zenoh router reachable at {endpoint}")
     return endpoint, frozenset(roles)
+
+
+def check_identities(cfg: Config, kids: list[Child], roles: frozenset[str]) -> None:
+    """With TLS or auth on, every child's certificate, key and password must be readable, and
+    with this host's router enforcing access control its actors must be listed in
+    ``transport.acl.actors``: one line each now, not a child that crash-loops or an actor
+    whose every message the router silently denies."""
+    tr = cfg.transport
+    for k in kids:
+        identity = security.ROUTER if k.role == "router" else k.name if k.role == "actor" \
+            else k.role
+        security.link_settings(tr, identity, listen=k.role == "router")
+    if tr.acl.enabled and "router" in roles:
+        missing = [k.name for k in kids if k.role == "actor" and k.name not in tr.acl.actors]
+        if missing:
+            raise ConfigError(f"transport.acl.enabled: actors {missing} are not in "
+                              f"transport.acl.actors, so the router would deny them (dgmem "
+                              f"certs --actors ... lists them)")
 
 
 def start_router(routers: list[Child], endpoint: str) -> None:

@@ -18,8 +18,10 @@ from services.learner.policy import build_policy
 from services.memory.encoders import make_encoder
 
 
-def make_robot_for(cfg: Config, robot: str, robot_key: str, connect: str | None, seed: int):  # noqa: ANN201
-    """``sim``: the configured house; ``zenoh``: a real robot behind the Robot interface."""
+def make_robot_for(cfg: Config, robot: str, robot_key: str, connect: str | None, seed: int,  # noqa: ANN201
+                   identity: str | None = None):
+    """``sim``: the configured house; ``zenoh``: a real robot behind the Robot interface,
+    whose session presents ``identity`` (the actor's id) when TLS or auth is on."""
     if robot == "sim":
         from services.actor.sim.world import make_robot
         return make_robot(cfg.sim, seed=seed)
@@ -30,7 +32,7 @@ def make_robot_for(cfg: Config, robot: str, robot_key: str, connect: str | None,
         from services.actor.robots.spec import parse_robot_spec
         spec = parse_robot_spec(robot_key if connect is None or "connect=" in robot_key
                                 else f"{robot_key},connect={connect}", cfg.robot)
-        return make_zenoh_robot(spec, cfg)
+        return make_zenoh_robot(spec, cfg, identity=identity)
     raise InvalidInput(f"unknown --robot {robot!r}: expected sim or zenoh")
 
 
@@ -46,7 +48,7 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
     stop = stop if stop is not None else threading.Event()
     with heartbeat.long_operation("loading the encoder and the robot"):
         enc = make_encoder(cfg.memory)
-        robot = make_robot_for(cfg, robot_kind, robot_key, connect, seed)
+        robot = make_robot_for(cfg, robot_kind, robot_key, connect, seed, ident)
     try:
         core = ActorCore(enc, build_policy(enc.dim, len(robot.action_names), cfg.learner.fc_sizes,
                                            cfg.learner.gru_size), seed=seed)
@@ -57,7 +59,7 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
             with heartbeat.long_operation("building the ground truth"):
                 coverage = Coverage(GroundTruth(robot.scene, s.occupancy_res, s.robot_radius,
                                                 s.robot_height), s.coverage_cell)
-        with ZenohBus.open(cfg.transport, connect) as bus:
+        with ZenohBus.open(cfg.transport, connect, identity=ident) as bus:
             svc = ActorService(
                 cfg, bus, robot, ident, core,
                 after_step=None if coverage is None else lambda: coverage.visit(robot.x, robot.y),

@@ -23,7 +23,7 @@ def main() -> int:
     run_dir = Path(args.run_dir)
     feature_dim = make_encoder(memory_config(cfg, run_scene(cfg, run_dir))).dim
     stop = stop_on_signals(threading.Event())
-    with ZenohBus.open(cfg.transport, args.connect) as bus:
+    with ZenohBus.open(cfg.transport, args.connect, identity="learner") as bus:
         return run_service(LearnerService(cfg, bus, run_dir, args.id, feature_dim=feature_dim,
                                           n_actions=args.n_actions), stop, idle_s=0.005)
 

@@ -16,7 +16,7 @@ def main() -> int:
     from common.transport import ZenohBus
     from services.memory.service import MemoryService
     stop = stop_on_signals(threading.Event())
-    with ZenohBus.open(cfg.transport, args.connect) as bus:
+    with ZenohBus.open(cfg.transport, args.connect, identity="memory") as bus:
         return run_service(MemoryService(cfg, bus, Path(args.run_dir), args.id,
                                          n_actions=args.n_actions), stop)
 

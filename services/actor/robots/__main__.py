@@ -30,6 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("command", choices=("check", "estop", "release"))
     ap.add_argument("robot", help="robot spec: PREFIX[,field=value]...")
     ap.add_argument("--seconds", type=float, default=3.0, help="check: how long to listen")
+    ap.add_argument("--identity", default="robot", metavar="NAME",
+                    help="whose certificate and user the session presents when TLS or auth "
+                         "is on: one of transport.acl.robots (default robot)")
     ap.add_argument("--config", metavar="FILE")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     a = ap.parse_args(argv)
@@ -39,13 +42,13 @@ def main(argv: list[str] | None = None) -> int:
         keys = spec.keys()
         if a.command in ("estop", "release"):
             key = keys.estop if a.command == "estop" else keys.estop_release
-            with open_client(cfg.transport, spec.connect or None) as session:
+            with open_client(cfg.transport, spec.connect or None, a.identity) as session:
                 time.sleep(0.3)  # let the router learn our interest before the one message
                 session.put(key, msgpack.packb({"v": 1, "t": time.time(), "source": "operator"}))
                 time.sleep(0.2)
             print(f"{a.command}: sent on {key}")
             return 0
-        with make_robot(spec, cfg) as robot:
+        with make_robot(spec, cfg, identity=a.identity) as robot:
             ready = robot.wait_ready(cfg.robot.startup_timeout_s)
             time.sleep(a.seconds if ready else 0.0)
             health = robot.health()

@@ -77,7 +77,8 @@ class ZenohRobot:
 
     action_names = ACTION_NAMES
 
-    def __init__(self, spec: RobotSpec, cfg: Config, session: zenoh.Session | None = None):
+    def __init__(self, spec: RobotSpec, cfg: Config, session: zenoh.Session | None = None,
+                 identity: str | None = None):
         self.spec, self.cfg, self.rc = spec, cfg, cfg.robot
         self.keys = spec.keys()
         rc = self.rc
@@ -97,7 +98,7 @@ class ZenohRobot:
         self._pub = None
         self._stop_pub = None
         self.session = session if session is not None else \
-            open_client(cfg.transport, spec.connect or None)
+            open_client(cfg.transport, spec.connect or None, identity)
         try:
             self._refuse_if_driven()
             self._token = self.session.liveliness().declare_token(self.keys.actor)
