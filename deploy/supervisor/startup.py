@@ -55,16 +55,16 @@ def check_identities(cfg: Config, kids: list[Child], roles: frozenset[str]) -> N
     ``transport.acl.actors``: one line each now, not a child that crash-loops or an actor
     whose every message the router silently denies."""
     tr = cfg.transport
-    for k in kids:
-        identity = security.ROUTER if k.role == "router" else k.name if k.role == "actor" \
-            else k.role
-        security.link_settings(tr, identity, listen=k.role == "router")
     if tr.acl.enabled and "router" in roles:
         missing = [k.name for k in kids if k.role == "actor" and k.name not in tr.acl.actors]
         if missing:
             raise ConfigError(f"transport.acl.enabled: actors {missing} are not in "
                               f"transport.acl.actors, so the router would deny them (dgmem "
                               f"certs --actors ... lists them)")
+    for k in kids:
+        identity = security.ROUTER if k.role == "router" else k.name if k.role == "actor" \
+            else k.role
+        security.link_settings(tr, identity, listen=k.role == "router")
 
 
 def start_router(routers: list[Child], endpoint: str) -> None:
