@@ -78,6 +78,17 @@ def client_config(cfg: TransportConfig, connect: str | None = None,
     return c
 
 
+def local_endpoint(endpoint: str) -> str:
+    """Where a process on the router's own host connects to a router listening on
+    ``endpoint``: a wildcard address (``0.0.0.0``, ``[::]``) becomes loopback, which the
+    router's certificate names (``dgmem certs``), so name verification holds."""
+    proto, rest = endpoint.split("/", 1)
+    for wild, loop in (("0.0.0.0:", "127.0.0.1:"), ("[::]:", "[::1]:")):
+        if rest.startswith(wild):
+            return f"{proto}/{loop}{rest[len(wild):]}"
+    return endpoint
+
+
 def port_in_use(endpoint: str) -> bool:
     host, port = _endpoint_hostport(endpoint)
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

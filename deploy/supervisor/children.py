@@ -24,6 +24,7 @@ from typing import Callable
 from common.config import Config
 from common.heartbeat import ENV as HEARTBEAT_ENV
 from common.heartbeat import read as read_heartbeat
+from common.transport import local_endpoint
 from deploy.supervisor.options import ROLES, UpOptions
 
 log = logging.getLogger("dgmem.up")
@@ -143,7 +144,7 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
     Each reads the run's saved ``config.toml``."""
     py = sys.executable
     run_dir = opts.run_dir
-    common = ["--run-dir", str(run_dir), "--connect", endpoint, "--config",
+    common = ["--run-dir", str(run_dir), "--connect", local_endpoint(endpoint), "--config",
               str(run_dir / "config.toml")]
     logs = run_dir / "logs"
     kids: list[Child] = []
@@ -155,7 +156,8 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
     if opts.record and "memory" in roles:
         kids.append(Child("recorder", "recorder",
                           [py, "-m", "deploy.recorder", "--out", str(run_dir / "recording.mcap"),
-                           "--namespace", cfg.transport.namespace, "--connect", endpoint,
+                           "--namespace", cfg.transport.namespace,
+                           "--connect", local_endpoint(endpoint),
                            "--config", str(run_dir / "config.toml")],
                           logs / "recorder.log"))
     if "memory" in roles:

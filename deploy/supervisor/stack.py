@@ -13,7 +13,7 @@ import zenoh
 
 from common import keys
 from common.config import Config, save_config
-from common.transport import open_client
+from common.transport import local_endpoint, open_client
 from deploy.stack_scalars import StackScalars
 from deploy.supervisor.children import Child, build_children, by_kind
 from deploy.supervisor.options import UpOptions
@@ -80,7 +80,8 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
         groups = by_kind(kids)
         start_router(groups["router"], endpoint)
         ns = cfg.transport.namespace
-        with open_client(cfg.transport, endpoint, identity="supervisor") as session:
+        with open_client(cfg.transport, local_endpoint(endpoint),
+                         identity="supervisor") as session:
             metrics = session.declare_subscriber(keys.metrics_all(ns),
                                                  zenoh.handlers.FifoChannel(4096))
             alive = session.liveliness().declare_subscriber(

@@ -283,7 +283,11 @@ class SqliteStore:
             check = conn.execute("PRAGMA quick_check").fetchone()[0]
             if check != "ok":
                 conn.close()
-                raise StoreError(f"graph database {p!r} is corrupt (quick_check: {check})")
+                # SQLite lists one problem a line: the error stays one line (the first two)
+                found = [line.strip() for line in str(check).splitlines() if line.strip()]
+                more = f"; {len(found) - 2} more" if len(found) > 2 else ""
+                raise StoreError(f"graph database {p!r} is corrupt (quick_check: "
+                                 f"{'; '.join(found[:2])}{more})")
             meta = dict(conn.execute("SELECT key, value FROM meta").fetchall())
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = FULL")

@@ -201,8 +201,9 @@ def test_a_damaged_graph_database_is_refused(cfg, tmp_path):
     assert len(data) > 8192
     data[4096:len(data) - 100] = os.urandom(len(data) - 4196)     # keep the header page
     path.write_bytes(bytes(data))
-    with pytest.raises(StoreError, match="corrupt"):
+    with pytest.raises(StoreError, match="corrupt") as exc:
         _open(cfg, path)
+    assert "\n" not in str(exc.value), "one line (SQLite reports one problem a line)"
 
 
 def test_failed_commits_keep_the_batch_and_a_later_commit_writes_it_all(cfg, tmp_path,
