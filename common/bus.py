@@ -92,6 +92,14 @@ class Publisher(Protocol):
     def put(self, payload: bytes) -> None: ...
 
 
+def routed(pub: Publisher) -> bool:
+    """Whether ``pub`` knows of a subscriber its messages can reach: False over Zenoh once a
+    client's session has lost its router (a partition, after the session's lease of ~10 s),
+    so a caller can count what it sends into the void; True where the bus cannot tell."""
+    status = getattr(pub, "matching_status", None)
+    return True if status is None else bool(status.matching)
+
+
 class Subscription(Protocol):
     @property
     def dropped(self) -> int:

@@ -19,7 +19,7 @@ from typing import Callable, TypeVar
 import cv2
 
 from common import heartbeat, keys, wire
-from common.bus import Bus, Replies, Subscription
+from common.bus import Bus, Replies, Subscription, routed
 from common.config import Config
 from common.errors import InvalidInput, RobotUnavailable
 from common.messages import Goal, Metrics, Obs, WeightsAnnounce, WeightsChunk
@@ -152,6 +152,7 @@ class ActorService:
         keys.check_name(ident, "actor id")
         self.ident = ident
         self.seq = 0
+        self.unrouted = 0                     # obs sent while no route to the memory existed
         self.prev = -1
         self._token = self.bus.token(keys.alive(self.ns, "actor", ident))
         self._obs_pub = self.bus.publisher(keys.obs(self.ns, ident))
@@ -180,6 +181,11 @@ class ActorService:
         assert obs is not None
         d = self.core.decide(obs.image)
         p = obs.pose
+        if not routed(self._obs_pub):
+            # no route to the memory (a partition): the observation is dropped, deliberately
+            # and counted, not buffered; the memory sees the gap in seq (obs_gaps) and loses
+            # only the transitions across it
+            self.unrouted += 1
         self._obs_pub.put(wire.encode(Obs(
             actor=self.ident, seq=self.seq, t=obs.t,
             image=encode_image(obs.image, self.cfg.transport.jpeg_quality),
@@ -242,6 +248,7 @@ class ActorService:
         values = {"env_steps": self.steps, "version": self.core.version,
                   "weights_applied": self.applied, "bad_messages": self.bad.total,
                   "weights_dropped": sum(self.weights.rx.dropped.values()),
+                  "obs_unrouted": self.unrouted,
                   "steps_per_s": self.steps / max(1e-9, time.time() - self.t0)}
         if final:
             values["final"] = 1.0

@@ -27,7 +27,7 @@ o_{t+1} arrives (the transition's end), so each actor keeps one pending record.
 
 from __future__ import annotations
 
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -111,6 +111,12 @@ class Coach:
         # edge betweenness for the demonstrations' weights: ((graph version, n), values)
         self._bw: tuple[tuple[int, int], dict[tuple[int, int], float]] | None = None
         self._bw_calls = 0
+        # observations an actor sent that never reached us (gaps in its seq: a partition, a
+        # router restart, a full queue, a dropped bad message): their transitions are lost
+        # with them, never rewarded or counted twice. The last seq of each actor outlives its
+        # track (an actor cut off by a partition is forgotten when its token goes), bounded
+        self.obs_gaps = 0
+        self._last_seq: OrderedDict[str, int] = OrderedDict()
 
     @classmethod
     def from_config(cls, mem: DGMem, cfg: Config, seed: int | None = None) -> Coach:
@@ -161,6 +167,7 @@ class Coach:
         pose = self.mem.check_pose(rec.pose)
         tr = self.tracks.setdefault(rec.actor, _ActorTrack(recent=deque(maxlen=self.hindsight_k)))
         self._check_step(tr, rec.seq, pose)
+        self._count_gap(rec.actor, rec.seq)
         obs = rec.feature if rec.feature is not None else rec.image
         score = None
         if rec.feature is not None and rec.image and self.mem.scorer is not None:
@@ -203,6 +210,17 @@ class Coach:
             goals.append(self._update(rec.actor, tr))
         tr.pending = _Pending(rec, self._feature(rec.subgoal), res.feature)
         return CoachOutput(res, reward, goals, segments)
+
+    SEQ_MEMORY = 4096
+    """Actors whose last seq is remembered for :attr:`obs_gaps` (the least recent go first)."""
+
+    def _count_gap(self, actor: str, seq: int) -> None:
+        prev = self._last_seq.pop(actor, -1)
+        if 0 <= prev < seq - 1:            # a restarted actor (seq from 0 again) is no gap
+            self.obs_gaps += seq - prev - 1
+        self._last_seq[actor] = seq
+        if len(self._last_seq) > self.SEQ_MEMORY:
+            self._last_seq.popitem(last=False)
 
     def forget(self, actor: str) -> bool:
         """Drop ``actor``'s track (pending transition, unfinished segment, goal episode) and

@@ -325,6 +325,7 @@ class MemoryService:
                     "bad_messages": self.bad.total, "live_processes": len(self.live),
                     "actors_tracked": len(self._recent),
                     "queries": self.counts["queries"], "queries_busy": self._handler.busy,
+                    "obs_gaps": self.coach.obs_gaps,
                     "store_commit_failures": st["store"].get("commit_failures", 0),  # type: ignore[attr-defined]
                     "store_pending_nodes": st["store"].get("pending_nodes", 0),  # type: ignore[attr-defined]
                     "actors_evicted": sum(self.evicted.values())})))

@@ -72,6 +72,31 @@ def test_per_actor_state_goes_with_the_actors_liveliness_token(memory):
     assert _stats(bus, mem).evicted == {"gone": 1}
 
 
+def test_observations_that_never_arrived_are_counted_once_even_across_a_forgotten_actor(memory):
+    """A partition: the actor's token goes (its state is forgotten), it comes back with a
+    higher seq. The gap is counted (obs_gaps), once; a restarted actor (seq from 0) is not."""
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    token = bus.token(keys.alive(NS, "actor", "a0"))
+    pub = bus.publisher(keys.obs(NS, "a0"))
+
+    def send(*seqs: int) -> None:
+        for s in seqs:
+            pub.put(wire.encode(_obs("a0", s, [0.01 * s, 0.0, 0.0, 0.0], _unit(dim, s))))
+        _drain(mem)
+    send(0, 1, 2, 5)                          # 3 and 4 lost on the way
+    assert mem.coach.obs_gaps == 2
+    token.undeclare()                         # cut off: forgotten
+    _drain(mem)
+    assert "a0" not in mem.coach.tracks
+    token = bus.token(keys.alive(NS, "actor", "a0"))
+    send(40, 41)                              # back: 6..39 never arrived
+    assert mem.coach.obs_gaps == 2 + 34
+    send(0, 1)                                # a restarted actor
+    assert mem.coach.obs_gaps == 36
+    token.undeclare()
+
+
 def test_per_actor_state_is_bounded_by_memory_max_actors(memory):
     """A flood of made-up actor ids evicts the least recently seen (memory.max_actors = 8 here):
     the state stays bounded, and an actor still sending is never the one evicted."""
