@@ -16,11 +16,14 @@ tensorboardX ships.
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 TB_DIR = "tensorboard"
 
@@ -81,14 +84,21 @@ class Scalars:
 
     def flush(self) -> None:
         if self._w is not None:
-            self._w.flush()
+            try:
+                self._w.flush()
+            except OSError as exc:           # a full disk: curves are not worth a crash
+                log.warning("TensorBoard scalars in %s not flushed: %s", self.log_dir, exc)
 
     def close(self) -> None:
-        """Flush and close (idempotent); later points are ignored."""
+        """Flush and close (idempotent); later points are ignored. A full disk loses the
+        unwritten points (a warning), never the caller."""
         self._closed = True
         if self._w is not None:
-            self._w.close()
-            self._w = None
+            w, self._w = self._w, None
+            try:
+                w.close()
+            except OSError as exc:
+                log.warning("TensorBoard scalars in %s not all written: %s", self.log_dir, exc)
 
 
 def read_scalars(log_dir: Path) -> dict[str, list[tuple[int, float]]]:

@@ -17,6 +17,11 @@ gets one row per update (version, env steps, segments and imitation batches trai
 ``tensorboard/learner/`` the same update's scalars against env steps (``common/scalars.py``):
 losses, KL, entropy, clip fraction, learning rate, the behaviour value and DGMem reward of the
 segments, policy lag, dropped stale steps and bad messages by reason.
+
+A full disk (or any I/O error) under the run directory never stops the learner: updates and
+broadcasts go on, a write that fails leaves the previous file whole (checkpoints and
+``policy.safetensors`` are written atomically), is counted by file (``write_failures``) and
+logged (the first, then once a minute), and the next one retries.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import hashlib
 import json
 import logging
 import time
-from collections import deque
+from collections import Counter, deque
 from pathlib import Path
 from typing import Callable, TypeVar
 
@@ -152,6 +157,8 @@ class LearnerService:
         self.imitation_per_update: list[int] = []    # batches each update trained on
         self.last_stats: dict[str, float] | None = None
         self.nonfinite_updates = 0
+        self.write_failures: Counter[str] = Counter()     # by file: a full disk, an I/O error
+        self._write_logged = -float("inf")
         self._first_wait: float | None = None
         self._token = bus.token(keys.alive(ns, "learner", ident))
         qb = cfg.transport.queue_bytes
@@ -175,9 +182,29 @@ class LearnerService:
         lr = self.learner
         meta = {"feature_dim": self.feature_dim, "n_actions": self.n_actions,
                 "gru_size": lr.net.gru_size}
-        atomic_write(self.run_dir / "policy.safetensors",      # on disk: full float32
-                     encode_weights(lr.net, lr.c.version, half=False, **meta))
+        blob = encode_weights(lr.net, lr.c.version, half=False, **meta)   # on disk: float32
+        self._write("policy", lambda: atomic_write(self.run_dir / "policy.safetensors", blob))
         return Broadcast(lr.net, lr.c.version, self.cfg.transport, **meta)
+
+    @property
+    def checkpoint_failures(self) -> int:
+        return self.write_failures["checkpoint"]
+
+    def _write(self, what: str, write: Callable[[], object]) -> bool:
+        """Run one file write; an OSError (a full disk) is counted and logged, never raised:
+        the learner and the broadcast go on, the previous file stays whole."""
+        try:
+            write()
+            return True
+        except OSError as exc:
+            self.write_failures[what] += 1
+            now = time.monotonic()
+            if now - self._write_logged >= 60.0:
+                self._write_logged = now
+                log.error("cannot write the %s in %s (%s); the previous one is kept and the "
+                          "learner goes on (failures so far: %s)", what, self.run_dir,
+                          exc.strerror or exc, dict(self.write_failures))
+            return False
 
     def step(self) -> bool:
         """Drain segments and imitation batches, update when enough are waiting, serve
@@ -213,7 +240,8 @@ class LearnerService:
                 role="learner", id=self.ident, t=time.time(),
                 values={"version": c.version, "updates": c.updates, "env_steps": c.env_steps,
                         "dropped_stale": c.dropped_stale, "bad_messages": self.bad.total,
-                        "nonfinite_updates": self.nonfinite_updates})))
+                        "nonfinite_updates": self.nonfinite_updates,
+                        "write_failures": sum(self.write_failures.values())})))
         return busy
 
     def _drain_imitation(self) -> bool:
@@ -264,11 +292,10 @@ class LearnerService:
                       "weights (%d such updates)", version, self.nonfinite_updates)
         self.last_stats = stats
         c = self.learner.c
-        with open(self.run_dir / "learner_log.jsonl", "a") as f:      # one row per update
-            f.write(json.dumps({"version": c.version, "updates": c.updates,
-                                "env_steps": c.env_steps, "segments": len(segments),
-                                "imitation_batches": len(il),
-                                "dropped_stale": c.dropped_stale}) + "\n")
+        row = json.dumps({"version": c.version, "updates": c.updates, "env_steps": c.env_steps,
+                          "segments": len(segments), "imitation_batches": len(il),
+                          "dropped_stale": c.dropped_stale}) + "\n"
+        self._write("log", lambda: _append(self.run_dir / "learner_log.jsonl", row))
         self.scalars.add({**stats, **behaviour, "segments": len(segments),
                           "imitation_batches": len(il), "dropped_stale_total": c.dropped_stale,
                           "rejected_segments": c.rejected_segments,
@@ -280,7 +307,8 @@ class LearnerService:
         log.info("version %d: %s", self.learner.c.version,
                  {k: round(v, 4) for k, v in stats.items()})
         if self.learner.c.updates % max(1, self.cfg.train.checkpoint_every) == 0:
-            save_checkpoint(self.ckpt, self.learner.state_dict())
+            state = self.learner.state_dict()
+            self._write("checkpoint", lambda: save_checkpoint(self.ckpt, state))
 
     def _behaviour(self, segments: list[Segment]) -> dict[str, float]:
         """What the segments say before the update: the behaviour policy's value estimates,
@@ -303,10 +331,17 @@ class LearnerService:
             return
         self._closed = True
         self.scalars.close()
-        save_checkpoint(self.ckpt, self.learner.state_dict())
+        state = self.learner.state_dict()
+        self._write_logged = -float("inf")          # the last word on it is always logged
+        self._write("checkpoint", lambda: save_checkpoint(self.ckpt, state))
         self._publish_blob()
         self._fetch.undeclare()
         self._seg_sub.undeclare()
         self._il_sub.undeclare()
         self._token.undeclare()
         log.info("learner stopped at version %d", self.learner.c.version)
+
+
+def _append(path: Path, text: str) -> None:
+    with open(path, "a") as f:
+        f.write(text)

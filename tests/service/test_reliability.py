@@ -11,7 +11,7 @@ import pytest
 from common import keys, wire
 from common.bus import LocalBus
 from common.config import load_config, with_overrides
-from common.messages import NoParams, StatsReply
+from common.messages import NoParams, StatsReply, WeightsAnnounce
 from services.memory.service import MemoryService
 from tests.memory_obs import drain as _drain
 from tests.memory_obs import make_obs as _obs
@@ -430,3 +430,63 @@ def test_a_full_disk_keeps_the_pending_batch_reports_it_and_recovers(cfg, small_
         assert np.allclose(again.graph.poses[:n], poses)
     finally:
         again.close()
+
+
+def _fill(disk):  # noqa: ANN001, ANN202
+    """Fill the tmpfs to the last byte; the filler file (delete it to free the space)."""
+    import os
+    filler = disk / "filler"
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
+    try:
+        for size in (1 << 16, 4096, 512, 1):
+            try:
+                while True:
+                    os.write(fd, b"\0" * size)
+            except OSError:
+                pass
+    finally:
+        os.close(fd)
+    return filler
+
+
+def test_a_full_disk_keeps_the_learners_checkpoint_whole_and_the_learner_running(cfg,
+                                                                               small_disk):
+    """Disk full under the learner's run directory: an update still happens and is
+    broadcast, the checkpoint on disk stays the last whole one (no half-written file, no
+    temporary left), the failures are counted and logged; when space returns the next
+    checkpoint is written."""
+    from services.learner.checkpoint import load_checkpoint
+    from services.learner.service import LearnerService
+    from tests.service.test_services import _segment
+    run, _resize = small_disk
+    cfg = with_overrides(cfg, train={"checkpoint_every": 1})
+    bus = LocalBus()
+    ann = bus.subscribe(keys.weights_announce(NS), 64)
+    lrn = LearnerService(cfg, bus, run, feature_dim=4, n_actions=3)
+    seg = bus.publisher(keys.rollout(NS))
+
+    def update() -> None:
+        before = lrn.learner.c.updates
+        for a in ("a0", "a1"):
+            seg.put(wire.encode(_segment(4, a)))
+        lrn.step()
+        assert lrn.learner.c.updates == before + 1
+    try:
+        update()
+        assert load_checkpoint(run / "checkpoint.pt")["counters"]["version"] == 1
+        filler = _fill(run)
+        update()                                   # no exception: the learner goes on
+        update()
+        assert lrn.checkpoint_failures >= 2
+        # the last whole checkpoint stays
+        assert load_checkpoint(run / "checkpoint.pt")["counters"]["version"] == 1
+        assert not [p for p in run.iterdir() if p.name.startswith(".checkpoint.pt.")]
+        versions = []
+        while (s := ann.try_recv()) is not None:
+            versions.append(wire.decode(WeightsAnnounce, s.payload).version)
+        assert versions[-1] == 3                   # the actors still got every version
+        filler.unlink()
+        update()
+        assert load_checkpoint(run / "checkpoint.pt")["counters"]["version"] == 4
+    finally:
+        lrn.close()
