@@ -213,9 +213,11 @@ def acl(cfg: TransportConfig) -> dict[str, Any]:
     mine = {role: [f"{p}/alive/{role}/*"] for role in ROLES}
     # a publisher sends only once it has heard of a matching subscriber (and a querier of a
     # queryable): every identity may hear of the subscriptions and queryables in the
-    # namespace, which tells it no data. The router's rules match a declaration only when a
-    # rule's key expression includes it, so the memory's obs/* and the recorder's ** need this.
-    r = _Rules([keys.everything(ns)])
+    # namespace and on the robot topics, which tells it no data. The router's rules match a
+    # declaration only when a rule's key expression includes it, so the memory's obs/* and the
+    # recorder's ** need this.
+    robot_keys = list(cfg.acl.robot_keys)
+    r = _Rules([keys.everything(ns), *robot_keys])
     r.grant(MEMORY, _subject(cfg, [MEMORY]), [
         ("read", [keys.obs_all(ns)]),
         ("answer", [f"{p}/query/*"]),
@@ -236,7 +238,6 @@ def acl(cfg: TransportConfig) -> dict[str, Any]:
     r.grant(VIEWER, _subject(cfg, [VIEWER]), [
         ("read", [keys.everything(ns)]), ("query", [f"{p}/query/*"]),
         ("watch", [keys.alive_all(ns)])])
-    robot_keys = list(cfg.acl.robot_keys)
     for actor in cfg.acl.actors:
         keys.check_name(actor, "transport.acl.actors entry")
         grants = [

@@ -302,3 +302,45 @@ def test_dgmem_up_refuses_actors_the_acl_does_not_list(certs: Path, tmp_path: Pa
     assert r.returncode == 2, r
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "['actor2']" in lines[0] and "transport.acl.actors" in lines[0]
+
+
+# -- robots ---------------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_a_robot_driver_and_its_actor_work_under_the_acl_and_others_cannot(tmp_path: Path):
+    """The reference driver as robot identity ``tb4`` on ``transport.acl.robot_keys``, the
+    actor ``actor0`` driving it through the adapter (camera, odometry, commands, its
+    liveliness token and query) over mutual TLS; a viewer's e-stop is denied, and the
+    ``graph`` identity hears nothing of the robot."""
+    from common.robot import TURN_LEFT
+    from services.actor.robots.factory import make_robot
+    from services.actor.robots.spec import RobotSpec
+    from tests.integration.robots.conftest import FAST_ROBOT, Driver, driver_sets
+    certs = tmp_path / "certs"
+    issue(certs, ["actor0"], robots=["tb4"], robot_keys=["bot/**"], passwords=True)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    cfg = load_config(certs / "secure.toml", [f"transport.router={endpoint}",
+                                              *[f"robot.{k}={v}" for k, v in FAST_ROBOT.items()]])
+    with router(cfg):
+        driver = Driver(["--robot-key", "bot", "--connect", endpoint, "--identity", "tb4",
+                         "--config", str(certs / "secure.toml"), *driver_sets()])
+        try:
+            driver.wait_ready()
+            spec = RobotSpec.from_config("bot", cfg.robot, connect=endpoint)
+            with make_robot(spec, cfg, identity="graph") as outsider:
+                assert not outsider.wait_ready(1.5)            # no camera, no odometry for it
+            with make_robot(spec, cfg, identity="actor0") as robot:
+                first = robot.observe()
+                left = robot.act(TURN_LEFT).observation
+                assert abs(left.pose.yaw - first.pose.yaw) > 0.3, (first.pose, left.pose)
+                with open_client(cfg.transport, identity="viewer") as viewer:
+                    estop = viewer.declare_publisher("bot/estop")
+                    wait_until(lambda: estop.matching_status.matching, 10,
+                               "the viewer hearing of the e-stop's subscribers")
+                    estop.put(b"\x80")                          # denied at the router
+                    after = robot.act(TURN_LEFT).observation    # still driven
+                assert abs(after.pose.yaw - left.pose.yaw) > 0.3
+                assert not robot.health()["estopped"]
+        finally:
+            driver.stop()
