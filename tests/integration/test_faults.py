@@ -47,8 +47,8 @@ def test_a_secure_stack_survives_its_router_killed(tmp_path: Path):
     """``dgmem up`` over mutual TLS with user/password and access control, its router on
     every interface: it trains (graph, weights to the actors, no bad messages), its graph
     answers ``dgmem graph`` (identity graph); the router is SIGKILLed, the supervisor restarts
-    it, every service reconnects (the graph answers again and keeps growing), and nothing
-    committed before the kill is lost."""
+    it, every service and the recorder reconnect (the graph answers again and keeps growing,
+    the recording goes on), and nothing committed before the kill is lost."""
     certs = tmp_path / "certs"
     issue(certs, ["actor0", "actor1"], passwords=True)
     port = free_port()
@@ -58,7 +58,7 @@ def test_a_secure_stack_survives_its_router_killed(tmp_path: Path):
              f"transport.router=tcp/127.0.0.1:{port}", "--set", f"transport.namespace=s{port}"]
     run_dir = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "2",
-                             "--steps", "6000", "--run-dir", str(run_dir), *sets],
+                             "--steps", "6000", "--run-dir", str(run_dir), "--record", *sets],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
@@ -87,6 +87,13 @@ def test_a_secure_stack_survives_its_router_killed(tmp_path: Path):
             assert (run_dir / "logs" / f"{name}.log").read_text().count("--- start") == 1, name
         assert _committed_nodes(run_dir / "graph.db") >= max(committed, summary["nodes"] - 2)
         assert summary["nodes"] >= after["nodes"]
+        # the recorder (identity recorder: reads everything) reconnected too and kept going
+        from mcap.reader import make_reader
+        obs = 0
+        with open(run_dir / "recording.mcap", "rb") as fh:
+            for _schema, channel, _msg in make_reader(fh).iter_messages():
+                obs += channel.topic == "/dgmem/obs"
+        assert obs > after["observations"], (obs, after["observations"])
     finally:
         _kill_all(run_dir, proc)
 
