@@ -116,9 +116,9 @@ def open_client(cfg: TransportConfig, connect: str | None = None,
     :class:`TransportError` when no router answers or the router refuses us (a certificate
     it does not trust, wrong credentials)."""
     endpoint = security.endpoint_for(cfg, connect or cfg.connect or cfg.router)
+    zc = client_config(cfg, connect, identity)     # a missing certificate: a ConfigError first
     if not router_reachable(endpoint):
         raise TransportError(f"no Zenoh router reachable at {endpoint}")
-    zc = client_config(cfg, connect, identity)
     try:
         return zenoh.open(zc)
     except zenoh.ZError as exc:

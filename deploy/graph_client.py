@@ -14,7 +14,7 @@ import msgspec
 from common import keys, wire
 from common.bus import wait_replies
 from common.config import Config
-from common.errors import DgmemError, InvalidInput
+from common.errors import DgmemError, InvalidInput, TransportError
 from common.messages import QUERIES, QueryError, Reply
 
 
@@ -41,7 +41,7 @@ def query(cfg: Config, name: str, params: dict[str, Any] | None = None,
         raise InvalidInput(f"bad parameters for {name!r}: {exc}") from None
     try:
         bus = ZenohBus.open(cfg.transport, connect, identity="graph")
-    except DgmemError as exc:
+    except TransportError as exc:        # a config error (a missing certificate) stays exit 2
         raise NoStack(str(exc)) from None
 
     def once(p: dict[str, Any]) -> Reply:

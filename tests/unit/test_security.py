@@ -173,3 +173,16 @@ def test_dgmem_certs_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys):
     assert len(err) == 2 and all(e.startswith("dgmem: error: ") for e in err), err
     assert main(["certs", "--out", str(tmp_path / "c"), "--actors", "a0,a1"]) == 0
     assert (tmp_path / "c" / "a1.crt").exists()
+
+
+def test_a_missing_certificate_is_a_config_error_before_any_network(tmp_path: Path, capsys):
+    """``dgmem graph`` (identity graph) with a certificate path that does not exist: one
+    line naming the file, exit 2 (not 'no stack answered', exit 1), whether or not a router
+    is running."""
+    from deploy.cli import main
+    issue(tmp_path, [])
+    rc = main(["graph", "stats", "--config", str(tmp_path / "secure.toml"), "--set",
+               f"transport.tls.cert={tmp_path}/nope/{{id}}.crt", "--set",
+               "transport.router=tcp/127.0.0.1:9"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "nope/graph.crt" in err[0], err
