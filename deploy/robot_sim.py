@@ -60,7 +60,7 @@ def _drain(sub) -> list:
 
 
 def run(cfg: Config, key: str, mode: str, image: str, connect: str | None, seed: int,
-        identity: str | None = None) -> int:
+        identity: str | None = None, trace: str | None = None) -> int:
     rc = cfg.robot
     spec = RobotSpec.from_config(key, rc, mode=mode,
                                  camera_type="Image" if image == "raw" else "CompressedImage")
@@ -119,6 +119,7 @@ def run(cfg: Config, key: str, mode: str, image: str, connect: str | None, seed:
             last = time.time()
             next_cam = last
             img, img_stale = robot.observe().image, False
+            tracer = _Trace(trace)
             while not flags.stop:
                 now = time.time()
                 # safety inputs first, then commands, then physics
@@ -139,6 +140,7 @@ def run(cfg: Config, key: str, mode: str, image: str, connect: str | None, seed:
                     command(s.payload.to_bytes(),
                             s.attachment.to_bytes() if s.attachment is not None else None, now)
                 img_stale |= core.tick(now, now - last)
+                tracer.pose(now, core.odom_pose())
                 last = now
                 seq += 1
                 if not flags.odom_paused:
@@ -151,10 +153,33 @@ def run(cfg: Config, key: str, mode: str, image: str, connect: str | None, seed:
                                                  rc.driver_jpeg_quality))
                 time.sleep(max(0.0, last + period - time.time()))
             core.halt("shutdown")
+            tracer.close()
     finally:
         robot.close()
     _say(f"stopped; {dict(core.counters)}")
     return 0
+
+
+class _Trace:
+    """``--trace FILE``: one line ``t x y yaw`` each time the pose changes, on the driver's
+    own clock and disk (what a test sees of the robot's motion while its link is cut)."""
+
+    def __init__(self, path: str | None) -> None:
+        self.fh = open(path, "a") if path else None
+        self.last: tuple[float, float, float] | None = None
+
+    def pose(self, t: float, p) -> None:  # noqa: ANN001 - a Pose
+        if self.fh is None:
+            return
+        now = (round(p.x, 4), round(p.y, 4), round(p.yaw, 4))
+        if now != self.last:
+            self.last = now
+            self.fh.write(f"{t:.3f} {now[0]} {now[1]} {now[2]}\n")
+            self.fh.flush()
+
+    def close(self) -> None:
+        if self.fh is not None:
+            self.fh.close()
 
 
 def _odom_payload(spec: RobotSpec, core: DriverCore, seq: int, t: float) -> bytes:
@@ -192,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--identity", default="robot", metavar="NAME",
                     help="whose certificate and user it presents when TLS or auth is on "
                          "(one of transport.acl.robots; default robot)")
+    ap.add_argument("--trace", metavar="FILE",
+                    help="append 't x y yaw' to FILE each time the pose changes (tests)")
     ap.add_argument("--preset", help="house preset (default: [sim] preset)")
     ap.add_argument("--seed", type=int, default=0, help="robot seed (odometry noise)")
     ap.add_argument("--config", metavar="FILE", help="a TOML file overlaying the defaults")
@@ -203,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.preset:
             cfg = with_overrides(cfg, sim={"preset": a.preset})
         return run(cfg, a.robot_key, a.bridge if a.ros2 else "native", a.image, a.connect,
-                   a.seed, a.identity)
+                   a.seed, a.identity, a.trace)
     except DgmemError as exc:
         print(f"robot_sim: error: {exc}", file=sys.stderr)
         return 2

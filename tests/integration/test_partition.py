@@ -2,7 +2,10 @@
 joined to the stack's router (on every interface, mutual TLS, user/password, access control)
 by a veth pair, loses its link for 30 s and gets it back.
 
-What it shows: the actor's loop never wedges (its heartbeat and step count go on through the
+A second test puts the reference driver beside the actor driving it (both cut off): the robot
+stops within ``robot.watchdog_s`` and both rejoin.
+
+What the first shows: the actor's loop never wedges (its heartbeat and step count go on through the
 outage), the learner goes on updating without it, the actor rejoins on its own and its
 observations reach the memory again, and what it observed during the outage is dropped
 deliberately and counted at both ends (the actor's ``obs_unrouted``, the memory's
@@ -136,12 +139,13 @@ def test_an_actor_partitioned_for_30_s_rejoins_and_what_it_lost_is_counted(netns
                        "the memory's metrics")
             far_dir.mkdir()
             beat_file = far_dir / "heartbeat"
-            far = subprocess.Popen(
-                ["ip", "netns", "exec", ns_name, sys.executable, "-m", "deploy.cli", "actor",
-                 "--id", "part0", "--connect", f"tcp/{host_ip}:{port}", "--run-dir",
-                 str(far_dir), *sets], cwd=ROOT, stdout=subprocess.DEVNULL,
-                stderr=open(far_dir / "actor.log", "w"), start_new_session=True,
-                env={**os.environ, heartbeat.ENV: str(beat_file)})
+            with open(far_dir / "actor.log", "w") as log:
+                far = subprocess.Popen(
+                    ["ip", "netns", "exec", ns_name, sys.executable, "-m", "deploy.cli",
+                     "actor", "--id", "part0", "--connect", f"tcp/{host_ip}:{port}",
+                     "--run-dir", str(far_dir), *sets], cwd=ROOT, stdout=subprocess.DEVNULL,
+                    stderr=log, start_new_session=True,
+                    env={**os.environ, heartbeat.ENV: str(beat_file)})
             wait_until(lambda: view.n_obs() >= 50, 120, "the far actor's observations")
 
             # -- the link goes ------------------------------------------------------------
@@ -204,3 +208,88 @@ def _try_open(cfg):  # noqa: ANN001, ANN202
         return open_client(cfg.transport, identity="viewer")
     except Exception:  # noqa: BLE001 - not up yet
         return None
+
+
+def _trace(path: Path) -> list[tuple[float, float, float, float]]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if len(parts) == 4:
+            out.append(tuple(float(v) for v in parts))  # type: ignore[arg-type]
+    return out
+
+
+def test_a_robot_partitioned_with_its_actor_stops_within_the_watchdog_and_rejoins(netns,
+                                                                                 tmp_path):
+    """The reference driver (robot identity tb4, velocity commands) and the actor driving it
+    on the far side of the veth: when the link goes the robot stops moving within
+    ``robot.watchdog_s`` (its last command lapses; no command can reach it), the actor's loop
+    waits for the robot without wedging, and when the link returns both rejoin: the robot
+    moves again and the actor's observations reach the stack."""
+    ns_name, here, host_ip = netns
+    certs = tmp_path / "certs"
+    issue(certs, ["part0"], robots=["tb4"], robot_keys=["bot/**"], hosts=[host_ip],
+          passwords=True)
+    port = free_port()
+    namespace = f"r{port}"
+    sets = ["--config", str(certs / "secure.toml"), "--set", f"transport.namespace={namespace}"]
+    run_dir, far_dir = tmp_path / "run", tmp_path / "far"
+    far_dir.mkdir()
+    stack = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "0",
+                              "--steps", "0", "--run-dir", str(run_dir), *sets, "--set",
+                              f"transport.router=tcp/0.0.0.0:{port}"],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True)
+    procs: list[subprocess.Popen] = []
+    cfg = load_config(certs / "secure.toml", [f"transport.router=tcp/127.0.0.1:{port}"])
+    watchdog = cfg.robot.watchdog_s
+    trace, beat_file = far_dir / "trace.txt", far_dir / "heartbeat"
+    far = f"tcp/{host_ip}:{port}"
+
+    def in_ns(log: str, *argv: str, env: dict | None = None) -> None:
+        with open(far_dir / log, "w") as fh:      # the child keeps its own descriptor
+            procs.append(subprocess.Popen(
+                ["ip", "netns", "exec", ns_name, sys.executable, *argv], cwd=ROOT,
+                stdout=subprocess.DEVNULL, stderr=fh, start_new_session=True,
+                env={**os.environ, **(env or {})}))
+    try:
+        wait_until(lambda: (run_dir / "heartbeat" / "memory").exists(), 120, "the memory up")
+        session = wait_until(lambda: _try_open(cfg), 60, "a viewer session", interval=0.5)
+        with session:
+            view = _Viewer(session, namespace, "part0")
+            in_ns("driver.log", "-m", "deploy.robot_sim", "--robot-key", "bot", "--identity",
+                  "tb4", "--connect", far, "--trace", str(trace), *sets)
+            in_ns("actor.log", "-m", "deploy.cli", "actor", "--robot", "zenoh", "--robot-key",
+                  "bot,command=velocity", "--id", "part0", "--connect", far, "--run-dir",
+                  str(far_dir), *sets, env={heartbeat.ENV: str(beat_file)})
+            wait_until(lambda: view.n_obs() >= 10 and len(_trace(trace)) > 20, 120,
+                       "the far actor driving its robot")
+
+            assert _ip("link", "set", here, "down").returncode == 0
+            cut = time.time()
+            wait_until(lambda: time.time() - cut >= OUTAGE_S, OUTAGE_S + 5,
+                       "the end of the outage", interval=0.5)
+            moved = [t for t, *_ in _trace(trace) if t > cut]
+            # a command under way lapses (its duration is at most the watchdog's); none follows
+            assert not moved or max(moved) <= cut + watchdog + 0.5, (cut, moved[-5:])
+            beat = heartbeat.read(beat_file)
+            assert beat is not None and time.time() - beat[0] < 5, "the actor's loop wedged"
+            last_before = view.last_seq()
+
+            assert _ip("link", "set", here, "up").returncode == 0
+            back = time.time()
+            wait_until(lambda: view.last_seq() > last_before + 10, 90,
+                       "the far actor's observations after the link returned", interval=0.5)
+            wait_until(lambda: any(t > back for t, *_ in _trace(trace)), 60,
+                       "the robot driven again", interval=0.5)
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            p.wait(60)
+        stack.send_signal(signal.SIGTERM)
+        _out, err = stack.communicate(timeout=120)
+        assert stack.returncode == 0, err[-2000:]
+    finally:
+        _kill_all(run_dir, stack, *procs)
