@@ -66,7 +66,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 0
     presets = _split(args.presets, "presets") or list(x.presets)
     for p in presets:
-        get_preset(p)                           # one line for an unknown house
+        get_preset(p)            # one line for an unknown house (also from experiment.presets)
     seeds = _split(args.seeds, "seeds", int) or list(x.seeds)
     if any(s < 0 for s in seeds):
         raise InvalidInput("--seeds must be >= 0")

@@ -11,7 +11,7 @@ import pytest
 from common import keys, wire
 from common.bus import LocalBus
 from common.config import load_config, with_overrides
-from common.messages import NoParams, StatsReply
+from common.messages import NoParams, StatsReply, WeightsAnnounce
 from services.memory.service import MemoryService
 from tests.memory_obs import drain as _drain
 from tests.memory_obs import make_obs as _obs
@@ -70,6 +70,31 @@ def test_per_actor_state_goes_with_the_actors_liveliness_token(memory):
     assert set(mem.coach.tracks) == {"a0", "a2"}
     assert mem.evicted["gone"] == 1 and mem.mem.graph.n == nodes   # the graph keeps its nodes
     assert _stats(bus, mem).evicted == {"gone": 1}
+
+
+def test_observations_that_never_arrived_are_counted_once_even_across_a_forgotten_actor(memory):
+    """A partition: the actor's token goes (its state is forgotten), it comes back with a
+    higher seq. The gap is counted (obs_gaps), once; a restarted actor (seq from 0) is not."""
+    bus, mem = memory
+    dim = mem.mem.encoder.dim
+    token = bus.token(keys.alive(NS, "actor", "a0"))
+    pub = bus.publisher(keys.obs(NS, "a0"))
+
+    def send(*seqs: int) -> None:
+        for s in seqs:
+            pub.put(wire.encode(_obs("a0", s, [0.01 * s, 0.0, 0.0, 0.0], _unit(dim, s))))
+        _drain(mem)
+    send(0, 1, 2, 5)                          # 3 and 4 lost on the way
+    assert mem.coach.obs_gaps == 2
+    token.undeclare()                         # cut off: forgotten
+    _drain(mem)
+    assert "a0" not in mem.coach.tracks
+    token = bus.token(keys.alive(NS, "actor", "a0"))
+    send(40, 41)                              # back: 6..39 never arrived
+    assert mem.coach.obs_gaps == 2 + 34
+    send(0, 1)                                # a restarted actor
+    assert mem.coach.obs_gaps == 36
+    token.undeclare()
 
 
 def test_per_actor_state_is_bounded_by_memory_max_actors(memory):
@@ -405,3 +430,63 @@ def test_a_full_disk_keeps_the_pending_batch_reports_it_and_recovers(cfg, small_
         assert np.allclose(again.graph.poses[:n], poses)
     finally:
         again.close()
+
+
+def _fill(disk):  # noqa: ANN001, ANN202
+    """Fill the tmpfs to the last byte; the filler file (delete it to free the space)."""
+    import os
+    filler = disk / "filler"
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
+    try:
+        for size in (1 << 16, 4096, 512, 1):
+            try:
+                while True:
+                    os.write(fd, b"\0" * size)
+            except OSError:
+                pass
+    finally:
+        os.close(fd)
+    return filler
+
+
+def test_a_full_disk_keeps_the_learners_checkpoint_whole_and_the_learner_running(cfg,
+                                                                               small_disk):
+    """Disk full under the learner's run directory: an update still happens and is
+    broadcast, the checkpoint on disk stays the last whole one (no half-written file, no
+    temporary left), the failures are counted and logged; when space returns the next
+    checkpoint is written."""
+    from services.learner.checkpoint import load_checkpoint
+    from services.learner.service import LearnerService
+    from tests.service.test_services import _segment
+    run, _resize = small_disk
+    cfg = with_overrides(cfg, train={"checkpoint_every": 1})
+    bus = LocalBus()
+    ann = bus.subscribe(keys.weights_announce(NS), 64)
+    lrn = LearnerService(cfg, bus, run, feature_dim=4, n_actions=3)
+    seg = bus.publisher(keys.rollout(NS))
+
+    def update() -> None:
+        before = lrn.learner.c.updates
+        for a in ("a0", "a1"):
+            seg.put(wire.encode(_segment(4, a)))
+        lrn.step()
+        assert lrn.learner.c.updates == before + 1
+    try:
+        update()
+        assert load_checkpoint(run / "checkpoint.pt")["counters"]["version"] == 1
+        filler = _fill(run)
+        update()                                   # no exception: the learner goes on
+        update()
+        assert lrn.checkpoint_failures >= 2
+        # the last whole checkpoint stays
+        assert load_checkpoint(run / "checkpoint.pt")["counters"]["version"] == 1
+        assert not [p for p in run.iterdir() if p.name.startswith(".checkpoint.pt.")]
+        versions = []
+        while (s := ann.try_recv()) is not None:
+            versions.append(wire.decode(WeightsAnnounce, s.payload).version)
+        assert versions[-1] == 3                   # the actors still got every version
+        filler.unlink()
+        update()
+        assert load_checkpoint(run / "checkpoint.pt")["counters"]["version"] == 4
+    finally:
+        lrn.close()
