@@ -45,11 +45,12 @@ def test_every_command_has_a_help(path):
 
 def test_the_tree_is_built_from_the_group_modules():
     names = [g.__name__.rsplit(".", 1)[1] for g in GROUPS]
-    assert names == ["scene", "bench", "learning", "stack", "graph", "replay", "certs", "info"]
+    assert names == ["scene", "bench", "learning", "experiment", "stack", "graph", "replay",
+                     "certs", "info"]
     for group in GROUPS:
         assert callable(group.add_parser), group.__name__
     leaves = _leaves()
-    assert len(leaves) == 25
+    assert len(leaves) == 26
     for path, parser in leaves:
         func = parser.get_default("func")
         assert callable(func), path
