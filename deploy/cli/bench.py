@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 
 from common.errors import InvalidInput
 from deploy.cli.options import Parser, add_config_args, config_from, scene_config
@@ -62,6 +64,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     bk.add_argument("--json", action="store_true")
     add_config_args(bk)
     bk.set_defaults(func=cmd_bench_stack)
+
+    so = bench_sub.add_parser("soak", help="chaos: kill a random child every ~30 s, then "
+                                           "check the graph")
+    so.add_argument("--minutes", type=float, default=30.0)
+    so.add_argument("--actors", type=int, default=3)
+    so.add_argument("--kill-every", type=float, default=30.0, metavar="SECONDS")
+    so.add_argument("--seed", type=int, default=0)
+    so.add_argument("--run-dir", default=None, metavar="DIR", help="keep the run (default: "
+                                                                    "a temporary directory)")
+    so.add_argument("--json", action="store_true")
+    add_config_args(so)
+    so.set_defaults(func=cmd_bench_soak)
 
 
 def _bar(name: str):  # noqa: ANN202 - a ProgressBar
@@ -215,3 +229,25 @@ def cmd_bench_stack(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(r))
     return 0
+
+
+def cmd_bench_soak(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    if args.minutes <= 0:
+        raise InvalidInput(f"--minutes must be > 0, got {args.minutes}")
+    if args.actors < 1:
+        raise InvalidInput(f"--actors must be >= 1, got {args.actors}")
+    if args.kill_every < 1:
+        raise InvalidInput(f"--kill-every must be >= 1 s, got {args.kill_every}")
+    from deploy.bench.soak import soak
+    r = soak(cfg, args.minutes, args.actors, args.kill_every, args.seed,
+             Path(args.run_dir) if args.run_dir else None,
+             log=lambda m: print(m, file=sys.stderr))
+    print(f"soak {args.minutes:g} min, {args.actors} actors: {r['kills_total']} kills "
+          f"{r['kills']}, {r['restarts']} restarts, committed nodes lost "
+          f"{r['committed_nodes_lost']} of {r['committed_nodes_seen']}, lost steps "
+          f"{r['lost_steps']} of {r['env_steps']}, graph consistent {r['graph_consistent']} "
+          f"({r['graph_nodes']} nodes, {r['graph_edges']} edges), exit {r['exit_code']}")
+    if args.json:
+        print(json.dumps(r))
+    return 0 if r["committed_nodes_lost"] == 0 and r["graph_consistent"] else 1

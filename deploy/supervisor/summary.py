@@ -70,6 +70,7 @@ def summarize(run_dir: Path, progress: Progress, restarts: int, wall: float) -> 
             "metrics_refused": dict(progress.refused),
             "weights_applied": int(progress.total("actor", "weights_applied")),
             "bad_messages": int(progress.total("memory", "bad_messages")),
+            "observations": int(progress.total("memory", "observations")),
             "run_dir": str(run_dir)}
 
 

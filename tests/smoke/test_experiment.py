@@ -104,3 +104,4 @@ def test_bad_experiment_input_is_one_line_and_exit_2(tmp_path: Path):
                           "--seeds")
     assert_one_line_error(dgmem("experiment", "explore", "--steps", "0", *_dirs(tmp_path)),
                           "--steps")
+
