@@ -279,6 +279,25 @@ class StackConfig:
 
 
 @dataclass(frozen=True)
+class LiveConfig:
+    """The live Foxglove view (``dgmem up --live``, ``dgmem view``; deploy/live/): what it
+    serves and how much it may cost. A slow viewer is dropped from, never waited for."""
+
+    host: str = doc("address the Foxglove WebSocket listens on: loopback only (it has no "
+                    "authentication; use an SSH tunnel from another machine)")
+    port: int = doc("its TCP port (Foxglove's usual 8765); 0 picks a free one")
+    camera_hz: float = doc("camera frames, poses and transforms sent per actor per second at "
+                           "most (the rest are skipped, counted); 0 sends every one")
+    scene_hz: float = doc("graph scene updates (the entities changed since the last one) per "
+                          "second at most")
+    snapshot_s: float = doc("a full graph snapshot (nodes and edges asked of the memory "
+                            "service) every this many seconds, and when a viewer subscribes")
+    backlog: int = doc("messages queued per connected viewer; when full the oldest is dropped "
+                       "(foxglove-sdk's outbox)")
+    map: bool = doc("serve the house's top-down map (simulation ground truth, [sim] preset)")
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     """The Zenoh robot adapter, its safety layer and the reference driver; docs/robots.md."""
 
@@ -340,6 +359,7 @@ class Config:
     transport: TransportConfig
     robot: RobotConfig
     stack: StackConfig
+    live: LiveConfig
 
     def __post_init__(self) -> None:
         # the section still answers cfg.memory.beta for callers not yet reading learner.beta
@@ -829,11 +849,26 @@ def _validate_stack(s: StackConfig) -> list[str]:
     return c.errs
 
 
+def _validate_live(s: LiveConfig) -> list[str]:
+    """[live]: the Foxglove view."""
+    c = _Checks("live", s)
+    if not 0 <= s.port <= 65535:
+        c.fail(f"live.port must be in 0..65535, got {s.port}")
+    if s.host not in ("127.0.0.1", "localhost", "::1") and not s.host.startswith("127."):
+        c.fail(f"live.host must be a loopback address (the view has no authentication or "
+               f"TLS; reach it from elsewhere through an SSH tunnel), got {s.host!r}")
+    c.at_least(0.0, "camera_hz")
+    c.positive("scene_hz", "snapshot_s")
+    c.at_least(1, "backlog")
+    return c.errs
+
+
 VALIDATORS: dict[str, Callable[[Any], list[str]]] = {
     "sim": _validate_sim, "gridworld": _validate_gridworld, "memory": _validate_memory,
     "learner": _validate_learner, "coach": _validate_coach, "train": _validate_train,
     "eval": _validate_eval, "reward": _validate_reward, "transport": _validate_transport,
     "robot": _validate_robot, "stack": _validate_stack,
+    "live": _validate_live,
 }
 
 

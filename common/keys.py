@@ -46,6 +46,10 @@ def goal(ns: str, actor: str) -> str:
     return f"{_ns(ns)}/goal/{check_name(actor, 'actor id')}"
 
 
+def goal_all(ns: str) -> str:
+    return f"{_ns(ns)}/goal/*"
+
+
 def rollout(ns: str) -> str:
     """Memory -> learner: rollout segments with rewards."""
     return f"{_ns(ns)}/rollout"

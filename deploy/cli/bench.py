@@ -63,6 +63,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_config_args(bk)
     bk.set_defaults(func=cmd_bench_stack)
 
+    bv = bench_sub.add_parser("live", help="stack steps/s with the live view: no viewer, a "
+                                           "viewer, a stalled viewer vs. no view")
+    bv.add_argument("--seconds", type=float, default=20.0, help="measured time per stack")
+    bv.add_argument("--actors", type=int, default=2, help="simulated actors per stack")
+    bv.add_argument("--json", action="store_true")
+    add_config_args(bv)
+    bv.set_defaults(func=cmd_bench_live)
+
 
 def _bar(name: str):  # noqa: ANN202 - a ProgressBar
     """The bench's progress over its measurements, on stderr (stdout: the result)."""
@@ -212,6 +220,25 @@ def cmd_bench_stack(args: argparse.Namespace) -> int:
     for k in r["steps_per_s"]:  # type: ignore[attr-defined]
         print(f"{k} actor(s): stack {r['steps_per_s'][k]:.1f} steps/s, bare sim "  # type: ignore
               f"{r['raw_steps_per_s'][k]:.1f} steps/s, ratio {r['ratio'][k]:.3f}")  # type: ignore
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def cmd_bench_live(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    if args.seconds < 5:
+        raise InvalidInput(f"--seconds must be >= 5, got {args.seconds}")
+    if not 1 <= args.actors <= 16:
+        raise InvalidInput(f"--actors must be in 1..16, got {args.actors}")
+    from deploy.bench import live
+    with _bar("live") as bar:
+        r = live.run(cfg, args.seconds, args.actors, args.set, progress=bar.callback())
+    rates, ratio = r["steps_per_s"], r["ratio"]
+    print(f"{args.actors} actor(s), stack steps/s: no view {rates['baseline']:.1f}; "  # type: ignore[index]
+          f"live view, no viewer {rates['no_viewer']:.1f} ({ratio['no_viewer']:.3f}); "  # type: ignore[index]
+          f"a viewer {rates['viewer']:.1f} ({ratio['viewer']:.3f}); "  # type: ignore[index]
+          f"a stalled viewer {rates['stalled']:.1f} ({ratio['stalled']:.3f})")  # type: ignore[index]
     if args.json:
         print(json.dumps(r))
     return 0

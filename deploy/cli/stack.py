@@ -24,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="stop after this many env steps, all actors (train.steps; 0: never)")
     upp.add_argument("--run-dir", default="runs/stack", metavar="DIR")
     upp.add_argument("--record", action="store_true", help="write DIR/recording.mcap")
+    upp.add_argument("--live", nargs="?", type=int, const=-1, default=None, metavar="PORT",
+                     help="serve a live Foxglove WebSocket on 127.0.0.1:PORT (default "
+                          "live.port, 8765)")
     upp.add_argument("--connect", default=None, metavar="ENDPOINT",
                      help="join the router at ENDPOINT instead of starting one")
     upp.add_argument("--only", default=None, metavar="ROLES",
@@ -33,6 +36,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     upp.add_argument("--actor-prefix", default=None, help="actor ids are PREFIX0, PREFIX1, ...")
     upp.add_argument("--namespace", default=None, help="key namespace (transport.namespace)")
     upp.set_defaults(func=cmd_up)
+
+    vw = sub.add_parser("view", help="serve a running stack live to Foxglove (read-only)")
+    vw.add_argument("--connect", default=None, metavar="ENDPOINT",
+                    help="the stack's router (default: transport.connect or transport.router)")
+    vw.add_argument("--port", type=int, default=None, help="WebSocket port (live.port, 8765)")
+    vw.add_argument("--run-dir", default=None, metavar="DIR",
+                    help="the stack's run directory: its config.toml gives the house for the "
+                         "map and the namespace")
+    vw.add_argument("--namespace", default=None, help="key namespace (transport.namespace)")
+    add_config_args(vw)
+    vw.set_defaults(func=cmd_view)
 
     ac = sub.add_parser("actor", help="run one actor against a running stack")
     ac.add_argument("--robot", default="sim", choices=["sim", "zenoh"])
@@ -69,10 +83,44 @@ def cmd_up(args: argparse.Namespace) -> int:
     if train:
         cfg = with_overrides(cfg, train=train)
     from deploy.supervisor import UpOptions, parse_roles, up
+    live = None if args.live is None else (cfg.live.port if args.live == -1 else args.live)
+    if live is not None and not 0 <= live <= 65535:
+        raise InvalidInput(f"--live PORT must be in 0..65535, got {live}")
     opts = UpOptions(run_dir=Path(args.run_dir), actors=actors, steps=steps, record=args.record,
+                     live=live,
                      connect=args.connect, roles=parse_roles(args.only), robots=robots,
                      actor_prefix=args.actor_prefix)
     print(json.dumps(up(cfg, opts)))
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """``dgmem view``: the live view in the foreground, joining a running stack's router as
+    a read-only client (it publishes nothing on the stack). A router that is not there or a
+    port that is taken is one line and exit 2."""
+    from common.config import load_config
+    from common.errors import TransportError
+    from common.transport import router_reachable
+    base = args.config
+    if args.run_dir is not None:
+        saved = Path(args.run_dir) / "config.toml"
+        if not saved.is_file():
+            raise InvalidInput(f"--run-dir {args.run_dir!r} has no config.toml (not a run "
+                               f"directory of dgmem up)")
+        if base is None:
+            base = str(saved)
+    cfg = load_config(base, args.set)
+    if args.namespace:
+        cfg = with_overrides(cfg, transport={"namespace": check_name(args.namespace,
+                                                                     "namespace")})
+    if args.port is not None and not 0 <= args.port <= 65535:
+        raise InvalidInput(f"--port must be in 0..65535, got {args.port}")
+    endpoint = args.connect or cfg.transport.connect or cfg.transport.router
+    if not router_reachable(endpoint):
+        raise TransportError(f"no Zenoh router reachable at {endpoint} (is the stack up? "
+                             f"pass --connect ENDPOINT)")
+    from deploy.live.view import run
+    run(cfg, endpoint, args.port)
     return 0
 
 

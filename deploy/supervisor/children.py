@@ -53,7 +53,7 @@ def _die_with_parent(parent: int) -> Callable[[], None] | None:
             os._exit(1)
     return preexec
 
-KINDS = ("router", "recorder", "memory", "learner", "actor")
+KINDS = ("router", "recorder", "live", "memory", "learner", "actor")
 """Every child's ``role``, in start order."""
 
 
@@ -157,6 +157,11 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
                            "--namespace", cfg.transport.namespace, "--connect", endpoint,
                            "--config", str(run_dir / "config.toml")],
                           logs / "recorder.log"))
+    if opts.live is not None:
+        kids.append(Child("live", "live",
+                          [py, "-m", "deploy.live", "--connect", endpoint, "--port",
+                           str(opts.live), "--config", str(run_dir / "config.toml")],
+                          logs / "live.log"))
     if "memory" in roles:
         kids.append(Child("memory", "memory", [py, "-m", "services.memory", *common],
                           logs / "memory.log"))

@@ -40,6 +40,8 @@ class UpOptions:
     """Stop after this many env steps over all actors; 0: until Ctrl-C or SIGTERM."""
     record: bool = False
     """Also run the recorder (``run_dir/recording.mcap``), with the memory service."""
+    live: int | None = None
+    """Also serve the live Foxglove view on this port (0: a free one); None: no view."""
     connect: str | None = None
     """Join the router at this endpoint instead of starting one."""
     roles: frozenset[str] = field(default_factory=lambda: frozenset(ROLES))
@@ -54,5 +56,7 @@ class UpOptions:
         check_roles(self.roles)
         if self.actors < 0:
             raise ConfigError(f"actors must be >= 0, got {self.actors}")
+        if self.live is not None and not 0 <= self.live <= 65535:
+            raise ConfigError(f"--live PORT must be in 0..65535, got {self.live}")
         if self.steps < 0:
             raise ConfigError(f"steps must be >= 0 (0: until stopped), got {self.steps}")

@@ -1,8 +1,8 @@
 """Shutdown: the ordered stop (actors first, so no step is lost; then the memory service,
-which commits the graph; the learner, which checkpoints; the recorder), each child given
-:data:`STOP_WAIT_S` after SIGTERM before it is killed; then the cleanup that always runs,
-whatever happened, so no child outlives the supervisor (the router is stopped there, after
-everything that talks through it)."""
+which commits the graph; the learner, which checkpoints; the recorder; the live view), each
+child given :data:`STOP_WAIT_S` after SIGTERM before it is killed; then the cleanup that
+always runs, whatever happened, so no child outlives the supervisor (the router is stopped
+there, after everything that talks through it)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from collections.abc import Iterable
 
 from deploy.supervisor.children import Child
 
-STOP_ORDER = ("actor", "memory", "learner", "recorder")
+STOP_ORDER = ("actor", "memory", "learner", "recorder", "live")
 STOP_WAIT_S = 20.0
 """How long a child may take to stop cleanly (commit, checkpoint) before it is killed."""
 CLEANUP_WAIT_S = 5.0

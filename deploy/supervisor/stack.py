@@ -78,7 +78,8 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
                                                  zenoh.handlers.FifoChannel(4096))
             alive = session.liveliness().declare_subscriber(
                 keys.alive_all(ns), zenoh.handlers.FifoChannel(1024), history=True)
-            start_services(groups["recorder"] + groups["memory"] + groups["learner"], kids,
+            start_services(groups["recorder"] + groups["live"] + groups["memory"]
+                           + groups["learner"], kids,
                            alive, roles, stop)
             start_actors(groups["actor"])
             failed = _supervise(kids, metrics, alive, progress, restarter, status, stop,

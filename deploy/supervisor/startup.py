@@ -43,7 +43,23 @@ def resolve_endpoint(cfg: Config, opts: UpOptions) -> tuple[str, frozenset[str]]
                                  f"(another stack? pass --connect {endpoint} to join it)")
         if "router" not in roles and not router_reachable(endpoint):
             raise TransportError(f"no Zenoh router reachable at {endpoint}")
+    if opts.live and not tcp_port_free(cfg.live.host, opts.live):
+        raise TransportError(f"cannot serve the live view on {cfg.live.host}:{opts.live}: the "
+                             f"port is in use (another view? pass --live with another port)")
     return endpoint, frozenset(roles)
+
+
+def tcp_port_free(host: str, port: int) -> bool:
+    """Whether a TCP server could listen on ``host:port`` now (the live view's port, checked
+    before anything starts: a view that cannot bind would only crash and be restarted)."""
+    import socket
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
 
 
 def start_router(routers: list[Child], endpoint: str) -> None:

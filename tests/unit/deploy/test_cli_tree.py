@@ -49,14 +49,14 @@ def test_the_tree_is_built_from_the_group_modules():
     for group in GROUPS:
         assert callable(group.add_parser), group.__name__
     leaves = _leaves()
-    assert len(leaves) == 24
+    assert len(leaves) == 26
     for path, parser in leaves:
         func = parser.get_default("func")
         assert callable(func), path
         # each command's handler lives in the module that registers its parser
         assert func.__module__ in {g.__name__ for g in GROUPS}, (path, func.__module__)
     owner = {p[0]: parser.get_default("func").__module__ for p, parser in leaves}
-    assert owner["up"] == owner["actor"] == "deploy.cli.stack"
+    assert owner["up"] == owner["actor"] == owner["view"] == "deploy.cli.stack"
     assert owner["train"] == owner["eval"] == owner["gridworld"] == owner["episodes"] == \
         "deploy.cli.learning"
     assert owner["protocol"] == owner["config"] == "deploy.cli.info"
@@ -67,7 +67,7 @@ def test_one_group_registers_only_its_own_commands():
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers()
     deploy.cli.stack.add_parser(sub)
-    assert set(sub.choices) == {"up", "actor"}
+    assert set(sub.choices) == {"up", "view", "actor"}
 
 
 @pytest.mark.parametrize("exc,code", [

@@ -113,7 +113,13 @@ def test_children_start_in_order(cfg: Config, tmp_path: Path):
     assert all(k.log_path == tmp_path / "logs" / f"{k.name}.log" for k in kids)
     groups = by_kind(kids)
     assert [k.name for k in groups["actor"]] == ["actor0", "actor1", "robot0"]
-    assert STOP_ORDER == ("actor", "memory", "learner", "recorder")
+    assert STOP_ORDER == ("actor", "memory", "learner", "recorder", "live")
+    # --live: the view starts after the recorder, before the memory (it hears every change)
+    live = build_children(cfg, UpOptions(run_dir=tmp_path, actors=1, steps=0, live=8799),
+                          "tcp/127.0.0.1:7999", set(ROLES))
+    assert [k.name for k in live] == ["router", "live", "memory", "learner", "actor0"]
+    assert live[1].argv[2:7] == ["deploy.live", "--connect", "tcp/127.0.0.1:7999", "--port",
+                                 "8799"]
     # joining another host's stack: no router, actor ids carry the host name
     joined = build_children(cfg, UpOptions(run_dir=tmp_path, actors=1, steps=0),
                             "tcp/10.0.0.1:7447", {"actors"})

@@ -1,0 +1,106 @@
+"""``dgmem bench live``: what the live Foxglove view costs the stack.
+
+Four stacks of ``actors`` simulated actors, one after the other in the same run, each on its
+own loopback ports for ``seconds`` of steady stepping (``dgmem up``'s ``steady_steps_per_s``,
+start-up excluded):
+
+- ``baseline``: ``dgmem up`` without ``--live``;
+- ``no_viewer``: with ``--live``, no client connected;
+- ``viewer``: with ``--live`` and a client (``deploy.live.client``) subscribed to every
+  channel and reading (decoding) everything;
+- ``stalled``: with ``--live`` and a client that subscribed to everything and then stopped
+  reading (its outbox fills and drops).
+
+Each is reported as steps/s and as a ratio to the baseline. On a 2-core machine the ratios
+carry the load of the view's own process and of the bench's client (both share the cores
+with the actors); the noise between two baseline runs is of the order of 5-10 %.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from common.config import Config
+from common.transport import free_port
+
+MODES = ("baseline", "no_viewer", "viewer", "stalled")
+WARMUP_S = 8.0
+"""Start-up of a stack (router, services, first weights) before the timed span."""
+
+
+def _one(mode: str, actors: int, seconds: float, sets: list[str]) -> dict[str, Any]:
+    port, ws = free_port(), free_port()
+    live = [] if mode == "baseline" else ["--live", str(ws)]
+    client = None
+    with tempfile.TemporaryDirectory(prefix="dgmem-bench-live-") as d:
+        proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors",
+                                 str(actors), "--steps", "0", "--run-dir", str(Path(d) / "run"),
+                                 "--set", f"transport.router=tcp/127.0.0.1:{port}",
+                                 "--set", f"transport.namespace=benchlive{port}", *live, *sets],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        received: dict[str, Any] = {}
+        try:
+            if mode in ("viewer", "stalled"):
+                client = _connect(f"ws://127.0.0.1:{ws}", stall=mode == "stalled", proc=proc)
+            time.sleep(seconds + WARMUP_S)
+            if client is not None:
+                received = {"messages": sum(client.counts.values()), "bytes": client.bytes,
+                            "topics": len(client.advertised())}
+            proc.send_signal(signal.SIGINT)
+            out, _ = proc.communicate(timeout=120)
+        finally:
+            if client is not None:
+                client.close()
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+        summary = json.loads(out.strip().splitlines()[-1])
+        rate = float(summary.get("steady_steps_per_s", summary["steps_per_s"]))
+        return {"steps_per_s": round(rate, 1), **({"client": received} if received else {})}
+
+
+def _connect(url: str, stall: bool, proc: subprocess.Popen) -> Any:
+    """A reading or a stalled client, connected once the view advertises the actors'
+    cameras (a stalled client subscribes once, to what exists when it connects)."""
+    from deploy.live.client import FoxgloveClient
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and proc.poll() is None:
+        probe = FoxgloveClient(url, want=lambda t: False)
+        try:
+            probe.wait_connected(1.0)
+            while time.monotonic() < deadline and proc.poll() is None:
+                if any(t.endswith("/camera") for t in probe.advertised()):
+                    break
+                time.sleep(0.1)
+        except TimeoutError:
+            continue
+        finally:
+            probe.close()
+        c = FoxgloveClient(url, stall=stall)
+        c.wait_connected(5.0)
+        return c
+    raise RuntimeError(f"the live view never advertised a camera at {url}")
+
+
+def run(cfg: Config, seconds: float, actors: int = 2, overrides: Sequence[str] = (),
+        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+    """The four measurements in :data:`MODES` order; ``overrides`` go to every stack."""
+    sets = [x for s in overrides for x in ("--set", s)]
+    out: dict[str, dict[str, Any]] = {}
+    for i, mode in enumerate(MODES):
+        out[mode] = _one(mode, actors, seconds, sets)
+        if progress is not None:
+            progress(i + 1, len(MODES))
+    base = out["baseline"]["steps_per_s"] or 1e-9
+    return {"bench": "live", "seconds": seconds, "actors": actors,
+            "steps_per_s": {m: out[m]["steps_per_s"] for m in MODES},
+            "ratio": {m: round(out[m]["steps_per_s"] / base, 3) for m in MODES[1:]},
+            "client": {m: out[m]["client"] for m in MODES if "client" in out[m]}}
