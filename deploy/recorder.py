@@ -1,13 +1,18 @@
 """``python -m deploy.recorder``: record a namespace's traffic into an MCAP file.
 
 A bag recorder for dgmem: it subscribes to ``dgmem/<ns>/**``, validates each message with
-``common.wire`` and writes it as JSON (with JSON schemas) so that Foxglove opens the file as it
-is. Channels (docs/protocol.md, "Recording and replay"):
+``common.wire`` and writes it so that Foxglove opens the file as it is: Foxglove's own message
+types (typed by ``foxglove-sdk``: its classes encode the messages, its schemas describe them,
+protobuf) for what Foxglove draws, and dgmem's records as JSON with JSON schemas written from
+their declarations in ``common.messages`` (what ``dgmem replay`` reads). Channels
+(docs/protocol.md, "Recording and replay"):
 
 | topic | schema | from |
 |---|---|---|
-| ``/dgmem/<actor>/camera`` | ``foxglove.CompressedImage`` | ``obs`` image |
-| ``/dgmem/<actor>/pose`` | ``foxglove.PoseInFrame`` (frame ``odom_<actor>``) | ``obs`` pose |
+| ``/dgmem/<actor>/camera`` | ``foxglove.CompressedImage`` (protobuf) | ``obs`` image |
+| ``/dgmem/<actor>/pose`` | ``foxglove.PoseInFrame`` (protobuf; ``odom_<actor>``) | ``obs`` pose |
+| ``/tf`` | ``foxglove.FrameTransforms``: graph -> odom_<actor> -> base_<actor> | ``obs`` pose |
+| ``/dgmem/graph/scene`` | ``foxglove.SceneUpdate`` (protobuf), the live view's | ``graph`` |
 | ``/dgmem/obs`` | ``dgmem.Observation`` | ``obs`` without image and hidden state |
 | ``/dgmem/<actor>/goal`` | ``dgmem.Goal`` | ``goal`` without the feature |
 | ``/dgmem/graph`` | ``dgmem.GraphChange`` | ``graph`` |
@@ -16,7 +21,16 @@ is. Channels (docs/protocol.md, "Recording and replay"):
 The observation's image is stored once, on the camera channel; its MCAP message carries the
 observation's ``seq`` as its ``sequence`` and is written just before the ``/dgmem/obs`` record
 (same log time), which is how ``deploy.replay`` joins them. Log time is the receive time and
-publish time the message's own ``t`` when it has one.
+publish time the message's own ``t`` when it has one. The graph scene is the live view's
+(``deploy.live.scene``): the entities changed, at most :data:`SCENE_HZ` times a second of log
+time, and every :data:`SNAPSHOT_S` seconds and at the end the whole graph, so that a viewer
+seeking in the file sees all of it.
+
+Why the ``mcap`` writer and not foxglove-sdk's own MCAP writer (tried): the SDK numbers each
+channel's messages itself and writes the log time as the publish time, so the camera record
+could no longer carry the observation's ``seq`` (the join replay relies on) nor the message's
+own time; it also names JSON schemas itself. The SDK's typed messages and schemas are what
+the recorder takes from it.
 
 :class:`McapRecorder` is the pure part (bytes in, MCAP records out, no transport); :func:`run`
 is the thin service loop around it: one bounded FIFO subscriber drained by the loop, a clean
@@ -29,7 +43,6 @@ import argparse
 import base64
 import json
 import logging
-import math
 import sys
 import threading
 import time
@@ -38,6 +51,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from foxglove.messages import CompressedImage, FrameTransforms, PoseInFrame, SceneUpdate
 from mcap.writer import Writer
 
 from common import heartbeat, keys, wire
@@ -45,6 +59,7 @@ from common.config import Config, load_config
 from common.errors import InvalidInput
 from common.messages import MESSAGES, Message, Obs, describe
 from common.service import BadInput, run_main, stop_on_signals
+from deploy.live.scene import GraphModel, pose_in_frame, stamp, transforms
 
 log = logging.getLogger("dgmem.recorder")
 
@@ -53,42 +68,14 @@ OBS_TOPIC = "/dgmem/obs"
 GRAPH_TOPIC = "/dgmem/graph"
 MASK32 = 0xFFFFFFFF          # MCAP's message sequence is a uint32
 
-# -- JSON schemas ---------------------------------------------------------------------------
-_TIME = {"type": "object", "title": "time",
-         "properties": {"sec": {"type": "integer", "minimum": 0},
-                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
-_VEC = {n: {"type": "number"} for n in "xyz"}
-
-# The Foxglove schemas (github.com/foxglove/schemas, schemas/jsonschema/), written out here
-# rather than taken from a package: two small documents do not justify a dependency.
-FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.CompressedImage": {
-        "title": "foxglove.CompressedImage", "description": "A compressed image",
-        "type": "object",
-        "properties": {
-            "timestamp": {**_TIME, "description": "Timestamp of image"},
-            "frame_id": {"type": "string", "description": "Frame of reference for the image"},
-            "data": {"type": "string", "contentEncoding": "base64",
-                     "description": "Compressed image data"},
-            "format": {"type": "string", "description": "Image format (jpeg, png, webp)"},
-        },
-    },
-    "foxglove.PoseInFrame": {
-        "title": "foxglove.PoseInFrame",
-        "description": "A timestamped pose for an object or reference frame in 3D space",
-        "type": "object",
-        "properties": {
-            "timestamp": {**_TIME, "description": "Timestamp of pose"},
-            "frame_id": {"type": "string",
-                         "description": "Frame of reference for pose position and orientation"},
-            "pose": {"title": "foxglove.Pose", "type": "object", "properties": {
-                "position": {"title": "foxglove.Vector3", "type": "object", "properties": _VEC},
-                "orientation": {"title": "foxglove.Quaternion", "type": "object",
-                                "properties": {**_VEC, "w": {"type": "number"}}},
-            }},
-        },
-    },
-}
+# -- schemas --------------------------------------------------------------------------------
+# Foxglove's own message types, typed by foxglove-sdk (protobuf; earlier recorders wrote
+# hand-written JSON schemas of two of them: dgmem replay still reads those recordings)
+FOXGLOVE_TYPES: dict[str, Any] = {c.get_schema().name: c for c in (
+    CompressedImage, PoseInFrame, FrameTransforms, SceneUpdate)}
+SCENE_TOPIC = "/dgmem/graph/scene"
+SCENE_HZ = 5.0
+SNAPSHOT_S = 10.0
 
 # Array fields in JSON: the wire's own layout, with the bytes in base64.
 _ARRAY_JSON = {"type": "object", "properties": {
@@ -148,11 +135,6 @@ def _jsonable(kind: str, m: Message) -> dict[str, Any]:
     return out
 
 
-def _stamp(t: float) -> dict[str, int]:
-    ns = max(0, round(t * 1e9))
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-
 def image_format(data: bytes) -> str:
     """``jpeg``, ``png`` or ``webp`` from the magic bytes (the wire allows JPEG or PNG)."""
     if data[:8] == b"\x89PNG\r\n\x1a\n":
@@ -187,30 +169,47 @@ class McapRecorder:
         self.skipped: Counter[str] = Counter()     # valid keys this recorder does not keep
         self.bad = BadInput()          # undecodable: counted by reason, logged once per key
         self.finished = False
+        self.model = GraphModel()          # the graph scene, from the recorded changes
+        self._next_delta = 0
+        self._next_snapshot = 0
+        self._last_ns = 0
         self._channel(OBS_TOPIC, "dgmem.Observation")  # always there: marks a dgmem recording
 
     def _schema(self, name: str) -> int:
         sid = self._schemas.get(name)
         if sid is None:
-            doc = FOXGLOVE_SCHEMAS.get(name)
-            if doc is None:
+            typed = FOXGLOVE_TYPES.get(name)
+            if typed is not None:
+                fs = typed.get_schema()
+                sid = self.writer.register_schema(name=fs.name, encoding=fs.encoding,
+                                                  data=bytes(fs.data))
+            else:
                 doc = json_schema(next(k for k, (t, _) in DGMEM_KINDS.items() if t == name))
-            sid = self._schemas[name] = self.writer.register_schema(
-                name=name, encoding="jsonschema", data=_dumps(doc))
+                sid = self.writer.register_schema(name=name, encoding="jsonschema",
+                                                  data=_dumps(doc))
+            self._schemas[name] = sid
         return sid
 
     def _channel(self, topic: str, schema: str) -> int:
         cid = self._channels.get(topic)
         if cid is None:
+            encoding = "protobuf" if schema in FOXGLOVE_TYPES else "json"
             cid = self._channels[topic] = self.writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=self._schema(schema))
+                topic=topic, message_encoding=encoding, schema_id=self._schema(schema))
         return cid
 
     def _write(self, topic: str, schema: str, obj: dict[str, Any], log_ns: int, pub_ns: int,
                sequence: int = 0) -> None:
+        self._put(topic, schema, _dumps(obj), log_ns, pub_ns, sequence)
+
+    def _typed(self, topic: str, msg: Any, log_ns: int, pub_ns: int, sequence: int = 0) -> None:
+        """A Foxglove message typed by foxglove-sdk, protobuf-encoded by its own class."""
+        self._put(topic, type(msg).get_schema().name, msg.encode(), log_ns, pub_ns, sequence)
+
+    def _put(self, topic: str, schema: str, data: bytes, log_ns: int, pub_ns: int,
+             sequence: int) -> None:
         self.writer.add_message(channel_id=self._channel(topic, schema), log_time=log_ns,
-                                data=_dumps(obj), publish_time=pub_ns,
-                                sequence=sequence & MASK32)
+                                data=data, publish_time=pub_ns, sequence=sequence & MASK32)
         self.counts[topic] += 1
 
     def handle(self, key: str, payload: bytes, recv_ns: int) -> bool:
@@ -239,27 +238,39 @@ class McapRecorder:
                         recv_ns, pub_ns)
         elif kind == "graph":
             self._write(GRAPH_TOPIC, "dgmem.GraphChange", _jsonable("graph", m), recv_ns, pub_ns)
+            self.model.apply(m)
         else:
             self._write(f"/dgmem/metrics/{m.role}/{m.id}", "dgmem.Metrics",
                         _jsonable("metrics", m), recv_ns, pub_ns)
+        self._scene(recv_ns)
         return True
 
+    def _scene(self, now_ns: int, final: bool = False) -> None:
+        """The graph scene when due: a delta at most :data:`SCENE_HZ` a second (of log time),
+        the whole graph every :data:`SNAPSHOT_S` seconds and at the end."""
+        self._last_ns = max(self._last_ns, now_ns)
+        if not self.model.nodes and not self.model.pending():
+            return
+        if final or now_ns >= self._next_snapshot:
+            self._next_snapshot = now_ns + round(SNAPSHOT_S * 1e9)
+            self._next_delta = now_ns + round(1e9 / SCENE_HZ)
+            self._typed(SCENE_TOPIC, self.model.snapshot(now_ns), now_ns, now_ns)
+        elif now_ns >= self._next_delta and self.model.pending():
+            self._next_delta = now_ns + round(1e9 / SCENE_HZ)
+            delta = self.model.take_delta(now_ns)
+            if delta is not None:
+                self._typed(SCENE_TOPIC, delta, now_ns, now_ns)
+
     def _write_obs(self, m: Obs, log_ns: int, pub_ns: int) -> None:
-        actor, seq, stamp = m.actor, m.seq, _stamp(m.t)
+        actor, seq, t_ns = m.actor, m.seq, round(m.t * 1e9)
         fmt = image_format(m.image)
         # the camera record first: replay pairs it with the /dgmem/obs record that follows
-        self._write(f"/dgmem/{actor}/camera", "foxglove.CompressedImage",
-                    {"timestamp": stamp, "frame_id": f"camera_{actor}",
-                     "data": base64.b64encode(m.image).decode("ascii"), "format": fmt},
+        self._typed(f"/dgmem/{actor}/camera",
+                    CompressedImage(timestamp=stamp(t_ns), frame_id=f"camera_{actor}",
+                                    data=m.image, format=fmt), log_ns, pub_ns, seq)
+        self._typed(f"/dgmem/{actor}/pose", pose_in_frame(actor, list(m.pose), t_ns),
                     log_ns, pub_ns, seq)
-        x, y, z, yaw = m.pose
-        self._write(f"/dgmem/{actor}/pose", "foxglove.PoseInFrame",
-                    {"timestamp": stamp, "frame_id": f"odom_{actor}",
-                     "pose": {"position": {"x": x, "y": y, "z": z},
-                              # yaw about +z: q = (0, 0, sin(yaw/2), cos(yaw/2))
-                              "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
-                                              "w": math.cos(yaw / 2)}}},
-                    log_ns, pub_ns, seq)
+        self._typed("/tf", transforms(None, {actor: list(m.pose)}, t_ns), log_ns, pub_ns, seq)
         self._write(OBS_TOPIC, "dgmem.Observation",
                     {**_jsonable("obs", m), "image_format": fmt}, log_ns, pub_ns, seq)
 
@@ -267,6 +278,8 @@ class McapRecorder:
         """Write the summary and indexes (the file is complete after this)."""
         if not self.finished:
             self.finished = True
+            if self.model.nodes:
+                self._scene(self._last_ns, final=True)    # the whole graph, last
             self.writer.finish()
 
     def summary(self) -> str:

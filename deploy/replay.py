@@ -2,7 +2,9 @@
 
 Reads the ``/dgmem/obs`` records of a file written by ``deploy.recorder`` (each joined with
 its image on ``/dgmem/<actor>/camera``: the camera message written just before it, whose MCAP
-sequence is the observation's ``seq``), validates each one as the wire message it was (an
+sequence is the observation's ``seq``: a ``foxglove.CompressedImage`` in protobuf, decoded by
+the schema stored in the file, or in JSON with base64 data as earlier recorders wrote it,
+``tests/fixtures/v0_1_0/``), validates each one as the wire message it was (an
 :class:`~common.messages.Obs`), and feeds it to a fresh DGMem through the memory service's own
 ingest path, :meth:`Coach.ingest` (the actor's feature when it sent one, scored on its image).
 
@@ -92,22 +94,23 @@ def _read(path: Path, f: IO[bytes]) -> Iterator[Obs]:
                                f"with schema {OBS_SCHEMA}")
     cameras = [t for t, s in topics.items()
                if _camera_actor(t) and s is not None and s.name == CAMERA_SCHEMA]
-    pending: dict[str, tuple[int, str]] = {}       # actor -> (sequence, base64 image)
+    pending: dict[str, tuple[int, bytes]] = {}       # actor -> (sequence, image)
+    decoders: dict[int, Any] = {}                    # protobuf camera channel -> message class
     index = -1
     try:
-        for _schema, channel, message in reader.iter_messages(
+        for schema, channel, message in reader.iter_messages(
                 topics=[OBS_TOPIC, *cameras], log_time_order=False):
             index += 1
-            data = json.loads(message.data)
             if channel.topic != OBS_TOPIC:
-                pending[_camera_actor(channel.topic) or ""] = (message.sequence,
-                                                              data.get("data", ""))
+                pending[_camera_actor(channel.topic) or ""] = (
+                    message.sequence, _camera_image(channel, schema, message.data, decoders))
                 continue
+            data = json.loads(message.data)
             if not isinstance(data, dict):
                 raise InvalidRecording(f"{path}: message {index} on {OBS_TOPIC} is not "
                                        f"a JSON object")
-            seq, b64 = pending.pop(str(data.get("actor")), (-1, ""))
-            image = base64.b64decode(b64, validate=True) if seq == message.sequence else b""
+            seq, jpeg = pending.pop(str(data.get("actor")), (-1, b""))
+            image = jpeg if seq == message.sequence else b""
             try:
                 yield wire.decode(Obs, _to_wire(data, image), 1 << 62)
             except wire.WireError as exc:
@@ -115,12 +118,44 @@ def _read(path: Path, f: IO[bytes]) -> Iterator[Obs]:
                                        f"valid observation ({exc})") from None
     except InvalidRecording:
         raise
-    except (ValueError, binascii.Error) as exc:   # JSON or base64 (both ValueErrors)
-        raise InvalidRecording(f"{path}: message {index} is not valid JSON/base64 "
+    except (ValueError, binascii.Error) as exc:   # JSON, base64, protobuf (ValueErrors)
+        raise InvalidRecording(f"{path}: message {index} is not valid JSON/base64/protobuf "
                                f"({type(exc).__name__})") from None
     except Exception as exc:  # noqa: BLE001 - CRC mismatch, bad chunk compression, cut records
         raise InvalidRecording(f"{path} is corrupt after message {index} "
                                f"({type(exc).__name__}: {exc})") from None
+
+
+def _camera_image(channel: Any, schema: Any, data: bytes, decoders: dict[int, Any]) -> bytes:
+    """The image bytes of one camera record: protobuf (``foxglove.CompressedImage`` as
+    foxglove-sdk types it, decoded through the FileDescriptorSet the file carries: no
+    generated code, nothing of the SDK needed to read) or JSON with base64 ``data`` (older
+    recorders, tests/fixtures/v0_1_0/). A record that does not decode is a ValueError."""
+    if channel.message_encoding == "json":
+        doc = json.loads(data)
+        return base64.b64decode(doc.get("data", "") if isinstance(doc, dict) else "",
+                                validate=True)
+    if channel.message_encoding != "protobuf" or schema is None:
+        raise ValueError(f"camera channel {channel.topic} has encoding "
+                         f"{channel.message_encoding!r}")
+    cls = decoders.get(channel.id)
+    if cls is None:
+        cls = decoders[channel.id] = protobuf_class(schema.name, schema.data)
+    try:
+        return bytes(cls.FromString(data).data)
+    except Exception as exc:  # noqa: BLE001 - protobuf's DecodeError and kin
+        raise ValueError(f"bad protobuf on {channel.topic}: {exc}") from None
+
+
+def protobuf_class(name: str, descriptor_set: bytes) -> Any:
+    """The protobuf message class ``name`` from a serialized FileDescriptorSet (an MCAP
+    schema record of encoding ``protobuf``)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    fds = descriptor_pb2.FileDescriptorSet.FromString(descriptor_set)
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
 def replay(path: str | Path, cfg: Config, run_dir: str | Path,

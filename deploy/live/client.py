@@ -27,13 +27,10 @@ SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 
 
 def _message_class(schema_name: str, schema_b64: str) -> Any:
-    """The protobuf message class of ``schema_name`` from a base64 FileDescriptorSet."""
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-    fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(schema_b64))
-    pool = descriptor_pool.DescriptorPool()
-    for f in fds.file:
-        pool.Add(f)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
+    """The protobuf message class of ``schema_name`` from a base64 FileDescriptorSet (how the
+    WebSocket protocol carries a protobuf schema)."""
+    from deploy.replay import protobuf_class
+    return protobuf_class(schema_name, base64.b64decode(schema_b64))
 
 
 class FoxgloveClient:

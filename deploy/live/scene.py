@@ -11,9 +11,10 @@ has them sees no change) and deletes those the memory no longer has: that is how
 joiner, or a seek in a recording, gets the whole graph.
 
 Frames: ``map`` (the house; the top-down map lives there), ``graph`` (the memory's poses:
-each actor's odometry from its start) and ``odom_<actor>`` (one actor's pose estimate), both
-placed in the map by the spawn transform in simulation (every simulated actor starts at the
-preset's spawn) and by the identity elsewhere; ``base_<actor>`` is the actor itself.
+the actors' pose estimates from their common start), placed in the map by the spawn in
+simulation (every simulated actor starts at the preset's spawn) and by the identity
+elsewhere; ``odom_<actor>`` (one actor's pose-estimate frame: the graph's, so the identity
+below it) and ``base_<actor>``, the actor itself.
 """
 
 from __future__ import annotations
@@ -219,20 +220,25 @@ def pose_in_frame(actor: str, pose: list[float], t_ns: int) -> PoseInFrame:
                        pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=yaw_quaternion(yaw)))
 
 
-def transforms(origin: tuple[float, float, float], actors: dict[str, list[float]],
+def transforms(origin: tuple[float, float, float] | None, actors: dict[str, list[float]],
                t_ns: int) -> FrameTransforms:
-    """map -> graph and map -> odom_<actor> (both the start pose ``origin`` = x, y, yaw in the
-    map), and odom_<actor> -> base_<actor> (the actor's pose estimate)."""
+    """map -> graph (the start pose ``origin`` = x, y, yaw in the map; left out when None: no
+    map), graph -> odom_<actor> (the identity: the memory's node poses are the actors' own
+    pose estimates from their common start) and odom_<actor> -> base_<actor> (the actor's
+    pose estimate)."""
     t = stamp(t_ns)
-    ox, oy, oyaw = origin
-
-    def start(child: str) -> FrameTransform:
-        return FrameTransform(timestamp=t, parent_frame_id=MAP_FRAME, child_frame_id=child,
-                              translation=Vector3(x=ox, y=oy, z=0.0),
-                              rotation=yaw_quaternion(oyaw))
-    out = [start(GRAPH_FRAME)]
+    out = []
+    if origin is not None:
+        ox, oy, oyaw = origin
+        out.append(FrameTransform(timestamp=t, parent_frame_id=MAP_FRAME,
+                                  child_frame_id=GRAPH_FRAME,
+                                  translation=Vector3(x=ox, y=oy, z=0.0),
+                                  rotation=yaw_quaternion(oyaw)))
     for actor, (x, y, z, yaw) in sorted(actors.items()):
-        out.append(start(f"odom_{actor}"))
+        out.append(FrameTransform(timestamp=t, parent_frame_id=GRAPH_FRAME,
+                                  child_frame_id=f"odom_{actor}",
+                                  translation=Vector3(x=0.0, y=0.0, z=0.0),
+                                  rotation=yaw_quaternion(0.0)))
         out.append(FrameTransform(timestamp=t, parent_frame_id=f"odom_{actor}",
                                   child_frame_id=f"base_{actor}",
                                   translation=Vector3(x=x, y=y, z=z),

@@ -17,7 +17,7 @@ Channels (the layout ``deploy/foxglove_layout.json`` opens them):
 | ``/dgmem/<actor>/goal`` | JSON: ``episode``, ``goal``, ``subgoal`` |
 | ``/dgmem/graph/scene`` | ``foxglove.SceneUpdate`` (``deploy.live.scene``) |
 | ``/dgmem/actors/scene`` | ``foxglove.SceneUpdate``: actor arrows, goal and subgoal spheres |
-| ``/tf`` | ``foxglove.FrameTransforms``: map -> graph, map -> odom_<actor> -> base_<actor> |
+| ``/tf`` | ``foxglove.FrameTransforms``: map -> graph -> odom_<actor> -> base_<actor> |
 | ``/dgmem/map/grid``, ``/dgmem/map/image`` | ``foxglove.Grid``, a PNG (simulation only) |
 | ``/dgmem/metrics/<role>/<id>`` | JSON: the process's metrics, flat (plottable) |
 | ``/dgmem/training`` | JSON: reward, success, nodes, edges, steps/s, env steps, version |
@@ -231,7 +231,7 @@ class LiveView:
         self.latest_metrics: dict[tuple[str, str], dict[str, float]] = {}
         self.bad = BadInput()
         self.counts: Counter[str] = Counter()
-        self.origin = (0.0, 0.0, 0.0)
+        self.origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.subs = {"graph": bus.subscribe(keys.graph_changes(self.ns), QUEUE["graph"],
                                             QUEUE_BYTES),
                      "goal": bus.subscribe(keys.goal_all(self.ns), QUEUE["goal"], QUEUE_BYTES),

@@ -132,7 +132,7 @@ def test_a_viewer_gets_camera_pose_scene_and_metrics(stack):
     q = pose.pose.orientation
     assert math.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0, rel_tol=1e-6)
     frames = {(t.parent_frame_id, t.child_frame_id) for m in c.last("/tf") for t in m.transforms}
-    assert {("map", "graph"), ("map", "odom_actor0"), ("odom_actor0", "base_actor0")} <= frames
+    assert {("map", "graph"), ("graph", "odom_actor0"), ("odom_actor0", "base_actor0")} <= frames
     wait_until(lambda: _node_entities(c.last(SCENE)), 60, "a node in the graph scene")
     training = c.last(TRAINING)[-1]
     assert {"reward", "success", "nodes", "steps_per_s", "version"} <= set(training)

@@ -10,7 +10,6 @@ in ``finally``.
 
 from __future__ import annotations
 
-import base64
 import json
 import math
 import queue
@@ -33,8 +32,8 @@ from common.errors import InvalidInput
 from common.messages import Goal, GraphChange, Metrics, Obs
 from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
 from common.transport import free_port, open_client, reliable_publisher, router_config
-from deploy.recorder import McapRecorder
-from deploy.replay import InvalidRecording, replay
+from deploy.recorder import SCENE_TOPIC, McapRecorder
+from deploy.replay import InvalidRecording, protobuf_class, replay
 from services.actor.sim.world import make_robot
 from services.memory.dgmem import DGMem
 from services.memory.encoders import make_encoder
@@ -182,19 +181,29 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
                     "/dgmem/a1/camera": ("foxglove.CompressedImage", STEPS),
                     "/dgmem/a0/pose": ("foxglove.PoseInFrame", STEPS),
                     "/dgmem/a1/pose": ("foxglove.PoseInFrame", STEPS),
+                    "/tf": ("foxglove.FrameTransforms", 2 * STEPS),
                     "/dgmem/a0/goal": ("dgmem.Goal", 2), "/dgmem/a1/goal": ("dgmem.Goal", 1),
                     "/dgmem/graph": ("dgmem.GraphChange", N_GRAPH),
                     "/dgmem/metrics/actor/a0": ("dgmem.Metrics", 3),
                     "/dgmem/metrics/memory/main": ("dgmem.Metrics", 2)}
+        # the graph scene: a snapshot at the first change, maybe deltas, the whole graph last
+        assert schema_of.pop(SCENE_TOPIC) == "foxglove.SceneUpdate"
         assert schema_of == {t: name for t, (name, _) in expected.items()}
-        assert all(c.message_encoding == "json" for c in chans.values())
-        assert all(sc.encoding == "jsonschema" for sc in s.schemas.values())
+        for t, c in chans.items():       # Foxglove's types by foxglove-sdk, dgmem's in JSON
+            typed = s.schemas[c.schema_id].name.startswith("foxglove.")
+            assert (c.message_encoding, s.schemas[c.schema_id].encoding) == (
+                ("protobuf", "protobuf") if typed else ("json", "jsonschema")), t
         counted: dict[str, int] = {}
-        recorded_order, first_images, a0_pose = [], {}, []
-        for _sc, ch, msg in reader.iter_messages(log_time_order=False):
+        recorded_order, first_images, a0_pose, scenes = [], {}, [], []
+        classes = {sid: protobuf_class(sc.name, sc.data) for sid, sc in s.schemas.items()
+                   if sc.encoding == "protobuf"}
+        for sc, ch, msg in reader.iter_messages(log_time_order=False):
             counted[ch.topic] = counted.get(ch.topic, 0) + 1
-            data = json.loads(msg.data)
-            if ch.topic == "/dgmem/obs":
+            data = (classes[sc.id].FromString(msg.data) if sc.id in classes
+                    else json.loads(msg.data))
+            if ch.topic == SCENE_TOPIC:
+                scenes.append(data)
+            elif ch.topic == "/dgmem/obs":
                 recorded_order.append((data["actor"], data["seq"]))
                 assert "image" not in data and data["image_format"] == "jpeg"
             elif ch.topic.endswith("/camera") and msg.sequence == 0:
@@ -204,18 +213,24 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
             elif ch.topic.endswith("/goal"):
                 assert "feature" not in data
             assert msg.publish_time > 0 and msg.log_time > 0
+        n_scenes = counted.pop(SCENE_TOPIC)
         assert counted == {t: n for t, (_, n) in expected.items()}
-        assert s.statistics.message_count == sum(n for _, n in expected.values())
+        assert s.statistics.message_count == sum(n for _, n in expected.values()) + n_scenes
     assert recorded_order == order
+    assert n_scenes >= 2 and [e.id for e in scenes[-1].entities] == [
+        f"node/{i}" for i in range(N_GRAPH)]            # the last scene: the whole graph
     cam = first_images["/dgmem/a0/camera"]
-    assert cam["format"] == "jpeg" and cam["frame_id"] == "camera_a0"
-    assert base64.b64decode(cam["data"]) == walks["a0"][0]["image"]
+    assert cam.format == "jpeg" and cam.frame_id == "camera_a0"
+    assert cam.data == walks["a0"][0]["image"]
+    assert len(a0_pose) == STEPS
     for d, st in zip(a0_pose, walks["a0"]):
-        assert d["frame_id"] == "odom_a0"
+        assert d.frame_id == "odom_a0"
         yaw = st["pose"][3]
-        assert d["pose"]["orientation"] == {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
-                                            "w": math.cos(yaw / 2)}
-        assert [d["pose"]["position"][k] for k in "xyz"] == st["pose"][:3]
+        q = d.pose.orientation
+        assert (q.x, q.y) == (0.0, 0.0)
+        assert math.isclose(q.z, math.sin(yaw / 2), abs_tol=1e-12)
+        assert math.isclose(q.w, math.cos(yaw / 2), abs_tol=1e-12)
+        assert [getattr(d.pose.position, k) for k in "xyz"] == st["pose"][:3]
 
     # -- replay against a direct feed of the same observations -------------------------
     stats = replay(out, cfg, tmp_path / "replay")

@@ -83,7 +83,10 @@ def test_markers_and_frames():
     assert [d.id for d in u.deletions] == ["subgoal/a0"]
     tf = _decode(transforms((1.0, 2.0, 0.5), {"a0": [0.5, 0.0, 0.0, 1.0]}, 1), FrameTransforms)
     pairs = [(t.parent_frame_id, t.child_frame_id) for t in tf.transforms]
-    assert pairs == [("map", "graph"), ("map", "odom_a0"), ("odom_a0", "base_a0")]
+    assert pairs == [("map", "graph"), ("graph", "odom_a0"), ("odom_a0", "base_a0")]
+    assert [t.child_frame_id for t in _decode(transforms(None, {"a0": [0.0] * 4}, 1),
+                                              FrameTransforms).transforms] == ["odom_a0",
+                                                                               "base_a0"]
     assert tf.transforms[0].translation.x == 1.0 and tf.transforms[2].translation.x == 0.5
 
 
