@@ -17,10 +17,12 @@ PX_PER_M = 40
 
 def map_image(gt: GroundTruth, obstacle_bodies: set[int] | None = None,
               poses: list[tuple[float, float, float]] | None = None,
-              spawn: tuple[float, float, float] | None = None) -> np.ndarray:
+              spawn: tuple[float, float, float] | None = None,
+              px_per_m: float = PX_PER_M) -> np.ndarray:
     """RGB top-down map: void grey, walls dark, furniture brown, reachable floor green.
 
-    North (+y) is up. ``poses`` are drawn as numbered arrows, ``spawn`` as a blue disc.
+    North (+y) is up, ``px_per_m`` pixels a metre (rounded to whole pixels per grid cell).
+    ``poses`` are drawn as numbered arrows, ``spawn`` as a blue disc.
     """
     cls = gt.classes
     img: np.ndarray = np.zeros(cls.shape + (3,), np.uint8)
@@ -32,7 +34,7 @@ def map_image(gt: GroundTruth, obstacle_bodies: set[int] | None = None,
     if obstacle_bodies is not None:
         furniture = obstacle & np.isin(gt.bodies, list(obstacle_bodies))
         img[furniture] = (170, 110, 60)
-    scale = max(1, int(round(PX_PER_M * gt.res)))
+    scale = max(1, int(round(px_per_m * gt.res)))
     img = cv2.resize(img, (cls.shape[1] * scale, cls.shape[0] * scale),
                      interpolation=cv2.INTER_NEAREST)
 

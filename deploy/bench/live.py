@@ -11,7 +11,8 @@ start-up excluded):
 - ``stalled``: with ``--live`` and a client that subscribed to everything and then stopped
   reading (its outbox fills and drops).
 
-Each is reported as steps/s and as a ratio to the baseline. On a 2-core machine the ratios
+Each is reported as steps/s (the median of ``rounds`` runs, taken in turn forwards and
+backwards) and as a ratio to the baseline. On a 2-core machine the ratios
 carry the load of the view's own process and of the bench's client (both share the cores
 with the actors); the noise between two baseline runs is of the order of 5-10 %.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import json
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -90,17 +92,25 @@ def _connect(url: str, stall: bool, proc: subprocess.Popen) -> Any:
     raise RuntimeError(f"the live view never advertised a camera at {url}")
 
 
-def run(cfg: Config, seconds: float, actors: int = 2, overrides: Sequence[str] = (),
+def run(cfg: Config, seconds: float, actors: int = 2, rounds: int = 1,
+        overrides: Sequence[str] = (),
         progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
-    """The four measurements in :data:`MODES` order; ``overrides`` go to every stack."""
+    """``rounds`` rounds of the four :data:`MODES`, in turn forwards and backwards (so a load
+    that drifts during the run weighs on every mode alike); the median per mode, and its
+    ratio to the baseline's median. ``overrides`` go to every stack."""
     sets = [x for s in overrides for x in ("--set", s)]
-    out: dict[str, dict[str, Any]] = {}
-    for i, mode in enumerate(MODES):
-        out[mode] = _one(mode, actors, seconds, sets)
-        if progress is not None:
-            progress(i + 1, len(MODES))
-    base = out["baseline"]["steps_per_s"] or 1e-9
-    return {"bench": "live", "seconds": seconds, "actors": actors,
-            "steps_per_s": {m: out[m]["steps_per_s"] for m in MODES},
-            "ratio": {m: round(out[m]["steps_per_s"] / base, 3) for m in MODES[1:]},
-            "client": {m: out[m]["client"] for m in MODES if "client" in out[m]}}
+    runs: dict[str, list[dict[str, Any]]] = {m: [] for m in MODES}
+    done = 0
+    for r in range(rounds):
+        for mode in (MODES if r % 2 == 0 else tuple(reversed(MODES))):
+            runs[mode].append(_one(mode, actors, seconds, sets))
+            done += 1
+            if progress is not None:
+                progress(done, rounds * len(MODES))
+    rate = {m: round(statistics.median(x["steps_per_s"] for x in runs[m]), 1) for m in MODES}
+    base = rate["baseline"] or 1e-9
+    return {"bench": "live", "seconds": seconds, "actors": actors, "rounds": rounds,
+            "steps_per_s": rate,
+            "ratio": {m: round(rate[m] / base, 3) for m in MODES[1:]},
+            "runs": {m: [x["steps_per_s"] for x in runs[m]] for m in MODES},
+            "client": {m: runs[m][-1]["client"] for m in MODES if "client" in runs[m][-1]}}

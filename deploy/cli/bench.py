@@ -67,6 +67,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                            "viewer, a stalled viewer vs. no view")
     bv.add_argument("--seconds", type=float, default=20.0, help="measured time per stack")
     bv.add_argument("--actors", type=int, default=2, help="simulated actors per stack")
+    bv.add_argument("--rounds", type=int, default=1, help="runs of each mode (the median)")
     bv.add_argument("--json", action="store_true")
     add_config_args(bv)
     bv.set_defaults(func=cmd_bench_live)
@@ -231,9 +232,12 @@ def cmd_bench_live(args: argparse.Namespace) -> int:
         raise InvalidInput(f"--seconds must be >= 5, got {args.seconds}")
     if not 1 <= args.actors <= 16:
         raise InvalidInput(f"--actors must be in 1..16, got {args.actors}")
+    if not 1 <= args.rounds <= 20:
+        raise InvalidInput(f"--rounds must be in 1..20, got {args.rounds}")
     from deploy.bench import live
     with _bar("live") as bar:
-        r = live.run(cfg, args.seconds, args.actors, args.set, progress=bar.callback())
+        r = live.run(cfg, args.seconds, args.actors, args.rounds, args.set,
+                     progress=bar.callback())
     rates, ratio = r["steps_per_s"], r["ratio"]
     print(f"{args.actors} actor(s), stack steps/s: no view {rates['baseline']:.1f}; "  # type: ignore[index]
           f"live view, no viewer {rates['no_viewer']:.1f} ({ratio['no_viewer']:.3f}); "  # type: ignore[index]

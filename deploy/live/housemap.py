@@ -55,9 +55,11 @@ def build_map(sim: SimConfig, t_ns: int) -> HouseMap | None:
         spawn = tuple(float(v) for v in scene.spawn)
     finally:
         scene.close()
-    img = map_image(gt)                                # rows along +y, PX_PER_M per metre
+    img = map_image(gt)                                # north up, PX_PER_M per metre
     rows, cols = gt.classes.shape
-    cells = cv2.resize(img, (cols, rows), interpolation=cv2.INTER_NEAREST)
+    # a Grid's rows run along +y from its origin: the map's rows, bottom first
+    cells = cv2.resize(np.ascontiguousarray(img[::-1]), (cols, rows),
+                       interpolation=cv2.INTER_NEAREST)
     rgba = np.concatenate([cells, np.full((rows, cols, 1), 255, np.uint8)], axis=2)
     fields = [PackedElementField(name=n, offset=i, type=PackedElementFieldNumericType.Uint8)
               for i, n in enumerate(("red", "green", "blue", "alpha"))]
@@ -68,7 +70,7 @@ def build_map(sim: SimConfig, t_ns: int) -> HouseMap | None:
                 column_count=cols, cell_size=Vector2(x=gt.res, y=gt.res),
                 row_stride=cols * 4, cell_stride=4, fields=fields,
                 data=np.ascontiguousarray(rgba).tobytes())
-    ok, png = cv2.imencode(".png", cv2.cvtColor(cv2.flip(img, 0), cv2.COLOR_RGB2BGR))
+    ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     image = CompressedImage(timestamp=t, frame_id=MAP_FRAME, data=png.tobytes() if ok else b"",
                             format="png")
     return HouseMap(grid, image, spawn)  # type: ignore[arg-type]

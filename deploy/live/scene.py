@@ -44,6 +44,7 @@ from foxglove.messages import (
 )
 
 from common.messages import EdgeInfo, GraphChange, NodeInfo
+from deploy.palette import edge_rgb, visit_rgb
 
 GRAPH_FRAME = "graph"
 MAP_FRAME = "map"
@@ -64,16 +65,15 @@ def yaw_quaternion(yaw: float) -> Quaternion:
 
 
 def visit_color(visits: int, most: int) -> Color:
-    """A node's colour: pale blue (never revisited) to deep red (the most visited), on a log
-    scale because a few hub nodes gather most visits."""
-    f = 0.0 if most <= 0 else min(1.0, math.log1p(max(0, visits)) / math.log1p(most))
-    return Color(r=0.25 + 0.7 * f, g=0.55 - 0.4 * f, b=0.95 - 0.8 * f, a=1.0)
+    """A node's colour by visit count (``deploy.palette.visit_rgb``, as the PNG plots)."""
+    r, g, b = visit_rgb(visits, most)
+    return Color(r=r, g=g, b=b, a=1.0)
 
 
 def edge_color(count: int) -> Color:
-    """An edge's colour: light grey for one traversal, darker blue-grey with more."""
-    f = min(1.0, math.log1p(max(0, count)) / math.log1p(50))
-    return Color(r=0.6 - 0.4 * f, g=0.6 - 0.35 * f, b=0.7 - 0.2 * f, a=0.9)
+    """An edge's colour by traversals (``deploy.palette.edge_rgb``)."""
+    r, g, b = edge_rgb(count)
+    return Color(r=r, g=g, b=b, a=0.9)
 
 
 def node_id(n: int) -> str:

@@ -138,7 +138,8 @@ class _Actor:
     pose: PoseInFrameChannel
     goal: foxglove.Channel
     last_sent: float = 0.0
-    latest: Obs | None = None
+    latest: Sample | None = None
+    """The newest observation not yet sent, as received (decoded only when sent)."""
     pose_xyzyaw: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     goal_node: int = -1
     subgoal_node: int = -1
@@ -282,12 +283,14 @@ class LiveView:
             m = wire.decode(Metrics, s.payload, mx)
             self._metrics(m)
         else:
-            o = wire.decode(Obs, s.payload, mx)
-            a = self._actor(o.actor)
+            # kept undecoded: only the newest of each actor is decoded, when its frame is due
+            # (the key names the actor; the decode checks that the message agrees)
+            ident = s.key.rsplit("/", 1)[-1]
+            a = self._actor(ident) if _CHUNK.match(ident) else None
             if a is not None:
                 if a.latest is not None:
                     self.counts["camera_skipped"] += 1
-                a.latest = o
+                a.latest = s
 
     def _actor(self, ident: str) -> _Actor | None:
         a = self.actors.get(ident)
@@ -350,15 +353,14 @@ class LiveView:
         period = 1.0 / self.live.camera_hz if self.live.camera_hz > 0 else 0.0
         poses: dict[str, list[float]] = {}
         for ident, a in self.actors.items():
-            o = a.latest
-            if o is not None and now - a.last_sent >= period:
+            o = self._due(ident, a, now, period)
+            if o is not None:
                 t_ns = round(o.t * 1e9)
                 a.camera.log(CompressedImage(timestamp=stamp(t_ns), frame_id=f"camera_{ident}",
                                              data=o.image, format=_image_format(o.image)),
                              log_time=time.time_ns())
                 a.pose.log(pose_in_frame(ident, list(o.pose), t_ns), log_time=time.time_ns())
                 a.pose_xyzyaw = list(o.pose)
-                a.latest, a.last_sent = None, now
                 self.counts["camera_sent"] += 1
             poses[ident] = a.pose_xyzyaw
             if a.markers_dirty:
@@ -369,6 +371,21 @@ class LiveView:
         if poses and now >= self.next_tf:
             self.next_tf = now + (period or 0.05)
             self.tf.log(transforms(self.origin, poses, time.time_ns()), log_time=time.time_ns())
+
+    def _due(self, ident: str, a: _Actor, now: float, period: float) -> Obs | None:
+        """The actor's newest observation, decoded and checked, when a frame is due."""
+        s = a.latest
+        if s is None or now - a.last_sent < period:
+            return None
+        a.latest, a.last_sent = None, now
+        try:
+            o = wire.decode(Obs, s.payload, self.cfg.transport.max_message_bytes)
+            if o.actor != ident:
+                raise wire.WireError("bad_field", f"actor {o.actor!r} differs from key {s.key}")
+        except wire.WireError as exc:
+            self.bad.drop(s.key, exc.reason, str(exc))
+            return None
+        return o
 
     def _send_map(self) -> None:
         b = self.map_builder
