@@ -67,23 +67,58 @@ def graph_scale(width_m: float, height_m: float) -> float:
 
 
 def draw_graph(img: np.ndarray, pos: dict[int, tuple[int, int]], visits: dict[int, int],
-               edges: list[tuple[int, int, int]], px_per_m: float) -> None:
+               edges: list[tuple[int, int, int]], px_per_m: float) -> int:
     """Edges (darker with more traversals), nodes (coloured by visits) and their ids, in
-    place, at the pixel positions ``pos``."""
+    place, at the pixel positions ``pos``. An id goes beside its node where it overlaps no
+    other id (four places tried); one that fits nowhere is left out rather than drawn over
+    another: returns how many were."""
     most = max(visits.values(), default=0)
     width = 1 if px_per_m < 100 else 2
     for a, b, count in edges:
         if a in pos and b in pos:
             cv2.line(img, pos[a], pos[b], rgb255(edge_rgb(count)), width, cv2.LINE_AA)
     r = max(3, int(round(0.06 * px_per_m)))
-    font = min(0.5, max(0.3, px_per_m / 320))
+    font = min(0.55, max(0.36, px_per_m / 220))
     for i, p in pos.items():
         cv2.circle(img, p, r, rgb255(visit_rgb(visits.get(i, 0), most)), -1, cv2.LINE_AA)
         cv2.circle(img, p, r, INK, 1, cv2.LINE_AA)
-    for i, (u, v) in pos.items():          # ids last, with a white halo: over edges too
-        at = (u + r + 1, v - r - 1)
-        cv2.putText(img, str(i), at, FONT, font, (255, 255, 255), 3, cv2.LINE_AA)
-        cv2.putText(img, str(i), at, FONT, font, INK, 1, cv2.LINE_AA)
+    taken = _Boxes()
+    left_out = 0
+    for i, (u, v) in sorted(pos.items()):  # ids last, with a white halo: over edges too
+        (w, h), _ = cv2.getTextSize(str(i), FONT, font, 1)
+        for ax, ay in ((u + r + 1, v - r - 1), (u + r + 1, v + r + h + 1),
+                       (u - r - w - 1, v - r - 1), (u - r - w - 1, v + r + h + 1)):
+            box = (ax - 1, ay - h - 1, ax + w + 1, ay + 2)
+            if not taken.hits(box):
+                taken.add(box)
+                cv2.putText(img, str(i), (ax, ay), FONT, font, (255, 255, 255), 3, cv2.LINE_AA)
+                cv2.putText(img, str(i), (ax, ay), FONT, font, INK, 1, cv2.LINE_AA)
+                break
+        else:
+            left_out += 1
+    return left_out
+
+
+class _Boxes:
+    """Label rectangles drawn so far, in a 32-pixel hash grid (overlap tests stay local)."""
+
+    CELL = 32
+
+    def __init__(self) -> None:
+        self.grid: dict[tuple[int, int], list[tuple[int, int, int, int]]] = {}
+
+    def _cells(self, b: tuple[int, int, int, int]) -> list[tuple[int, int]]:
+        c = self.CELL
+        return [(x, y) for x in range(b[0] // c, b[2] // c + 1)
+                for y in range(b[1] // c, b[3] // c + 1)]
+
+    def hits(self, b: tuple[int, int, int, int]) -> bool:
+        return any(o[0] < b[2] and b[0] < o[2] and o[1] < b[3] and b[1] < o[3]
+                   for cell in self._cells(b) for o in self.grid.get(cell, ()))
+
+    def add(self, b: tuple[int, int, int, int]) -> None:
+        for cell in self._cells(b):
+            self.grid.setdefault(cell, []).append(b)
 
 
 def _scale_bar(img: np.ndarray, px_per_m: float) -> None:
@@ -134,11 +169,13 @@ def graph_over_map(run_dir: Path) -> np.ndarray | None:
         return int((wx - gt.spec.x0) * scale), int(h - (wy - gt.spec.y0) * scale)
 
     pos = {i: px(x, y) for i, x, y, _ in nodes}
-    draw_graph(img, pos, {i: v for i, _, _, v in nodes}, [tuple(e) for e in edges], scale)
+    hidden = draw_graph(img, pos, {i: v for i, _, _, v in nodes}, [tuple(e) for e in edges],
+                        scale)
     _scale_bar(img, scale)
     most = max((v for *_, v in nodes), default=0)
+    crowded = f"; {hidden} ids of crowded nodes left out" if hidden else ""
     return _title(img, f"{title}: {len(nodes)} nodes, {len(edges)} edges; node colour: "
-                       f"visits (pale blue 0 .. red {most})")
+                       f"visits (pale blue 0 .. red {most}){crowded}")
 
 
 def write_plots(run_dir: Path, history: list[dict[str, float]]) -> list[Path]:
