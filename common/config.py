@@ -290,8 +290,9 @@ class LiveConfig:
                            "most (the rest are skipped, counted); 0 sends every one")
     scene_hz: float = doc("graph scene updates (the entities changed since the last one) per "
                           "second at most")
-    snapshot_s: float = doc("a full graph snapshot (nodes and edges asked of the memory "
-                            "service) every this many seconds, and when a viewer subscribes")
+    snapshot_s: float = doc("the graph refreshed from the memory service (its nodes and edges "
+                            "queries) every this many seconds, and re-sent whole at most as "
+                            "often (and whenever a viewer subscribes)")
     backlog: int = doc("messages queued per connected viewer; when full the oldest is dropped "
                        "(foxglove-sdk's outbox)")
     map: bool = doc("serve the house's top-down map (simulation ground truth, [sim] preset)")

@@ -13,6 +13,7 @@ their declarations in ``common.messages`` (what ``dgmem replay`` reads). Channel
 | ``/dgmem/<actor>/pose`` | ``foxglove.PoseInFrame`` (protobuf; ``odom_<actor>``) | ``obs`` pose |
 | ``/tf`` | ``foxglove.FrameTransforms``: graph -> odom_<actor> -> base_<actor> | ``obs`` pose |
 | ``/dgmem/graph/scene`` | ``foxglove.SceneUpdate`` (protobuf), the live view's | ``graph`` |
+| ``/dgmem/actors/scene`` | ``foxglove.SceneUpdate``: actor arrow, goal, subgoal | ``goal`` |
 | ``/dgmem/obs`` | ``dgmem.Observation`` | ``obs`` without image and hidden state |
 | ``/dgmem/<actor>/goal`` | ``dgmem.Goal`` | ``goal`` without the feature |
 | ``/dgmem/graph`` | ``dgmem.GraphChange`` | ``graph`` |
@@ -59,7 +60,7 @@ from common.config import Config, load_config
 from common.errors import InvalidInput
 from common.messages import MESSAGES, Message, Obs, describe
 from common.service import BadInput, run_main, stop_on_signals
-from deploy.live.scene import GraphModel, pose_in_frame, stamp, transforms
+from deploy.live.scene import GraphModel, marker_update, pose_in_frame, stamp, transforms
 
 log = logging.getLogger("dgmem.recorder")
 
@@ -74,6 +75,7 @@ MASK32 = 0xFFFFFFFF          # MCAP's message sequence is a uint32
 FOXGLOVE_TYPES: dict[str, Any] = {c.get_schema().name: c for c in (
     CompressedImage, PoseInFrame, FrameTransforms, SceneUpdate)}
 SCENE_TOPIC = "/dgmem/graph/scene"
+ACTORS_TOPIC = "/dgmem/actors/scene"
 SCENE_HZ = 5.0
 SNAPSHOT_S = 10.0
 
@@ -236,6 +238,8 @@ class McapRecorder:
         elif kind == "goal":
             self._write(f"/dgmem/{m.actor}/goal", "dgmem.Goal", _jsonable("goal", m),
                         recv_ns, pub_ns)
+            self._typed(ACTORS_TOPIC, marker_update(m.actor, m.goal, m.subgoal, self.model,
+                                                    recv_ns), recv_ns, pub_ns)
         elif kind == "graph":
             self._write(GRAPH_TOPIC, "dgmem.GraphChange", _jsonable("graph", m), recv_ns, pub_ns)
             self.model.apply(m)

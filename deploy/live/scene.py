@@ -119,18 +119,32 @@ class GraphModel:
 
     def replace(self, nodes: Iterable[NodeInfo], edges: Iterable[EdgeInfo]) -> None:
         """A full snapshot from the memory's ``nodes`` and ``edges`` queries: it becomes the
-        model; what the model had and the snapshot lacks is deleted."""
+        model. What the model had and the snapshot lacks is to be deleted; what is new or
+        changed (pose, visits, traversals; every node when the most-visited count moved,
+        since colours are relative to it) goes in the next delta."""
         nodes = list(nodes)
         new_nodes = {n.id: (n.pose[0], n.pose[1], n.pose[3]) for n in nodes}
         new_visits = {n.id: n.visits for n in nodes}
         new_edges = {(min(e.a, e.b), max(e.a, e.b)): e.count for e in edges}
+        most = max(new_visits.values(), default=0)
         self.removed |= {node_id(i) for i in self.nodes.keys() - new_nodes.keys()}
         self.removed |= {edge_id(*k) for k in self.edges.keys() - new_edges.keys()}
+        if most != self.most_visits:
+            self.dirty_nodes |= set(new_nodes)
+        else:
+            self.dirty_nodes |= {i for i, p in new_nodes.items() if self.nodes.get(i) != p
+                                 or self.visits.get(i) != new_visits[i]}
+        self.dirty_edges |= {k for k, c in new_edges.items() if self.edges.get(k) != c}
+        moved = {i for i, p in new_nodes.items() if i in self.nodes and self.nodes[i] != p}
+        if moved:
+            self.dirty_edges |= {k for k in new_edges if k[0] in moved or k[1] in moved}
         self.nodes, self.edges = new_nodes, new_edges
         self.visits = new_visits
-        self.most_visits = max(self.visits.values(), default=0)
-        self.dirty_nodes.clear()
-        self.dirty_edges.clear()
+        self.most_visits = most
+
+    def size(self) -> int:
+        """Entities a snapshot holds."""
+        return len(self.nodes) + len(self.edges)
 
     def _node(self, i: int, t: Timestamp) -> SceneEntity:
         x, y, _yaw = self.nodes[i]

@@ -5,8 +5,11 @@ What it reads is what the stack already says, no new wire message: ``obs/*`` (ca
 only while a viewer watches them), ``goal/*`` (each actor's goal and subgoal node),
 ``graph/changes`` (nodes admitted, edges counted or pruned), ``metrics/**``, and the memory
 service's ``nodes`` and ``edges`` queries (``deploy.graph_client``'s, asked without waiting)
-for full snapshots: every ``live.snapshot_s`` seconds, and the model it keeps is re-sent
-whenever a viewer subscribes to the scene, so a late joiner gets the whole graph.
+to refresh its model every ``live.snapshot_s`` seconds (visits, anything it missed). The
+whole graph is re-sent whenever a viewer subscribes to the scene, so a late joiner gets all
+of it at once, and after a refresh at most every ``live.snapshot_s`` (every entities/500 s
+for a big graph, whose snapshot costs O(graph) to build); the refresh's differences go out
+as a delta otherwise.
 
 Channels (the layout ``deploy/foxglove_layout.json`` opens them):
 
@@ -246,6 +249,7 @@ class LiveView:
         self.next_scene = now
         self.next_stats = now
         self.next_tf = now
+        self.last_full = 0.0
         self.map_builder = MapBuilder(cfg.sim, time.time_ns()) if self.live.map else None
         self.map_sent = False
 
@@ -403,6 +407,7 @@ class LiveView:
             self.map_image.log(b.result.image, log_time=time.time_ns())
 
     def _publish_snapshot(self) -> None:
+        self.last_full = self.clock()
         self.scene.log(self.model.snapshot(time.time_ns()), log_time=time.time_ns())
         for a in self.actors.values():
             a.markers_dirty = True
@@ -455,7 +460,11 @@ class LiveView:
                 self.model.replace(snap.nodes, snap.edges)
                 for ch in snap.since:          # heard after the memory answered, maybe
                     self.model.apply(ch)
-                self._publish_snapshot()
+                # the whole graph again now and then (it heals what a viewer's full outbox
+                # dropped), less often for a big graph: building one is O(graph) here
+                if now - self.last_full >= max(self.live.snapshot_s, self.model.size() / 500):
+                    self._publish_snapshot()
+                # else the next delta carries what the snapshot changed
         if now >= self.next_scene:
             self.next_scene = now + 1.0 / self.live.scene_hz
             delta = self.model.take_delta(time.time_ns())

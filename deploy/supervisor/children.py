@@ -158,9 +158,11 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
                            "--config", str(run_dir / "config.toml")],
                           logs / "recorder.log"))
     if opts.live is not None:
+        # a real robot's house has no ground truth: the simulated preset's map would be wrong
+        no_map = ["--set", "live.map=false"] if opts.robots else []
         kids.append(Child("live", "live",
                           [py, "-m", "deploy.live", "--connect", endpoint, "--port",
-                           str(opts.live), "--config", str(run_dir / "config.toml")],
+                           str(opts.live), "--config", str(run_dir / "config.toml"), *no_map],
                           logs / "live.log"))
     if "memory" in roles:
         kids.append(Child("memory", "memory", [py, "-m", "services.memory", *common],

@@ -176,3 +176,48 @@ def test_a_stalled_viewer_is_dropped_from_while_the_stack_steps(stack):
                "camera frames sent after the stall")
     assert stack.proc.poll() is None
     assert not watcher.errors
+
+
+def test_dgmem_view_joins_a_running_stack_read_only(stack):
+    """``dgmem view --connect``: a second view, a client of the stack's router, serves the
+    same graph (its first scene update after a subscription holds the memory's nodes)."""
+    ws = free_port()
+    view = subprocess.Popen([sys.executable, "-m", "deploy.cli", "view", "--connect",
+                             stack.endpoint, "--port", str(ws), "--set",
+                             f"transport.namespace={stack.cfg.transport.namespace}",
+                             "--set", "live.map=false"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    c = None
+    try:
+        before = stack.node_ids()
+
+        def connect() -> FoxgloveClient | None:
+            assert view.poll() is None, view.stderr.read()
+            cl = FoxgloveClient(f"ws://127.0.0.1:{ws}", want=lambda t: t == SCENE, keep=100000)
+            try:
+                cl.wait_connected(2.0)
+            except TimeoutError:
+                cl.close()
+                return None
+            return cl
+        c = wait_until(connect, 60, "dgmem view to accept a connection", 0.5)
+        wait_until(lambda: before <= _node_entities(c.last(SCENE)), 30,
+                   "dgmem view's scene to hold the memory's nodes")
+        assert "/dgmem/map/grid" not in c.advertised()          # live.map=false
+        assert not c.errors
+    finally:
+        if c is not None:
+            c.close()
+        if view.poll() is None:
+            view.send_signal(signal.SIGINT)
+            try:
+                out, _ = view.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(view.pid, signal.SIGKILL)
+                view.wait(5)
+                out = ""
+        else:
+            out = view.stdout.read()
+    assert view.returncode == 0
+    assert '"live"' in out.strip().splitlines()[-1]              # its counts, on exit

@@ -183,6 +183,7 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
                     "/dgmem/a1/pose": ("foxglove.PoseInFrame", STEPS),
                     "/tf": ("foxglove.FrameTransforms", 2 * STEPS),
                     "/dgmem/a0/goal": ("dgmem.Goal", 2), "/dgmem/a1/goal": ("dgmem.Goal", 1),
+                    "/dgmem/actors/scene": ("foxglove.SceneUpdate", N_GOALS),
                     "/dgmem/graph": ("dgmem.GraphChange", N_GRAPH),
                     "/dgmem/metrics/actor/a0": ("dgmem.Metrics", 3),
                     "/dgmem/metrics/memory/main": ("dgmem.Metrics", 2)}

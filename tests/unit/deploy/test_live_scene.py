@@ -98,3 +98,21 @@ def test_the_shipped_layout_is_the_generated_one():
     for topic in ("/dgmem/graph/scene", "/dgmem/actor0/camera", "/dgmem/map/image",
                   "/dgmem/training.nodes", "/dgmem/live/stats"):
         assert topic in text
+
+
+def test_a_refresh_from_the_memory_sends_only_what_changed():
+    m = GraphModel()
+    nodes = [NodeInfo(id=i, pose=[float(i), 0.0, 0.0, 0.0], visits=1) for i in range(3)]
+    edges = [EdgeInfo(a=0, b=1, count=1, trajectory=0)]
+    m.replace(nodes, edges)
+    m.snapshot(1)                                   # sent whole
+    nodes[2] = NodeInfo(id=2, pose=[2.0, 0.0, 0.0, 0.0], visits=0)    # the most stays 1
+    m.replace(nodes, edges + [EdgeInfo(a=1, b=2, count=1, trajectory=0)])
+    d = _decode(m.take_delta(2), SceneUpdate)
+    assert [e.id for e in d.entities] == ["node/2", "edge/1-2"] and not d.deletions
+    nodes[0] = NodeInfo(id=0, pose=[0.0, 0.0, 0.0, 0.0], visits=5)    # colours are relative
+    m.replace(nodes, edges)
+    d = _decode(m.take_delta(3), SceneUpdate)
+    assert [e.id for e in d.entities] == ["node/0", "node/1", "node/2"]
+    assert [x.id for x in d.deletions] == ["edge/1-2"]
+    assert m.size() == 4
