@@ -4,7 +4,9 @@ A failure cause is a one-word summary; the path says how it came about (a robot 
 table, walking to the wrong room, stopping at a look-alike view). Each panel is the house's
 map (``deploy.scene_show.map_image``) with the graph's nodes at their true positions, the
 robot's true path from start (green) to its end (black), the goal (red) and the node the goal
-was localized at (blue), captioned with the episode's number, cause and figures.
+was localized at (blue), captioned with the episode's number, cause and figures. In the
+style of the run's plots (``deploy.palette``): sized to the house (``PANEL_LONG_SIDE`` pixels
+along its longer side, within ``PANEL_PX_PER_M``), the same font and node colour.
 """
 
 from __future__ import annotations
@@ -14,24 +16,32 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy.palette import FONT, INK, rgb255, visit_rgb
+
 MAX_PANELS = 4
+PANEL_LONG_SIDE = 900
+PANEL_PX_PER_M = (40.0, 120.0)
 
 
 def _panel(gt, nodes: np.ndarray, ep: dict) -> np.ndarray:
-    from deploy.scene_show import PX_PER_M, map_image
-    img = np.ascontiguousarray(map_image(gt))
-    scale = max(1, int(round(PX_PER_M * gt.res)))
+    from deploy.scene_show import map_image
+    rows, cols = gt.classes.shape
+    lo, hi = PANEL_PX_PER_M
+    ppm = max(lo, min(hi, PANEL_LONG_SIDE / max(rows * gt.res, cols * gt.res)))
+    img = np.ascontiguousarray(map_image(gt, px_per_m=ppm))
+    scale = max(1, int(round(ppm * gt.res)))
     h = img.shape[0]
+    node_color = rgb255(visit_rgb(0, 0))
 
     def px(x: float, y: float) -> tuple[int, int]:
         s = gt.spec
         return int((x - s.x0) / s.res * scale), h - int((y - s.y0) / s.res * scale)
 
     for x, y, _ in nodes:
-        cv2.circle(img, px(x, y), 2, (120, 120, 200), -1, cv2.LINE_AA)
+        cv2.circle(img, px(x, y), max(2, int(0.05 * ppm)), node_color, -1, cv2.LINE_AA)
     path = np.array([px(x, y) for x, y in ep["path_xy"]], np.int32)
     if len(path) > 1:
-        cv2.polylines(img, [path], False, (30, 30, 30), 1, cv2.LINE_AA)
+        cv2.polylines(img, [path], False, INK, 2 if ppm >= 80 else 1, cv2.LINE_AA)
     sx, sy = ep["path_xy"][0]
     cv2.circle(img, px(sx, sy), 5, (30, 170, 30), -1, cv2.LINE_AA)
     ex, ey = ep["path_xy"][-1]
@@ -41,13 +51,12 @@ def _panel(gt, nodes: np.ndarray, ep: dict) -> np.ndarray:
     gn = ep.get("goal_node", -1)
     if 0 <= gn < len(nodes):
         cv2.circle(img, px(*nodes[gn][:2]), 6, (30, 60, 230), 2, cv2.LINE_AA)
-    bar = np.full((34, img.shape[1], 3), 255, np.uint8)
+    bar = np.full((44, img.shape[1], 3), 255, np.uint8)
     lines = [f"ep {ep['episode']}: {ep['cause']}",
              f"l {ep['shortest']:.1f} m, DTS {ep['dts']:.1f} m, {ep['steps']} steps, "
              f"loc {ep['localized_frac']:.2f}"]
     for k, text in enumerate(lines):
-        cv2.putText(bar, text, (4, 13 + 15 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
-                    cv2.LINE_AA)
+        cv2.putText(bar, text, (6, 17 + 19 * k), FONT, 0.5, INK, 1, cv2.LINE_AA)
     return np.vstack([bar, img])
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
 import time
 
 import zenoh
@@ -82,6 +83,12 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
                            + groups["learner"], kids,
                            alive, roles, stop)
             start_actors(groups["actor"])
+            if opts.live is not None:
+                where = (f"ws://{cfg.live.host}:{opts.live}" if opts.live
+                         else f"a free port (see {run_dir / 'logs' / 'live.log'})")
+                print(f"live view on {where}: in Foxglove, Open connection -> Foxglove "
+                      f"WebSocket; layout deploy/foxglove_layout.json", file=sys.stderr,
+                      flush=True)
             failed = _supervise(kids, metrics, alive, progress, restarter, status, stop,
                                 opts.steps, scalars)
             status.close()
