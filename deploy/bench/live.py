@@ -12,14 +12,18 @@ start-up excluded):
   reading (its outbox fills and drops).
 
 Each is reported as steps/s (the median of ``rounds`` runs, taken in turn forwards and
-backwards) and as a ratio to the baseline. On a 2-core machine the ratios
-carry the load of the view's own process and of the bench's client (both share the cores
-with the actors); the noise between two baseline runs is of the order of 5-10 %.
+backwards) and as a ratio to the baseline, with the CPU the view's process used over the
+timed span (``view_cores``: 1.0 is one core busy) and the bench's own client
+(``client_cores``): on a shared machine those vary less than the step rates. On a 2-core
+machine the ratios carry the load of the view's own process and of the bench's client (both
+share the cores with the actors), and of whatever else runs there: with other jobs on the
+machine, two baseline runs have differed by half.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import statistics
 import subprocess
@@ -49,10 +53,22 @@ def _one(mode: str, actors: int, seconds: float, sets: list[str]) -> dict[str, A
                                  "--set", f"transport.namespace=benchlive{port}", *live, *sets],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         received: dict[str, Any] = {}
+        cpu: dict[str, float] = {}
         try:
+            t0 = time.monotonic()
             if mode in ("viewer", "stalled"):
                 client = _connect(f"ws://127.0.0.1:{ws}", stall=mode == "stalled", proc=proc)
-            time.sleep(seconds + WARMUP_S)
+            time.sleep(max(0.0, WARMUP_S - (time.monotonic() - t0)))
+            # CPU of the view's process and of this one (the client's thread) over the span:
+            # a cost figure that the load of other jobs on the machine disturbs less
+            view = _pid(f"deploy.live --connect tcp/127.0.0.1:{port}") if live else None
+            c0, s0, w0 = _cpu(view), time.process_time(), time.monotonic()
+            time.sleep(seconds)
+            c1, s1, w1 = _cpu(view), time.process_time(), time.monotonic()
+            if view is not None and c0 is not None and c1 is not None:
+                cpu["view_cores"] = round((c1 - c0) / (w1 - w0), 3)
+            if client is not None:
+                cpu["client_cores"] = round((s1 - s0) / (w1 - w0), 3)
             if client is not None:
                 received = {"messages": sum(client.counts.values()), "bytes": client.bytes,
                             "topics": len(client.advertised())}
@@ -66,7 +82,26 @@ def _one(mode: str, actors: int, seconds: float, sets: list[str]) -> dict[str, A
                 proc.wait(10)
         summary = json.loads(out.strip().splitlines()[-1])
         rate = float(summary.get("steady_steps_per_s", summary["steps_per_s"]))
-        return {"steps_per_s": round(rate, 1), **({"client": received} if received else {})}
+        return {"steps_per_s": round(rate, 1), **({"client": received} if received else {}),
+                **cpu}
+
+
+def _pid(pattern: str) -> int | None:
+    """The pid of the one process whose command line holds ``pattern`` (pgrep -f)."""
+    out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout
+    pids = [int(p) for p in out.split()]
+    return pids[0] if len(pids) == 1 else None
+
+
+def _cpu(pid: int | None) -> float | None:
+    """CPU seconds (user + system) a process has used, from /proc; None if unknown."""
+    if pid is None:
+        return None
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _connect(url: str, stall: bool, proc: subprocess.Popen) -> Any:
@@ -113,4 +148,9 @@ def run(cfg: Config, seconds: float, actors: int = 2, rounds: int = 1,
             "steps_per_s": rate,
             "ratio": {m: round(rate[m] / base, 3) for m in MODES[1:]},
             "runs": {m: [x["steps_per_s"] for x in runs[m]] for m in MODES},
+            "view_cores": {m: round(statistics.median(x["view_cores"] for x in runs[m]), 3)
+                           for m in MODES[1:] if all("view_cores" in x for x in runs[m])},
+            "client_cores": {m: round(statistics.median(x["client_cores"] for x in runs[m]), 3)
+                             for m in ("viewer", "stalled")
+                             if all("client_cores" in x for x in runs[m])},
             "client": {m: runs[m][-1]["client"] for m in MODES if "client" in runs[m][-1]}}
