@@ -163,9 +163,12 @@ def test_the_scene_follows_the_graph_and_a_late_joiner_gets_all_of_it(stack):
 def test_a_stalled_viewer_is_dropped_from_while_the_stack_steps(stack):
     watcher = _client(stack, want=lambda t: t in (STATS, TRAINING))
     wait_until(lambda: watcher.last(STATS) and watcher.last(TRAINING), 60, "stats and training")
+    before = watcher.last(STATS)[-1].get("outbox_full", 0)
     frozen = _client(stack, stall=True)
     assert frozen.connected.is_set()
-    full = wait_until(lambda: [s for s in watcher.last(STATS) if s.get("outbox_full", 0) >= 1],
+    # foxglove-sdk logs a full outbox at most every 30 s (the view counts those lines)
+    full = wait_until(lambda: [s for s in watcher.last(STATS)
+                               if s.get("outbox_full", 0) > before],
                       60, "the stalled viewer's outbox to fill and drop (outbox_full)")
     steps = watcher.last(TRAINING)[-1]["env_steps"]
     wait_until(lambda: watcher.last(TRAINING)[-1]["env_steps"] >= steps + 200, 60,
