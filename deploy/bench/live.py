@@ -14,7 +14,9 @@ start-up excluded):
 Each is reported as steps/s (the median of ``rounds`` runs, taken in turn forwards and
 backwards) and as a ratio to the baseline, with the CPU the view's process used over the
 timed span (``view_cores``: 1.0 is one core busy) and the bench's own client
-(``client_cores``): on a shared machine those vary less than the step rates. On a 2-core
+(``client_cores``), the router's (``router_cores``: it forwards every observation to the
+view too while a viewer watches) and the whole stack's per env step (``cpu_ms_per_step``):
+on a shared machine those vary less than the step rates. On a 2-core
 machine the ratios carry the load of the view's own process and of the bench's client (both
 share the cores with the actors), and of whatever else runs there: with other jobs on the
 machine, two baseline runs have differed by half.
@@ -59,16 +61,25 @@ def _one(mode: str, actors: int, seconds: float, sets: list[str]) -> dict[str, A
             if mode in ("viewer", "stalled"):
                 client = _connect(f"ws://127.0.0.1:{ws}", stall=mode == "stalled", proc=proc)
             time.sleep(max(0.0, WARMUP_S - (time.monotonic() - t0)))
-            # CPU of the view's process and of this one (the client's thread) over the span:
-            # a cost figure that the load of other jobs on the machine disturbs less
-            view = _pid(f"deploy.live --connect tcp/127.0.0.1:{port}") if live else None
-            c0, s0, w0 = _cpu(view), time.process_time(), time.monotonic()
+            # CPU of the stack's processes (the view's, the router's, all) and of this one
+            # (the client's thread) over the span: cost figures that the load of other jobs
+            # on the machine disturbs less than step rates
+            kids = _pids(f"tcp/127.0.0.1:{port}")
+            c0 = {p: _cpu(p) for p in kids}
+            s0, w0 = time.process_time(), time.monotonic()
             time.sleep(seconds)
-            c1, s1, w1 = _cpu(view), time.process_time(), time.monotonic()
-            if view is not None and c0 is not None and c1 is not None:
-                cpu["view_cores"] = round((c1 - c0) / (w1 - w0), 3)
+            c1 = {p: _cpu(p) for p in kids}
+            s1, w1 = time.process_time(), time.monotonic()
+            used = {p: (c1[p] or 0.0) - (c0[p] or 0.0) for p in kids
+                    if c0[p] is not None and c1[p] is not None}
+            span = w1 - w0
+            cpu["stack_cores"] = round(sum(used.values()) / span, 3)
+            for name, part in (("view_cores", "deploy.live"), ("router_cores", "deploy.router")):
+                mine = [u for p, u in used.items() if part in kids[p]]
+                if mine:
+                    cpu[name] = round(sum(mine) / span, 3)
             if client is not None:
-                cpu["client_cores"] = round((s1 - s0) / (w1 - w0), 3)
+                cpu["client_cores"] = round((s1 - s0) / span, 3)
             if client is not None:
                 received = {"messages": sum(client.counts.values()), "bytes": client.bytes,
                             "topics": len(client.advertised())}
@@ -86,11 +97,16 @@ def _one(mode: str, actors: int, seconds: float, sets: list[str]) -> dict[str, A
                 **cpu}
 
 
-def _pid(pattern: str) -> int | None:
-    """The pid of the one process whose command line holds ``pattern`` (pgrep -f)."""
-    out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout
-    pids = [int(p) for p in out.split()]
-    return pids[0] if len(pids) == 1 else None
+def _pids(pattern: str) -> dict[int, str]:
+    """pid -> command line of the processes whose command line holds ``pattern`` (the
+    stack's: its supervisor and children all name its router's port)."""
+    out = subprocess.run(["pgrep", "-af", pattern], capture_output=True, text=True).stdout
+    found = {}
+    for line in out.splitlines():
+        pid, _, cmd = line.partition(" ")
+        if pid.isdigit() and int(pid) != os.getpid() and "pgrep" not in cmd:
+            found[int(pid)] = cmd
+    return found
 
 
 def _cpu(pid: int | None) -> float | None:
@@ -148,8 +164,12 @@ def run(cfg: Config, seconds: float, actors: int = 2, rounds: int = 1,
             "steps_per_s": rate,
             "ratio": {m: round(rate[m] / base, 3) for m in MODES[1:]},
             "runs": {m: [x["steps_per_s"] for x in runs[m]] for m in MODES},
-            "view_cores": {m: round(statistics.median(x["view_cores"] for x in runs[m]), 3)
-                           for m in MODES[1:] if all("view_cores" in x for x in runs[m])},
+            **{k: {m: round(statistics.median(x[k] for x in runs[m]), 3) for m in MODES
+                   if all(k in x for x in runs[m])}
+               for k in ("stack_cores", "router_cores", "view_cores")},
+            "cpu_ms_per_step": {m: round(1000 * statistics.median(
+                x["stack_cores"] / max(1e-9, x["steps_per_s"]) for x in runs[m]), 3)
+                for m in MODES if all("stack_cores" in x for x in runs[m])},
             "client_cores": {m: round(statistics.median(x["client_cores"] for x in runs[m]), 3)
                              for m in ("viewer", "stalled")
                              if all("client_cores" in x for x in runs[m])},

@@ -243,10 +243,13 @@ def cmd_bench_live(args: argparse.Namespace) -> int:
           f"live view, no viewer {rates['no_viewer']:.1f} ({ratio['no_viewer']:.3f}); "  # type: ignore[index]
           f"a viewer {rates['viewer']:.1f} ({ratio['viewer']:.3f}); "  # type: ignore[index]
           f"a stalled viewer {rates['stalled']:.1f} ({ratio['stalled']:.3f})")  # type: ignore[index]
-    cores = r.get("view_cores") or {}
-    if cores:
-        print("the view's process, cores busy: " + ", ".join(
-            f"{k} {v:.3f}" for k, v in cores.items()))  # type: ignore[attr-defined]
+    for key, what in (("view_cores", "the view's process, cores busy"),
+                      ("router_cores", "the router, cores busy"),
+                      ("cpu_ms_per_step", "the whole stack, CPU ms per env step")):
+        vals = r.get(key) or {}
+        if vals:
+            print(f"{what}: " + ", ".join(f"{k} {v:.3f}"
+                                          for k, v in vals.items()))  # type: ignore[attr-defined]
     if args.json:
         print(json.dumps(r))
     return 0
