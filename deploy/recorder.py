@@ -12,7 +12,8 @@ their declarations in ``common.messages`` (what ``dgmem replay`` reads). Channel
 | ``/dgmem/<actor>/camera`` | ``foxglove.CompressedImage`` (protobuf) | ``obs`` image |
 | ``/dgmem/<actor>/pose`` | ``foxglove.PoseInFrame`` (protobuf; ``odom_<actor>``) | ``obs`` pose |
 | ``/tf`` | ``foxglove.FrameTransforms``: graph -> odom_<actor> -> base_<actor> | ``obs`` pose |
-| ``/dgmem/graph/scene`` | ``foxglove.SceneUpdate`` (protobuf), the live view's | ``graph`` |
+| ``/dgmem/graph/scene`` | ``foxglove.SceneUpdate`` (protobuf): the whole graph | ``graph`` |
+| ``/dgmem/graph/scene_changes`` | ``foxglove.SceneUpdate``: changes since then | ``graph`` |
 | ``/dgmem/actors/scene`` | ``foxglove.SceneUpdate``: actor arrow, goal, subgoal | ``goal`` |
 | ``/dgmem/obs`` | ``dgmem.Observation`` | ``obs`` without image and hidden state |
 | ``/dgmem/<actor>/goal`` | ``dgmem.Goal`` | ``goal`` without the feature |
@@ -23,9 +24,9 @@ The observation's image is stored once, on the camera channel; its MCAP message 
 observation's ``seq`` as its ``sequence`` and is written just before the ``/dgmem/obs`` record
 (same log time), which is how ``deploy.replay`` joins them. Log time is the receive time and
 publish time the message's own ``t`` when it has one. The graph scene is the live view's
-(``deploy.live.scene``): the entities changed, at most :data:`SCENE_HZ` times a second of log
-time, and every :data:`SNAPSHOT_S` seconds and at the end the whole graph, so that a viewer
-seeking in the file sees all of it.
+(``deploy.live.scene``), split for a player that seeks: the whole graph every
+:data:`SNAPSHOT_S` seconds and at the end on ``/dgmem/graph/scene``, and everything changed
+since the last of those on ``/dgmem/graph/scene_changes`` (see :meth:`McapRecorder._scene`).
 
 Why the ``mcap`` writer and not foxglove-sdk's own MCAP writer (tried): the SDK numbers each
 channel's messages itself and writes the log time as the publish time, so the camera record
@@ -75,8 +76,9 @@ MASK32 = 0xFFFFFFFF          # MCAP's message sequence is a uint32
 FOXGLOVE_TYPES: dict[str, Any] = {c.get_schema().name: c for c in (
     CompressedImage, PoseInFrame, FrameTransforms, SceneUpdate)}
 SCENE_TOPIC = "/dgmem/graph/scene"
+SCENE_CHANGES_TOPIC = "/dgmem/graph/scene_changes"
 ACTORS_TOPIC = "/dgmem/actors/scene"
-SCENE_HZ = 5.0
+SCENE_HZ = 2.0
 SNAPSHOT_S = 10.0
 
 # Array fields in JSON: the wire's own layout, with the bytes in base64.
@@ -175,6 +177,10 @@ class McapRecorder:
         self._next_delta = 0
         self._next_snapshot = 0
         self._last_ns = 0
+        self._since_nodes: set[int] = set()
+        self._since_edges: set[tuple[int, int]] = set()
+        self._since_removed: set[str] = set()
+        self._changes_due = False
         self._channel(OBS_TOPIC, "dgmem.Observation")  # always there: marks a dgmem recording
 
     def _schema(self, name: str) -> int:
@@ -243,27 +249,51 @@ class McapRecorder:
         elif kind == "graph":
             self._write(GRAPH_TOPIC, "dgmem.GraphChange", _jsonable("graph", m), recv_ns, pub_ns)
             self.model.apply(m)
+            self._since(m)
         else:
             self._write(f"/dgmem/metrics/{m.role}/{m.id}", "dgmem.Metrics",
                         _jsonable("metrics", m), recv_ns, pub_ns)
         self._scene(recv_ns)
         return True
 
+    def _since(self, ch: Any) -> None:
+        """What changed since the last snapshot (the cumulative changes' content)."""
+        if ch.event == "node" and ch.node >= 0:
+            self._since_nodes.add(ch.node)
+        elif ch.event in ("edge", "edge_removed") and ch.a >= 0 and ch.b >= 0:
+            key = (min(ch.a, ch.b), max(ch.a, ch.b))
+            if ch.event == "edge":
+                self._since_edges.add(key)
+                self._since_removed.discard(f"edge/{key[0]}-{key[1]}")
+            else:
+                self._since_edges.discard(key)
+                self._since_removed.add(f"edge/{key[0]}-{key[1]}")
+
     def _scene(self, now_ns: int, final: bool = False) -> None:
-        """The graph scene when due: a delta at most :data:`SCENE_HZ` a second (of log time),
-        the whole graph every :data:`SNAPSHOT_S` seconds and at the end."""
+        """The graph scene when due, for a player that seeks (which shows the last message of
+        each topic before the seek point): the whole graph on :data:`SCENE_TOPIC` every
+        :data:`SNAPSHOT_S` seconds of log time (longer for a big graph) and at the end, and on
+        :data:`SCENE_CHANGES_TOPIC`, at most :data:`SCENE_HZ` times a second, everything
+        changed since that snapshot: the two last messages are the graph at any point."""
         self._last_ns = max(self._last_ns, now_ns)
         if not self.model.nodes and not self.model.pending():
             return
         if final or now_ns >= self._next_snapshot:
-            self._next_snapshot = now_ns + round(SNAPSHOT_S * 1e9)
+            period = max(SNAPSHOT_S, self.model.size() / 1000)
+            self._next_snapshot = now_ns + round(period * 1e9)
             self._next_delta = now_ns + round(1e9 / SCENE_HZ)
             self._typed(SCENE_TOPIC, self.model.snapshot(now_ns), now_ns, now_ns)
-        elif now_ns >= self._next_delta and self.model.pending():
+            self._since_nodes, self._since_edges, self._since_removed = set(), set(), set()
+            self._changes_due = False
+        elif self.model.pending():
+            self.model.clear_pending()             # this method keeps its own account
+            self._changes_due = True
+        if self._changes_due and now_ns >= self._next_delta:
             self._next_delta = now_ns + round(1e9 / SCENE_HZ)
-            delta = self.model.take_delta(now_ns)
-            if delta is not None:
-                self._typed(SCENE_TOPIC, delta, now_ns, now_ns)
+            self._changes_due = False
+            self._typed(SCENE_CHANGES_TOPIC, self.model.update(
+                self._since_nodes, self._since_edges, self._since_removed, now_ns),
+                now_ns, now_ns)
 
     def _write_obs(self, m: Obs, log_ns: int, pub_ns: int) -> None:
         actor, seq, t_ns = m.actor, m.seq, round(m.t * 1e9)

@@ -37,6 +37,8 @@ def layout(actors: int = 2) -> fl.Layout:
     ids = [f"actor{i}" for i in range(actors)]
     topics: dict[str, fl.BaseRendererTopicSettings] = {
         "/dgmem/graph/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
+        # recordings only: the changes since the last whole graph (deploy/recorder.py)
+        "/dgmem/graph/scene_changes": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
         "/dgmem/actors/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
         "/dgmem/map/grid": fl.BaseRendererGridTopicSettings(visible=True),
     }

@@ -170,20 +170,33 @@ class GraphModel:
     def pending(self) -> bool:
         return bool(self.dirty_nodes or self.dirty_edges or self.removed)
 
+    def clear_pending(self) -> None:
+        """Forget what changed (a caller that keeps its own account of it)."""
+        self.dirty_nodes.clear()
+        self.dirty_edges.clear()
+        self.removed.clear()
+
+    def update(self, nodes: Iterable[int], edges: Iterable[tuple[int, int]],
+               removed: Iterable[str], t_ns: int) -> SceneUpdate:
+        """The current entities of ``nodes`` and ``edges`` (those still in the graph) and the
+        deletions of the ids ``removed``."""
+        t = stamp(t_ns)
+        ents = [self._node(i, t) for i in sorted(nodes) if i in self.nodes]
+        ents += [e for k in sorted(edges) if k in self.edges
+                 for e in [self._edge(k, t)] if e is not None]
+        dels = [SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=i)
+                for i in sorted(removed)]
+        return SceneUpdate(deletions=dels, entities=ents)
+
     def take_delta(self, t_ns: int) -> SceneUpdate | None:
         """The entities changed and deleted since the last delta or snapshot; None if none."""
         if not self.pending():
             return None
-        t = stamp(t_ns)
-        ents = [self._node(i, t) for i in sorted(self.dirty_nodes) if i in self.nodes]
-        ents += [e for k in sorted(self.dirty_edges) if k in self.edges
-                 for e in [self._edge(k, t)] if e is not None]
-        dels = [SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.MatchingId, id=i)
-                for i in sorted(self.removed)]
+        out = self.update(self.dirty_nodes, self.dirty_edges, self.removed, t_ns)
         self.dirty_nodes.clear()
         self.dirty_edges.clear()
         self.removed.clear()
-        return SceneUpdate(deletions=dels, entities=ents)
+        return out
 
     def snapshot(self, t_ns: int) -> SceneUpdate:
         """Every entity, plus the deletions still pending: what a late joiner needs."""

@@ -32,7 +32,7 @@ from common.errors import InvalidInput
 from common.messages import Goal, GraphChange, Metrics, Obs
 from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
 from common.transport import free_port, open_client, reliable_publisher, router_config
-from deploy.recorder import SCENE_TOPIC, McapRecorder
+from deploy.recorder import SCENE_CHANGES_TOPIC, SCENE_TOPIC, McapRecorder
 from deploy.replay import InvalidRecording, protobuf_class, replay
 from services.actor.sim.world import make_robot
 from services.memory.dgmem import DGMem
@@ -187,8 +187,10 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
                     "/dgmem/graph": ("dgmem.GraphChange", N_GRAPH),
                     "/dgmem/metrics/actor/a0": ("dgmem.Metrics", 3),
                     "/dgmem/metrics/memory/main": ("dgmem.Metrics", 2)}
-        # the graph scene: a snapshot at the first change, maybe deltas, the whole graph last
+        # the graph scene: a snapshot at the first change, maybe changes, the whole graph last
         assert schema_of.pop(SCENE_TOPIC) == "foxglove.SceneUpdate"
+        assert schema_of.pop(SCENE_CHANGES_TOPIC, "foxglove.SceneUpdate") == \
+            "foxglove.SceneUpdate"
         assert schema_of == {t: name for t, (name, _) in expected.items()}
         for t, c in chans.items():       # Foxglove's types by foxglove-sdk, dgmem's in JSON
             typed = s.schemas[c.schema_id].name.startswith("foxglove.")
@@ -214,7 +216,7 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
             elif ch.topic.endswith("/goal"):
                 assert "feature" not in data
             assert msg.publish_time > 0 and msg.log_time > 0
-        n_scenes = counted.pop(SCENE_TOPIC)
+        n_scenes = counted.pop(SCENE_TOPIC) + counted.pop(SCENE_CHANGES_TOPIC, 0)
         assert counted == {t: n for t, (_, n) in expected.items()}
         assert s.statistics.message_count == sum(n for _, n in expected.values()) + n_scenes
     assert recorded_order == order
