@@ -120,6 +120,11 @@ def test_every_section_has_range_checks_and_the_defaults_pass():
     ("memory.max_pose_step_m=-1", "memory.max_pose_step_m must be in (0, 1e9]"),
     ("memory.max_image_pixels=0", "memory.max_image_pixels must be in [1, 2^28]"),
     ("robot.mode=ros1", "robot.mode must be one of"),
+    ("live.port=70000", "live.port must be in 0..65535"),
+    ("live.host='0.0.0.0'", "live.host must be a loopback address"),
+    ("live.camera_hz=-1", "live.camera_hz must be >= 0"),
+    ("live.snapshot_s=0", "live.snapshot_s must be > 0"),
+    ("live.backlog=0", "live.backlog must be >= 1"),
 ])
 def test_range_checks_of_every_section(override: str, needle: str):
     with pytest.raises(ConfigError) as exc:
