@@ -77,6 +77,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_config_args(so)
     so.set_defaults(func=cmd_bench_soak)
 
+    bv = bench_sub.add_parser("live", help="stack steps/s with the live view: no viewer, a "
+                                           "viewer, a stalled viewer vs. no view")
+    bv.add_argument("--seconds", type=float, default=20.0, help="measured time per stack")
+    bv.add_argument("--actors", type=int, default=2, help="simulated actors per stack")
+    bv.add_argument("--rounds", type=int, default=1, help="runs of each mode (the median)")
+    bv.add_argument("--json", action="store_true")
+    add_config_args(bv)
+    bv.set_defaults(func=cmd_bench_live)
+
 
 def _bar(name: str):  # noqa: ANN202 - a ProgressBar
     """The bench's progress over its measurements, on stderr (stdout: the result)."""
@@ -251,3 +260,32 @@ def cmd_bench_soak(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(r))
     return 0 if r["committed_nodes_lost"] == 0 and r["graph_consistent"] else 1
+
+
+def cmd_bench_live(args: argparse.Namespace) -> int:
+    cfg = config_from(args)
+    if args.seconds < 5:
+        raise InvalidInput(f"--seconds must be >= 5, got {args.seconds}")
+    if not 1 <= args.actors <= 16:
+        raise InvalidInput(f"--actors must be in 1..16, got {args.actors}")
+    if not 1 <= args.rounds <= 20:
+        raise InvalidInput(f"--rounds must be in 1..20, got {args.rounds}")
+    from deploy.bench import live
+    with _bar("live") as bar:
+        r = live.run(cfg, args.seconds, args.actors, args.rounds, args.set,
+                     progress=bar.callback())
+    rates, ratio = r["steps_per_s"], r["ratio"]
+    print(f"{args.actors} actor(s), stack steps/s: no view {rates['baseline']:.1f}; "  # type: ignore[index]
+          f"live view, no viewer {rates['no_viewer']:.1f} ({ratio['no_viewer']:.3f}); "  # type: ignore[index]
+          f"a viewer {rates['viewer']:.1f} ({ratio['viewer']:.3f}); "  # type: ignore[index]
+          f"a stalled viewer {rates['stalled']:.1f} ({ratio['stalled']:.3f})")  # type: ignore[index]
+    for key, what in (("view_cores", "the view's process, cores busy"),
+                      ("router_cores", "the router, cores busy"),
+                      ("cpu_ms_per_step", "the whole stack, CPU ms per env step")):
+        vals = r.get(key) or {}
+        if vals:
+            print(f"{what}: " + ", ".join(f"{k} {v:.3f}"
+                                          for k, v in vals.items()))  # type: ignore[attr-defined]
+    if args.json:
+        print(json.dumps(r))
+    return 0

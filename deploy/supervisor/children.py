@@ -54,7 +54,7 @@ def _die_with_parent(parent: int) -> Callable[[], None] | None:
             os._exit(1)
     return preexec
 
-KINDS = ("router", "recorder", "memory", "learner", "actor")
+KINDS = ("router", "recorder", "live", "memory", "learner", "actor")
 """Every child's ``role``, in start order."""
 
 
@@ -160,6 +160,13 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
                            "--connect", local_endpoint(endpoint),
                            "--config", str(run_dir / "config.toml")],
                           logs / "recorder.log"))
+    if opts.live is not None:
+        # a real robot's house has no ground truth: the simulated preset's map would be wrong
+        no_map = ["--set", "live.map=false"] if opts.robots else []
+        kids.append(Child("live", "live",
+                          [py, "-m", "deploy.live", "--connect", endpoint, "--port",
+                           str(opts.live), "--config", str(run_dir / "config.toml"), *no_map],
+                          logs / "live.log"))
     if "memory" in roles:
         kids.append(Child("memory", "memory", [py, "-m", "services.memory", *common],
                           logs / "memory.log"))

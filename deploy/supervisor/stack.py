@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
 import time
 
 import zenoh
@@ -86,9 +87,16 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
                                                  zenoh.handlers.FifoChannel(4096))
             alive = session.liveliness().declare_subscriber(
                 keys.alive_all(ns), zenoh.handlers.FifoChannel(1024), history=True)
-            start_services(groups["recorder"] + groups["memory"] + groups["learner"], kids,
+            start_services(groups["recorder"] + groups["live"] + groups["memory"]
+                           + groups["learner"], kids,
                            alive, roles, stop)
             start_actors(groups["actor"])
+            if opts.live is not None:
+                where = (f"ws://{cfg.live.host}:{opts.live}" if opts.live
+                         else f"a free port (see {run_dir / 'logs' / 'live.log'})")
+                print(f"live view on {where}: in Foxglove, Open connection -> Foxglove "
+                      f"WebSocket; layout deploy/foxglove_layout.json", file=sys.stderr,
+                      flush=True)
             failed = _supervise(kids, metrics, alive, progress, restarter, status, stop,
                                 opts.steps, scalars)
             status.close()
