@@ -74,7 +74,7 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
                         max_senders=cfg.stack.max_metrics_senders)
     restarter = Restarter(heartbeat_deadline_s=cfg.stack.heartbeat_deadline_s)
     t0 = time.time()
-    status = StatusLine(t0)
+    status = StatusLine(t0, total=opts.steps)
     scalars = StackScalars(run_dir)             # TensorBoard: tensorboard/stack/
     failed: str | None = None
     try:

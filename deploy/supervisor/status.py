@@ -7,15 +7,25 @@ from __future__ import annotations
 import sys
 from typing import TextIO
 
+from deploy.progressbar import duration
 from deploy.supervisor.progress import Progress
 
 WIDTH = 150
 
 
-def status_text(progress: Progress, steps: int, elapsed: float, restarts: int) -> str:
-    """One status line: steps and their rate, graph size, coverage, policy version, goal
-    success rate, restarts."""
-    return (f"steps {steps} ({steps / max(1e-9, elapsed):.0f}/s)  nodes "
+def status_text(progress: Progress, steps: int, elapsed: float, restarts: int,
+                total: int = 0) -> str:
+    """One status line: steps (of ``total`` with the time left at the rate so far, when the
+    run has a budget) and their rate, graph size, coverage, policy version, goal success
+    rate, restarts."""
+    rate = steps / max(1e-9, elapsed)
+    if total > 0:
+        left = f", {duration((total - steps) / rate)} left" if 0 < rate and steps < total \
+            else ""
+        head = f"steps {steps}/{total} ({rate:.0f}/s{left})"
+    else:
+        head = f"steps {steps} ({rate:.0f}/s)"
+    return (f"{head}  nodes "
             f"{progress.get('memory', 'nodes'):.0f}  edges "
             f"{progress.get('memory', 'edges'):.0f}  coverage "
             f"{progress.get('actor', 'coverage'):.3f}  policy v"
@@ -27,8 +37,10 @@ class StatusLine:
     """Shows :func:`status_text` at most every ``interval`` seconds and records a history
     sample each time."""
 
-    def __init__(self, t0: float, out: TextIO | None = None, tty: bool | None = None) -> None:
+    def __init__(self, t0: float, out: TextIO | None = None, tty: bool | None = None,
+                 total: int = 0) -> None:
         self.t0 = t0
+        self.total = int(total)
         self.out = out or sys.stdout
         self.tty = self.out.isatty() if tty is None else tty
         self.interval = 0.5 if self.tty else 5.0
@@ -39,7 +51,7 @@ class StatusLine:
             return
         self.last = now
         steps = progress.env_steps()
-        line = status_text(progress, steps, now - self.t0, restarts)
+        line = status_text(progress, steps, now - self.t0, restarts, self.total)
         progress.history.append({"t": now - self.t0, "steps": steps,
                                  "coverage": progress.get("actor", "coverage"),
                                  "reward": progress.get("memory", "reward_mean"),

@@ -173,3 +173,12 @@ def test_sim_actors_share_the_step_budget_and_finish_without_a_restart(cfg: Conf
     assert not crashed.done and crashed.next_start == 11.0
     r.tend([finished, crashed], 11.0)
     assert (finished.starts, crashed.starts) == (1, 2)
+
+
+def test_status_line_of_a_run_with_a_budget_shows_the_time_left():
+    out = io.StringIO()
+    p = Progress()
+    p.add("actor", "a0", {"env_steps": 1000})
+    line = StatusLine(t0=0.0, out=out, tty=False, total=7000)
+    line.update(p, 10.0, restarts=0)                    # 100 steps/s, 6000 to go: 60 s
+    assert out.getvalue().startswith("steps 1000/7000 (100/s, 1 min 0 s left)  nodes 0")
