@@ -25,6 +25,9 @@ from typing import Any, get_type_hints
 
 from common.errors import ConfigError
 
+MAX_ENVS = 64
+"""Largest ``sim.envs_per_actor`` (``common.messages.MAX_ENVS``: an obs_batch's entries)."""
+
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default.toml"
 
 # Keys that moved: old dotted key -> its new home. A file using an old key loads as if it used
@@ -62,6 +65,12 @@ class SimConfig:
                           "accumulating) or 'reading' (Gaussian error per reading, m and rad)")
     occupancy_res: float = doc("ground-truth occupancy grid cell size in metres")
     coverage_cell: float = doc("coverage metric cell size in metres")
+    envs_per_actor: int = doc("simulated robots K one actor process steps (GridWorld: grids), "
+                              "each its own env `<actor id>-<k>` in DGMem, encoded and acted "
+                              "on in one batched call and sent as one obs_batch message; a "
+                              "real robot actor is always 1. Default 1 for now: the default is "
+                              "to be chosen by `dgmem bench stack --envs-per-actor` on a quiet "
+                              "machine (issue 14)")
 
 
 @dataclass(frozen=True)
@@ -610,6 +619,7 @@ def _validate_sim(s: SimConfig) -> list[str]:
     c.positive("move_step", "turn_deg", "robot_radius", "robot_height", "camera_height",
                "occupancy_res", "coverage_cell")
     c.at_least(0.0, "odom_noise_tau")
+    c.within(1, MAX_ENVS, "envs_per_actor")
     if s.turn_deg >= 360:
         c.fail(f"sim.turn_deg must be < 360, got {s.turn_deg}")
     return c.errs
@@ -864,7 +874,7 @@ def _validate_stack(s: StackConfig) -> list[str]:
 
 def _validate_experiment(x: ExperimentConfig) -> list[str]:
     """[experiment]: budgets and baseline values (deploy/experiments/)."""
-    from services.actor.sim.presets import PRESETS     # the house names, no simulator import
+    from services.actor.sim.presets import PRESETS  # the house names, no simulator import
     c = _Checks("experiment", x)
     c.at_least(1, "explore_steps", "navigate_steps", "coverage_every", "eval_episodes",
                "curiosity_epochs", "bc_demos", "bc_batch", "bc_max_epochs", "bc_patience",

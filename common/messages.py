@@ -25,6 +25,7 @@ from typing import Annotated, Any, ClassVar
 import msgspec
 import numpy as np
 
+from common.config import MAX_ENVS  # an obs_batch's entries at most: sim.envs_per_actor's bound
 from common.keys import CHUNK_PATTERN
 
 VERSION = 1
@@ -178,10 +179,12 @@ class Message(_Checked, kw_only=True, tag_field="type"):
 class Obs(Message, tag="obs"):
     """One actor step: what the robot saw and what the policy decided there."""
 
-    where: ClassVar[str] = "actor -> memory, `dgmem/<ns>/obs/<actor>`, one per step, reliable"
+    where: ClassVar[str] = ("actor -> memory, `dgmem/<ns>/obs/<actor>`, one per step of an actor "
+                            "with one env, reliable (K > 1 envs: `obs_batch`)")
 
-    actor: ActorId()
-    seq: I("step number of this actor, from 0, +1 per message", lo=0)
+    actor: ActorId("actor id (one key chunk: letters, digits, '-', '_'); in an `obs_batch`, "
+                   "the env id `<actor>-<k>`")
+    seq: I("step number of this actor (env), from 0, +1 per step", lo=0)
     t: F("time of the observation, seconds since the epoch")
     image: B("the camera image, JPEG (or PNG)", 8 << 20)
     width: I("image width in pixels", lo=1, hi=8192)
@@ -210,12 +213,59 @@ class Obs(Message, tag="obs"):
                     "metadata of a newly admitted node and never used for learning")] = None
 
 
+def env_id(actor: str, k: int) -> str:
+    """The DGMem identity of env ``k`` of actor process ``actor`` with several envs:
+    ``<actor>-<k>`` (an actor with one env is its own env; docs/protocol.md, ``obs_batch``)."""
+    return f"{actor}-{k}"
+
+
+def env_owner(env: str, actor: str) -> bool:
+    """Does env id ``env`` belong to actor process ``actor`` (``<actor>-<k>``, k a decimal
+    index below :data:`MAX_ENVS` without leading zeros)? The memory service refuses a batch
+    holding any other id: an actor may speak only for its own envs."""
+    head, sep, k = env.rpartition("-")
+    return (bool(sep) and head == actor and k.isdigit() and k.isascii()
+            and (k == "0" or not k.startswith("0")) and int(k) < MAX_ENVS)
+
+
+class ObsBatch(Message, tag="obs_batch"):
+    """One step of an actor process that steps several simulated robots (``sim.envs_per_actor``
+    = K > 1): the K observations of that step in one message. Each ``obs`` keeps its env's
+    own identity ``<actor>-<k>`` (its own localization track, goal episodes and rollout
+    segments in DGMem, its own ``seq``), and is validated exactly as an ``obs`` message is;
+    the receiver refuses the whole batch when any entry is malformed, an env id is not one of
+    ``actor``'s, or an env appears twice."""
+
+    where: ClassVar[str] = ("actor -> memory, `dgmem/<ns>/obs/<actor>` (the process's key), "
+                            "one per step of an actor with K > 1 envs, reliable")
+
+    actor: ActorId("the actor process's id (its key chunk)")
+    obs: Annotated[list[Obs], msgspec.Meta(
+        min_length=1, max_length=MAX_ENVS,
+        description=f"the step's observations, one per env (at most {MAX_ENVS}), each an "
+                    "`obs` record (with its `type` and `v`) whose `actor` is `<actor>-<k>`")]
+
+    def check(self) -> None:
+        seen = set()
+        for o in self.obs:
+            if o.v != VERSION:
+                raise Invalid("bad_version", f"obs_batch entry of schema version {o.v!r}")
+            if not env_owner(o.actor, self.actor):
+                raise Invalid("bad_field", f"env id {o.actor!r} is not one of actor "
+                                           f"{self.actor!r}'s (`{self.actor}-<k>`)")
+            if o.actor in seen:
+                raise Invalid("bad_field", f"env {o.actor!r} appears twice in one batch")
+            seen.add(o.actor)
+
+
 class Goal(Message, tag="goal"):
     """What the memory tells an actor: the goal episode and the subgoal to head for."""
 
-    where: ClassVar[str] = "memory -> actor, `dgmem/<ns>/goal/<actor>`, reliable"
+    where: ClassVar[str] = ("memory -> actor, `dgmem/<ns>/goal/<actor>` (the actor process's key, "
+                            "for each of its envs), reliable")
 
-    actor: ActorId()
+    actor: ActorId("the env the goal is for: the actor's id, or `<actor>-<k>` for env k of "
+                   "an actor with several")
     episode: I("goal episode number for this actor, +1 per new goal", lo=0)
     goal: I("goal node id; -1 while the graph is empty", lo=-1)
     subgoal: I("next node on the BFS path to the goal; -1 none", lo=-1)
@@ -362,8 +412,8 @@ class Metrics(Message, tag="metrics"):
 #: every tagged message by its wire tag, in the order docs/protocol.md lists them
 MESSAGES: dict[str, type[Message]] = {
     c.__struct_config__.tag: c  # type: ignore[misc]
-    for c in (Obs, Goal, Segment, ImitationBatch, WeightsAnnounce, WeightsChunk, GraphChange,
-              Metrics)
+    for c in (Obs, ObsBatch, Goal, Segment, ImitationBatch, WeightsAnnounce, WeightsChunk,
+              GraphChange, Metrics)
 }
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 import sys
 from functools import lru_cache
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import msgpack
 import msgspec
@@ -37,7 +37,8 @@ from common.messages import (
     describe,
 )
 
-__all__ = ["VERSION", "WireError", "encode", "decode", "decode_query", "protocol_markdown"]
+__all__ = ["VERSION", "WireError", "encode", "decode", "decode_any", "decode_query",
+           "protocol_markdown"]
 
 T = TypeVar("T", bound=msgspec.Struct)
 _LITTLE = sys.byteorder == "little"
@@ -154,9 +155,28 @@ def _why(cls: type, payload: bytes, exc: Exception) -> WireError:
     missing = re.search(r"missing required field `([^`]+)`", text)
     if missing:
         return WireError("missing_field", f"{tag or cls.__name__}.{missing.group(1)} is missing")
-    at = re.search(r"at `\$\.([A-Za-z_0-9]+)", text)
+    at = re.search(r"at `\$\.([A-Za-z_0-9]+)(?:\[\d+\]\.([A-Za-z_0-9]+))?", text)
     name = at.group(1) if at else ""
-    return WireError(_kinds(cls).get(name, "bad_field"), f"{tag or cls.__name__}: {text}")
+    kinds = _kinds(cls)
+    if at and at.group(2):          # a field of a listed record (an obs_batch entry's field)
+        inner = _listed(cls).get(name)
+        if inner is not None:
+            kinds, name = _kinds(inner), at.group(2)
+    return WireError(kinds.get(name, "bad_field"), f"{tag or cls.__name__}: {text}")
+
+
+@lru_cache(maxsize=None)
+def _listed(cls: type) -> dict[str, type]:
+    """Fields of ``cls`` that are lists of records, with the record class: a bad field of
+    an ``obs_batch`` entry is counted under the reason it has in an ``obs`` message."""
+    import typing
+    out = {}
+    for name, hint in typing.get_type_hints(cls, include_extras=True).items():
+        base = typing.get_args(hint)[0] if typing.get_origin(hint) is Annotated else hint
+        args = typing.get_args(base) if typing.get_origin(base) is list else ()
+        if args and isinstance(args[0], type) and issubclass(args[0], msgspec.Struct):
+            out[name] = args[0]
+    return out
 
 
 def decode(cls: type[T], payload: bytes | bytearray | memoryview, max_bytes: int = 16 << 20
@@ -176,6 +196,49 @@ def decode(cls: type[T], payload: bytes | bytearray | memoryview, max_bytes: int
     finally:
         RECEIVING.reset(token)
     if isinstance(msg, Message) and msg.v != VERSION:
+        raise WireError("bad_version", f"schema version {msg.v!r}, expected {VERSION}")
+    return msg
+
+
+@lru_cache(maxsize=None)
+def _union_decoder(classes: tuple[type[Message], ...]) -> msgspec.msgpack.Decoder:
+    union = classes[0]
+    for c in classes[1:]:
+        union = union | c  # type: ignore[assignment]
+    return msgspec.msgpack.Decoder(union, dec_hook=_dec_hook)
+
+
+def decode_any(classes: tuple[type[Message], ...], payload: bytes | bytearray | memoryview,
+               max_bytes: int = 16 << 20) -> Message:
+    """Parse one of several tagged messages that share a key (``obs`` and ``obs_batch`` on
+    ``obs/<actor>``), chosen by its ``type`` tag in one pass; a refused message is classified
+    as :func:`decode` classifies it for the class its tag names (the first class when the tag
+    names none of them, so an unknown tag is ``bad_type``)."""
+    if len(payload) > max_bytes:
+        raise WireError("oversized", f"{len(payload)} bytes > limit {max_bytes}")
+    token = RECEIVING.set(True)
+    msg: Message | None = None
+    try:
+        msg = _union_decoder(classes).decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        pass                                 # classified below, for the class its tag names
+    except RecursionError:
+        raise WireError("malformed", "containers nested too deeply") from None
+    except UnicodeDecodeError:
+        raise WireError("malformed", "a string is not valid UTF-8") from None
+    finally:
+        RECEIVING.reset(token)
+    if msg is None:
+        tag = None
+        try:
+            raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False)
+            tag = raw.get("type") if isinstance(raw, dict) else None
+        except Exception:  # noqa: BLE001 - garbage: decode below names it
+            pass
+        cls = next((c for c in classes if c.__struct_config__.tag == tag), classes[0])
+        decode(cls, payload, max_bytes)          # raises the classified WireError
+        raise WireError("malformed", "message refused")   # pragma: no cover
+    if msg.v != VERSION:
         raise WireError("bad_version", f"schema version {msg.v!r}, expected {VERSION}")
     return msg
 
@@ -205,6 +268,7 @@ def _type_text(hint: Any) -> str:
         text = re.sub(r"Annotated\[float, msgspec.Meta\([^)]*\)\]", "float", text)
         text = re.sub(r"Annotated\[str, msgspec.Meta\([^)]*\)\]", "str", text)
         text = re.sub(r"<class '[a-z_.]*\.([A-Za-z]+)'>", r"\1", text)
+        text = re.sub(r"list\[common\.messages\.([A-Za-z]+)\]", r"list[\1]", text)
         text = re.sub(r"Optional\[Annotated\[list\[float\], msgspec.Meta\(min_length=(\d+), "
                       r"max_length=\d+\)\]\]", r"\1 floats", text)
         text = text.replace(" | None", "").replace("NoneType", "").strip()

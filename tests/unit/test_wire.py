@@ -30,6 +30,7 @@ from common.messages import (
     NodesReply,
     NoParams,
     Obs,
+    ObsBatch,
     PageQuery,
     PathQuery,
     PathReply,
@@ -206,6 +207,7 @@ def golden_examples() -> dict[str, object]:
     f = np.arange(4, dtype=np.float32) / 4
     return {
         "obs": _obs(true_pose=[1.0, 2.0, 0.0, 0.5]),
+        "obs_batch": ObsBatch(actor="a0", obs=[_obs(actor="a0-0"), _obs(actor="a0-1", seq=4)]),
         "goal": Goal(actor="a0", episode=3, goal=7, subgoal=4, feature=f),
         "rollout": _segment(T=3, D=4),
         "imitation": ImitationBatch(obs=np.zeros((2, 3, 4)), goal=np.ones((2, 4)),
