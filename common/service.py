@@ -57,12 +57,14 @@ class Service(Protocol):
 
 def run_service(service: Service, stop: threading.Event, idle_s: float = 0.002,
                 max_steps: int = 0) -> int:
-    """Step ``service`` until ``stop`` is set (or ``max_steps`` busy steps, when > 0),
-    sleeping ``idle_s`` when a step found no work; always closes it. Returns 0. Each loop
-    beats the process's heartbeat (``common.heartbeat``: a stuck loop is restarted)."""
+    """Step ``service`` until ``stop`` is set (or ``max_steps`` busy steps, when > 0, or the
+    service says it is ``done``: an actor that ran its env-step budget), sleeping ``idle_s``
+    when a step found no work; always closes it. Returns 0. Each loop beats the process's
+    heartbeat (``common.heartbeat``: a stuck loop is restarted)."""
     steps = 0
     try:
-        while not stop.is_set() and (max_steps <= 0 or steps < max_steps):
+        while (not stop.is_set() and (max_steps <= 0 or steps < max_steps)
+               and not getattr(service, "done", False)):
             heartbeat.beat()
             if service.step():
                 steps += 1

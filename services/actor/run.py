@@ -34,22 +34,36 @@ def make_robot_for(cfg: Config, robot: str, robot_key: str, connect: str | None,
     raise InvalidInput(f"unknown --robot {robot!r}: expected sim or zenoh")
 
 
+def env_seed(seed: int, k: int) -> int:
+    """The seed of env ``k`` of an actor seeded ``seed``: env 0 keeps the actor's own (a
+    one-env actor is as before), the others are spaced far enough apart that actor i's env k
+    never shares a seed with actor j's env l (actor seeds are ``train.seed + i``)."""
+    return seed + 100_003 * k
+
+
 def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
               robot_kind: str = "sim", robot_key: str = "", seed: int = 0, max_steps: int = 0,
               stop: threading.Event | None = None) -> int:
-    """Drive one robot until ``stop`` (or ``max_steps`` steps); the ground-truth coverage of
-    a simulated robot is saved to ``run_dir/coverage/<id>.npy`` for the run's metrics only."""
+    """Drive one robot (a simulated actor: ``sim.envs_per_actor`` of them, each starting at
+    the house's spawn, so all share the pose frame, with its own seed) until ``stop`` (or
+    ``max_steps`` env steps); the ground-truth coverage of the simulated robots is saved to
+    ``run_dir/coverage/<id>.npy`` for the run's metrics only."""
     from common.keys import check_name
     from common.transport import ZenohBus
     check_name(ident, "actor id")
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
-    with heartbeat.long_operation("loading the encoder and the robot"):
-        enc = make_encoder(cfg.memory)
-        robot = make_robot_for(cfg, robot_kind, robot_key, connect, seed)
+    envs = cfg.sim.envs_per_actor if robot_kind == "sim" else 1    # a real robot is one env
+    robots: list = []
     try:
+        with heartbeat.long_operation("loading the encoder and the robot"):
+            enc = make_encoder(cfg.memory)
+            for k in range(envs):
+                robots.append(make_robot_for(cfg, robot_kind, robot_key, connect,
+                                             env_seed(seed, k)))
+        robot = robots[0]
         core = ActorCore(enc, build_policy(enc.dim, len(robot.action_names), cfg.learner.fc_sizes,
-                                           cfg.learner.gru_size), seed=seed)
+                                           cfg.learner.gru_size), seed=seed, envs=envs)
         coverage = None
         if robot_kind == "sim":   # ground truth for the run's metrics only, never for learning
             from services.actor.sim.groundtruth import Coverage, GroundTruth
@@ -57,16 +71,23 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
             with heartbeat.long_operation("building the ground truth"):
                 coverage = Coverage(GroundTruth(robot.scene, s.occupancy_res, s.robot_radius,
                                                 s.robot_height), s.coverage_cell)
+
+        def visit(k: int) -> None:
+            assert coverage is not None
+            coverage.visit(robots[k].x, robots[k].y)
+
         with ZenohBus.open(cfg.transport, connect) as bus:
             svc = ActorService(
-                cfg, bus, robot, ident, core,
-                after_step=None if coverage is None else lambda: coverage.visit(robot.x, robot.y),
+                cfg, bus, robots, ident, core, budget=max_steps,
+                after_step=None if coverage is None else visit,
                 extra_metrics=None if coverage is None else lambda: {"coverage": coverage.value})
-            run_service(svc, stop, idle_s=0.0, max_steps=max_steps)
+            # service steps: each steps every env (the last only those within the budget)
+            run_service(svc, stop, idle_s=0.0, max_steps=-(-max_steps // envs))
         if coverage is not None:
             cov_dir = run_dir / "coverage"
             cov_dir.mkdir(parents=True, exist_ok=True)
             np.save(cov_dir / f"{ident}.npy", coverage.visited)
     finally:
-        robot.close()
+        for r in robots:
+            r.close()
     return 0

@@ -1,13 +1,15 @@
-"""The actor service: steps a robot with the current policy and streams every step.
+"""The actor service: steps a robot (or K simulated ones) with the current policy and streams
+every step.
 
 Each :meth:`ActorService.step`: drain the goal and weights queues (a new version is
 reassembled from its chunks, or fetched from the learner's queryable when a chunk was missed;
-a bad blob leaves the old weights) → the policy's decision on the current observation
-(``ActorCore``) → publish the :class:`~common.messages.Obs` (reliable) → act → metrics once a
-second. Draining before deciding means the decision uses the freshest goal and weights: in
-``dgmem train`` (services stepped in turn) the goal the memory computed from the previous
-step and the weights of the update that just ran. With the memory or learner away the actor
-keeps stepping with the goal and weights it has.
+a bad blob leaves the old weights) → the policy's decisions on the current observations
+(``ActorCore``: one batched encoder call and policy forward over the K envs) → publish the
+:class:`~common.messages.Obs` (one env) or :class:`~common.messages.ObsBatch` (K envs), reliable
+→ act → metrics once a second. Draining before deciding means the decision uses the freshest
+goal and weights: in ``dgmem train`` (services stepped in turn) the goal the memory computed
+from the previous step and the weights of the update that just ran. With the memory or
+learner away the actor keeps stepping with the goal and weights it has.
 """
 
 from __future__ import annotations
@@ -22,10 +24,18 @@ from common import heartbeat, keys, wire
 from common.bus import Bus, Replies, Subscription
 from common.config import Config
 from common.errors import InvalidInput, RobotUnavailable
-from common.messages import Goal, Metrics, Obs, WeightsAnnounce, WeightsChunk
+from common.messages import (
+    Goal,
+    Metrics,
+    Obs,
+    ObsBatch,
+    WeightsAnnounce,
+    WeightsChunk,
+    env_id,
+)
 from common.robot import Observation
 from common.service import BadInput, Every, QueueDrops
-from services.actor.core import ActorCore
+from services.actor.core import ActorCore, Decision
 from services.actor.weights_rx import WINDOW, WeightsReceiver
 
 log = logging.getLogger("dgmem.actor")
@@ -125,17 +135,30 @@ class WeightsSync:
 
 
 class ActorService:
-    """One robot acting with the learner's policy toward the memory's subgoals.
+    """One actor process acting with the learner's policy toward the memory's subgoals, for
+    one robot or K simulated ones (``sim.envs_per_actor``, issue 14).
 
-    ``robot`` is any :class:`common.robot.Robot`; the caller owns it (and closes it).
-    ``after_step`` runs after every executed action (ground-truth coverage in simulation).
+    ``robot`` is any :class:`common.robot.Robot`, or a sequence of K of them (one env each);
+    the caller owns them (and closes them). With one robot the actor is its own env: its obs
+    messages carry its id, as always (a real robot actor is K = 1). With K > 1, env k is
+    ``<id>-<k>`` in DGMem (its own localization track, goal episodes, rollout segments and
+    ``seq``), its goals arrive on this actor's goal key, and each step publishes one
+    ``obs_batch`` message with the K observations (docs/protocol.md says why a batch and not
+    K messages). ``after_step(k)`` runs after env k executed an action (ground-truth coverage
+    in simulation). ``budget`` > 0: the env steps this actor runs in all (``dgmem up
+    --steps`` quotas); the last step steps only the envs still within it, so quotas add up.
     """
 
     def __init__(self, cfg: Config, bus: Bus, robot, ident: str, core: ActorCore, *,  # noqa: ANN001
-                 after_step: Callable[[], None] | None = None,
-                 extra_metrics: Callable[[], dict[str, float]] | None = None) -> None:
-        self.cfg, self.bus, self.robot, self.core = cfg, bus, robot, core
+                 after_step: Callable[[int], None] | None = None,
+                 extra_metrics: Callable[[], dict[str, float]] | None = None,
+                 budget: int = 0) -> None:
+        self.robots: list = list(robot) if isinstance(robot, (list, tuple)) else [robot]
+        if len(self.robots) != core.envs:
+            raise InvalidInput(f"{len(self.robots)} robots for an actor core of {core.envs} envs")
+        self.cfg, self.bus, self.core = cfg, bus, core
         self.after_step, self.extra_metrics = after_step, extra_metrics
+        self.budget = max(0, int(budget))
         self.ns = cfg.transport.namespace
         self.bad = BadInput()
         self.weights = WeightsSync(bus, self.ns, cfg.transport.weights_window, self.bad,
@@ -145,77 +168,123 @@ class ActorService:
         self.t0 = time.time()
         self._tick = Every(1.0)
         self._declare(ident)
-        self.obs: Observation | None = None
         self._closed = False
+
+    @property
+    def robot(self):  # noqa: ANN201 - a Robot
+        """Env 0's robot (the one robot of an actor with one env)."""
+        return self.robots[0]
+
+    @property
+    def envs(self) -> int:
+        return len(self.robots)
+
+    @property
+    def done(self) -> bool:
+        """It ran its ``budget`` of env steps (never, without one)."""
+        return bool(self.budget) and self.steps >= self.budget
+
+    @property
+    def seq(self) -> int:
+        """Env 0's next ``seq``."""
+        return self.seqs[0]
+
+    @property
+    def obs(self) -> Observation | None:
+        """Env 0's current observation."""
+        return self.observations[0]
 
     def _declare(self, ident: str) -> None:
         keys.check_name(ident, "actor id")
-        self.ident = ident
-        self.seq = 0
-        self.prev = -1
+        ids = [ident] if self.envs == 1 else [env_id(ident, k) for k in range(self.envs)]
+        for e in ids:
+            keys.check_name(e, "env id")             # <id>-<k> must still be one key chunk
+        self.ident, self.env_ids = ident, ids
+        self._env_index = {e: k for k, e in enumerate(ids)}
+        self.seqs = [0] * self.envs
+        self.prevs = [-1] * self.envs
+        self.observations: list[Observation | None] = [None] * self.envs
         self._token = self.bus.token(keys.alive(self.ns, "actor", ident))
         self._obs_pub = self.bus.publisher(keys.obs(self.ns, ident))
-        self._goal_sub = self.bus.subscribe(keys.goal(self.ns, ident), 64,
+        self._goal_sub = self.bus.subscribe(keys.goal(self.ns, ident), 64 * self.envs,
                                             self.cfg.transport.queue_bytes)
         self.weights.queue_drops.watch(keys.goal(self.ns, ident), self._goal_sub, "goal")
         self._metrics = self.bus.publisher(keys.metrics(self.ns, "actor", ident), reliable=False)
 
     def rename(self, ident: str) -> None:
         """Appear to the memory as a fresh actor ``ident`` (a new localization track, goal
-        episodes and segments) while keeping this policy state: the didactic GridWorld
-        protocol's episodes, each from the fixed spawn. The next observation is re-read."""
+        episodes and segments for every env) while keeping this policy state: the didactic
+        GridWorld protocol's episodes, each from the fixed spawn. The next observations are
+        re-read."""
         self._goal_sub.undeclare()
         self._token.undeclare()
         self._declare(ident)
-        self.obs = None
 
     # -- one step ---------------------------------------------------------------------------
     def step(self) -> bool:
-        """One decision and action; False when the robot is unavailable (waited out)."""
+        """One decision and action of every env (of those within ``budget``); False when no
+        robot was available (waited out)."""
         self._drain_goals()
         self.applied += self.weights.drain(self.core)
-        if self.obs is None and not self._observe():
+        n = self.envs if not self.budget else min(self.envs, self.budget - self.steps)
+        if n <= 0:
             return False
-        obs = self.obs
-        assert obs is not None
-        d = self.core.decide(obs.image)
+        envs = [k for k in range(n) if self.observations[k] is not None or self._observe(k)]
+        if not envs:
+            return False
+        frames = [self.observations[k] for k in envs]
+        images = [o.image for o in frames]  # type: ignore[union-attr]
+        ds = ([self.core.decide(images[0])] if self.envs == 1
+              else self.core.decide_batch(images, envs))
+        quality = self.cfg.transport.jpeg_quality
+        recs = [self._record(k, o, d, quality)  # type: ignore[arg-type]
+                for k, o, d in zip(envs, frames, ds)]
+        self._obs_pub.put(wire.encode(recs[0] if self.envs == 1
+                                      else ObsBatch(actor=self.ident, obs=recs)))
+        acted = False
+        for k, d in zip(envs, ds):
+            self.seqs[k] += 1
+            try:
+                self.observations[k] = self.robots[k].act(d.action).observation
+            except RobotUnavailable as exc:
+                log.warning("robot unavailable (%s): stopping it and waiting", exc)
+                self.robots[k].stop()
+                self.observations[k], self.prevs[k] = None, -1     # the transition is unknown
+                continue
+            self.prevs[k] = d.action
+            self.steps += 1
+            acted = True
+            if self.after_step is not None:
+                self.after_step(k)
+        self._beat.counters["env_steps"] = self.steps     # what the supervisor counts
+        if self._tick():
+            self._publish_metrics()
+        return acted
+
+    def _record(self, k: int, obs: Observation, d: Decision, quality: int) -> Obs:
+        """Env ``k``'s observation and the policy's decision there, as the memory takes it."""
         p = obs.pose
-        self._obs_pub.put(wire.encode(Obs(
-            actor=self.ident, seq=self.seq, t=obs.t,
-            image=encode_image(obs.image, self.cfg.transport.jpeg_quality),
+        return Obs(
+            actor=self.env_ids[k], seq=self.seqs[k], t=obs.t,
+            image=encode_image(obs.image, quality),
             width=obs.image.shape[1], height=obs.image.shape[0],
-            pose=[p.x, p.y, p.z, p.yaw], prev_action=self.prev, collided=obs.collided,
+            pose=[p.x, p.y, p.z, p.yaw], prev_action=self.prevs[k], collided=obs.collided,
             action=d.action, logp=min(0.0, d.logp), value=d.value, version=d.version,
             episode=d.episode, subgoal=d.subgoal, start=d.start, hidden=d.hidden,
             feature=d.feature,
-            true_pose=None if obs.true_pose is None else [float(v) for v in obs.true_pose])))
-        self.seq += 1
-        try:
-            self.obs = self.robot.act(d.action).observation
-        except RobotUnavailable as exc:
-            log.warning("robot unavailable (%s): stopping it and waiting", exc)
-            self.robot.stop()
-            self.obs, self.prev = None, -1          # the transition is unknown
-            return False
-        self.prev = d.action
-        self.steps += 1
-        self._beat.counters["env_steps"] = self.steps     # what the supervisor counts
-        if self.after_step is not None:
-            self.after_step()
-        if self._tick():
-            self._publish_metrics()
-        return True
+            true_pose=None if obs.true_pose is None else [float(v) for v in obs.true_pose])
 
-    def _observe(self, wait_s: float = 1.0) -> bool:
-        """Read the robot's observation, waiting out stale data (a real robot whose camera
+    def _observe(self, k: int, wait_s: float = 1.0) -> bool:
+        """Read env ``k``'s observation, waiting out stale data (a real robot whose camera
         paused) for at most ``wait_s``."""
+        robot = self.robots[k]
         try:
-            self.obs = self.robot.observe()
+            self.observations[k] = robot.observe()
             return True
         except RobotUnavailable as exc:
             log.warning("robot unavailable (%s); waiting", exc)
-            self.robot.stop()
-            wait = getattr(self.robot, "wait_ready", None)
+            robot.stop()
+            wait = getattr(robot, "wait_ready", None)
             if wait is not None:
                 wait(wait_s)
             else:
@@ -226,9 +295,11 @@ class ActorService:
         _drain(self._goal_sub, Goal, self._take_goal, self.bad)
 
     def _take_goal(self, m: Goal) -> None:
-        """Take a goal meant for this actor with a feature of this encoder's length; any
-        other is counted (bad_shape, bad_field) and dropped (it once went uncounted)."""
-        if m.actor != self.ident:
+        """Take a goal meant for one of this actor's envs with a feature of this encoder's
+        length; any other is counted (bad_shape, bad_field) and dropped (it once went
+        uncounted)."""
+        k = self._env_index.get(m.actor)
+        if k is None:
             self.bad.drop(keys.goal(self.ns, self.ident), "bad_field",
                           f"a goal for actor {m.actor!r} on {self.ident!r}'s key")
         elif m.feature.shape != (self.core.encoder.dim,):
@@ -236,10 +307,10 @@ class ActorService:
                           f"goal feature of shape {m.feature.shape}, this encoder gives "
                           f"({self.core.encoder.dim},)")
         else:
-            self.core.set_goal(m)
+            self.core.set_goal(m, k)
 
     def _publish_metrics(self, final: bool = False) -> None:
-        values = {"env_steps": self.steps, "version": self.core.version,
+        values = {"env_steps": self.steps, "envs": self.envs, "version": self.core.version,
                   "weights_applied": self.applied, "bad_messages": self.bad.total,
                   "weights_dropped": sum(self.weights.rx.dropped.values()),
                   "steps_per_s": self.steps / max(1e-9, time.time() - self.t0)}
