@@ -16,7 +16,9 @@ is. Channels (docs/protocol.md, "Recording and replay"):
 The observation's image is stored once, on the camera channel; its MCAP message carries the
 observation's ``seq`` as its ``sequence`` and is written just before the ``/dgmem/obs`` record
 (same log time), which is how ``deploy.replay`` joins them. Log time is the receive time and
-publish time the message's own ``t`` when it has one.
+publish time the message's own ``t`` when it has one. An ``obs_batch`` (an actor with K envs)
+is written as its K ``obs`` records, each under its env id (``<actor>-<k>``), so replay and
+Foxglove see K robots.
 
 :class:`McapRecorder` is the pure part (bytes in, MCAP records out, no transport); :func:`run`
 is the thin service loop around it: one bounded FIFO subscriber drained by the loop, a clean
@@ -43,7 +45,7 @@ from mcap.writer import Writer
 from common import heartbeat, keys, wire
 from common.config import Config, load_config
 from common.errors import InvalidInput
-from common.messages import MESSAGES, Message, Obs, describe
+from common.messages import MESSAGES, Message, Obs, ObsBatch, describe, env_owner
 from common.service import BadInput, run_main, stop_on_signals
 
 log = logging.getLogger("dgmem.recorder")
@@ -222,8 +224,11 @@ class McapRecorder:
             self.skipped[parts[0] if parts else "foreign"] += 1
             return False
         try:
-            m: Any = wire.decode(MESSAGES[kind], payload, self.max_bytes)
-            if kind in ("obs", "goal") and m.actor != parts[1]:
+            m: Any = (wire.decode_any((Obs, ObsBatch), payload, self.max_bytes) if kind == "obs"
+                      else wire.decode(MESSAGES[kind], payload, self.max_bytes))
+            if kind == "goal" and m.actor != parts[1] and not env_owner(m.actor, parts[1]):
+                raise wire.WireError("bad_field", f"actor {m.actor!r} differs from key {key}")
+            if kind == "obs" and m.actor != parts[1]:
                 raise wire.WireError("bad_field", f"actor {m.actor!r} differs from key {key}")
             if kind == "metrics" and (m.role, m.id) != (parts[1], parts[2]):
                 raise wire.WireError("bad_field", f"role/id differ from key {key}")
@@ -232,7 +237,10 @@ class McapRecorder:
             return False
         t = getattr(m, "t", 0.0)
         pub_ns = round(t * 1e9) if t > 0 else recv_ns
-        if kind == "obs":
+        if kind == "obs" and isinstance(m, ObsBatch):     # K envs: one record per env
+            for o in m.obs:
+                self._write_obs(o, recv_ns, round(o.t * 1e9) if o.t > 0 else recv_ns)
+        elif kind == "obs":
             self._write_obs(m, recv_ns, pub_ns)
         elif kind == "goal":
             self._write(f"/dgmem/{m.actor}/goal", "dgmem.Goal", _jsonable("goal", m),

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.config import Config, default_config
+from common.errors import InvalidInput
 from common.messages import Goal, ImitationBatch, Obs, Segment
 from services.memory import exploration
 from services.memory.dgmem import DGMem, ObserveResult
@@ -65,6 +66,9 @@ class _ActorTrack:
     link_steps: list[tuple[np.ndarray, int]] = field(default_factory=list)
     recent: deque = field(default_factory=deque)   # (feature, action); maxlen: coach.hindsight_k
     seen: tuple[int, np.ndarray] | None = None     # (seq, pose) of the last pose received
+
+
+_PENDING = InvalidInput("not ingested yet")    # a batch entry's place until DGMem took it
 
 
 @dataclass
@@ -152,6 +156,45 @@ class Coach:
     def ingest(self, rec: Obs) -> CoachOutput:
         """Feed one step; returns what to send: goal updates and finished segments.
         :class:`InvalidInput` (nothing changed) for a record that does not fit this run."""
+        tr, obs, score = self._prepare(rec)
+        res = self.mem.observe(rec.actor, obs, rec.pose,
+                               None if rec.prev_action < 0 else rec.prev_action, score=score,
+                               truth=rec.true_pose)
+        return self._finish(rec, tr, res)
+
+    def ingest_batch(self, recs: list[Obs]) -> list[CoachOutput | InvalidInput]:
+        """Feed the steps of several envs (one ``obs_batch``: distinct actor ids): each
+        record's output, or the :class:`InvalidInput` that refused it (that record only;
+        nothing of it changed). DGMem localizes and admits the batch with
+        :meth:`DGMem.observe_batch` (numpy over the batch); goals, rewards and segments stay
+        per env, each finished before the next env's observation changes the graph, so the
+        outcome is that of :meth:`ingest` over the records in order."""
+        out: list[CoachOutput | InvalidInput] = []
+        prepared: list[tuple[Obs, _ActorTrack] | None] = []
+        items = []
+        for rec in recs:
+            try:
+                tr, obs, score = self._prepare(rec)
+            except InvalidInput as exc:
+                prepared.append(None)
+                out.append(exc)
+                continue
+            prepared.append((rec, tr))
+            out.append(_PENDING)
+            items.append((rec.actor, obs, rec.pose,
+                          None if rec.prev_action < 0 else rec.prev_action, score,
+                          rec.true_pose))
+        results = self.mem.observe_batch(items)
+        for i, pr in enumerate(prepared):
+            if pr is None:
+                continue
+            res = next(results)
+            out[i] = res if isinstance(res, InvalidInput) else self._finish(pr[0], pr[1], res)
+        return out
+
+    def _prepare(self, rec: Obs) -> tuple[_ActorTrack, np.ndarray | bytes, float | None]:
+        """The checks of one record before DGMem sees it, its track, what DGMem observes (the
+        actor's feature, else the image) and the semantic score."""
         if rec.hidden is not None and rec.hidden.shape != (self.hidden,):
             raise BadShape(f"obs.hidden has shape {rec.hidden.shape}, this run's GRU state "
                            f"is ({self.hidden},)")
@@ -166,9 +209,11 @@ class Coach:
         if rec.feature is not None and rec.image and self.mem.scorer is not None:
             score = float(self.mem.scorer.score([as_rgb(rec.image,
                                                         self.mem.cfg.max_image_pixels)])[0])
-        res = self.mem.observe(rec.actor, obs, rec.pose,
-                               None if rec.prev_action < 0 else rec.prev_action, score=score,
-                               truth=rec.true_pose)
+        return tr, obs, score
+
+    def _finish(self, rec: Obs, tr: _ActorTrack, res: ObserveResult) -> CoachOutput:
+        """What one observation DGMem took means for its actor: the pending transition's
+        reward (Eq. 3-5), a finished segment, a new goal or subgoal."""
         goals: list[Goal] = []
         segments: list[Segment] = []
         reward, ended = 0.0, False

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -160,8 +160,73 @@ class DGMem:
             self.store.add_truth(res.node, t)      # type: ignore[arg-type]
         return res
 
+    def observe_batch(self, items: Sequence[tuple[str, np.ndarray | bytes, Pose | Sequence[float],
+                                                  int | None, float | None,
+                                                  Sequence[float] | None]]
+                      ) -> Iterator[ObserveResult | InvalidInput]:
+        """:meth:`observe` for a batch of ``(actor_id, obs, pose, action, score, truth)``
+        items (the envs of one ``obs_batch``), yielding each item's result (or the
+        :class:`InvalidInput` that refused it, counted and changing nothing) in order.
+
+        The input checks run first and the images without a feature are encoded in one
+        encoder call; then the neighbourhoods of every item are found at once
+        (:func:`admission.neighbourhoods`, numpy over the batch), and the items are
+        localized, admitted and iterated in turn, each neighbourhood extended by the nodes
+        the earlier items admitted (:func:`admission.extended`): the same graph as observing
+        them one by one (paper §III-B). A generator, so the caller can finish item i (its
+        goal, reward, segment) before item i+1 changes the graph, exactly as one by one."""
+        checked: list = []
+        to_encode: list[int] = []
+        for actor_id, obs, pose, action, score, truth in items:
+            try:
+                p = as_pose(pose, self.cfg.world_bound_m)
+                t = None if truth is None else tuple(float(v) for v in as_pose(
+                    truth, self.cfg.world_bound_m))
+                a = as_action(action, self.n_actions)
+                score = as_score(score)
+                if isinstance(obs, np.ndarray) and obs.ndim == 1:
+                    f, img = as_feature(obs, self.encoder.dim), None
+                else:
+                    f, img = None, as_rgb(obs, self.cfg.max_image_pixels)
+                    to_encode.append(len(checked))
+                checked.append([str(actor_id), f, p, a, score, img, t])
+            except InvalidInput as exc:
+                self._reject(exc)
+                checked.append(exc)
+        if to_encode:
+            feats = self.encoder.encode([checked[i][5] for i in to_encode])
+            for i, row in zip(to_encode, feats):
+                c = checked[i]
+                try:
+                    c[1] = as_feature(row, self.encoder.dim)
+                except InvalidInput as exc:
+                    self._reject(exc)
+                    checked[i] = exc
+                    continue
+                if c[4] is None and self.scorer is not None:
+                    c[4] = float(self.scorer.score([c[5]])[0])
+        ok = [c for c in checked if not isinstance(c, InvalidInput)]
+        nbs = iter(admission.neighbourhoods(
+            self.graph, np.stack([c[1] for c in ok]), np.stack([c[2] for c in ok]),
+            self.radius) if ok else [])
+        since = self.graph.n
+        for c in checked:
+            if isinstance(c, InvalidInput):
+                yield c
+                continue
+            actor_id, f, p, a, score, img, t = c
+            nb = admission.extended(next(nbs), self.graph, since, f, p, self.radius)
+            res = self._ingest(actor_id, f, p, a, score, img, nb)
+            if t is not None and res.new_node and res.node is not None:
+                self._truth[res.node] = t
+                self.store.add_truth(res.node, t)
+            yield res
+
     def _ingest(self, actor_id: str, f: np.ndarray, p: np.ndarray, a: int,
-                score: float | None, img: np.ndarray | None) -> ObserveResult:
+                score: float | None, img: np.ndarray | None,
+                nb: admission.Neighbourhood | None = None) -> ObserveResult:
+        """Graph iteration for one checked observation; ``nb``: its neighbourhood when
+        :meth:`observe_batch` found it already."""
         cfg, g = self.cfg, self.graph
         st = self.actors.get(actor_id)
         if st is None:
@@ -169,7 +234,8 @@ class DGMem:
         self.counts["observations"] += 1
         prev = st.node
         passed = score is None or score >= cfg.d_c       # §III-B: C^o < d_c is discarded
-        nb = admission.neighbourhood(g, f, p, self.radius)
+        if nb is None:
+            nb = admission.neighbourhood(g, f, p, self.radius)
         d_all = nb.combined(cfg.sim_alpha)
         node, d_node, new_node = prev, float("inf"), False
         if prev is not None:

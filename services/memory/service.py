@@ -42,10 +42,12 @@ from common.messages import (
     NodeReply,
     NodesReply,
     Obs,
+    ObsBatch,
     PathReply,
     QueryError,
     Reply,
     StatsReply,
+    env_owner,
 )
 from common.service import BadInput, Every, QueueDrops
 from services.memory.coach import Coach, CoachOutput
@@ -57,6 +59,7 @@ from services.memory.store import WriterLock
 
 log = logging.getLogger("dgmem.memory")
 
+OBS_MESSAGES = (Obs, ObsBatch)  # what an actor sends on obs/<actor>: one env's step, or K envs'
 DRAIN_PER_STEP = 256           # observations one step ingests at most (then queries get a turn)
 QUERIES_PER_STEP = 16          # queries one step answers at most (then observations get a turn)
 
@@ -175,7 +178,9 @@ class MemoryService:
         self._imitation = bus.publisher(keys.imitation(ns))
         self._graph = bus.publisher(keys.graph_changes(ns))
         self._metrics = bus.publisher(keys.metrics(ns, "memory", ident), reliable=False)
-        self._goals: dict[str, object] = {}
+        self._goals: dict[str, object] = {}          # goal publishers by actor process
+        self._owner: dict[str, str] = {}             # env id -> its actor process (bounded
+        #                                              by memory.max_actors, as _recent)
         self._handler = QueryHandler(self.mem, self.bad, self.evicted,
                                      cfg.memory.query_timeout_s)
         self.query_budget_s = float(cfg.memory.query_budget_s)
@@ -236,46 +241,96 @@ class MemoryService:
         return answered > 0
 
     def _ingest(self, sender: str, payload: bytes) -> None:
+        """One message from ``obs/<actor>``: an ``obs`` (an actor with one env) or an
+        ``obs_batch`` (the K envs of one actor step). Every env id must belong to the key's
+        actor (its own id; in a batch ``<actor>-<k>``), else the message is dropped and
+        counted; then each observation is checked and ingested as its own env."""
         try:
-            rec = wire.decode(Obs, payload, self.cfg.transport.max_message_bytes)
-            if sender != keys.obs(self.ns, rec.actor):
-                raise wire.WireError("bad_field", "actor id differs from its key")
-            if rec.image:           # the header, before anything decodes it (a bomb)
-                header(rec.image, self.cfg.memory.max_image_pixels, (rec.width, rec.height))
-            self._seen(rec.actor)   # before the coach: even a refused obs may start a track
-            out = self.coach.ingest(rec)
+            msg = wire.decode_any(OBS_MESSAGES, payload, self.cfg.transport.max_message_bytes)
+            if isinstance(msg, ObsBatch):
+                if sender != keys.obs(self.ns, msg.actor):
+                    raise wire.WireError("bad_field", "actor id differs from its key")
+                for rec in msg.obs:           # the record checked this; a service keeps its word
+                    if not env_owner(rec.actor, msg.actor):
+                        raise wire.WireError("bad_field", f"env {rec.actor!r} is not one of "
+                                                          f"actor {msg.actor!r}'s")
+                owner, recs = msg.actor, msg.obs
+            else:
+                assert isinstance(msg, Obs)
+                if sender != keys.obs(self.ns, msg.actor):
+                    raise wire.WireError("bad_field", "actor id differs from its key")
+                owner, recs = msg.actor, [msg]
         except wire.WireError as exc:
             self.bad.drop(sender, exc.reason, str(exc))
             return
-        except InvalidInput as exc:
-            self.bad.drop(sender, getattr(exc, "reason", type(exc).__name__), str(exc))
+        taken = []
+        for rec in recs:
+            try:
+                claimed = self._owner.get(rec.actor, owner)
+                if claimed != owner:     # "a-1" of actor "a" vs a one-env actor named "a-1"
+                    raise wire.WireError("bad_field", f"env {rec.actor!r} belongs to actor "
+                                                      f"{claimed!r}")
+                if rec.image:           # the header, before anything decodes it (a bomb)
+                    header(rec.image, self.cfg.memory.max_image_pixels, (rec.width, rec.height))
+            except (wire.WireError, InvalidInput) as exc:
+                self.bad.drop(sender, getattr(exc, "reason", None) or type(exc).__name__,
+                              str(exc))
+                continue
+            self._seen(rec.actor, owner)  # before the coach: even a refused obs may start a track
+            taken.append(rec)
+        if not taken:
             return
-        self.counts["obs"] += 1
-        self.reward_sum += out.reward
-        self.reward_count += 1
-        self._emit(out)
+        outs: list[CoachOutput | InvalidInput]
+        if len(taken) == 1:
+            try:
+                outs = [self.coach.ingest(taken[0])]
+            except InvalidInput as exc:
+                outs = [exc]
+        else:
+            outs = self.coach.ingest_batch(taken)
+        for out in outs:
+            if isinstance(out, InvalidInput):
+                self.bad.drop(sender, getattr(out, "reason", type(out).__name__), str(out))
+                continue
+            self.counts["obs"] += 1
+            self.reward_sum += out.reward
+            self.reward_count += 1
+            self._emit(out)
 
-    def _seen(self, actor: str) -> None:
-        """Mark ``actor`` most recently seen; past memory.max_actors, evict the least recently
-        seen one (a flood of made-up ids costs the actors it displaces one transition and
-        their goal episode, never the graph, and never grows the state)."""
-        self._recent[actor] = None
-        self._recent.move_to_end(actor)
+    def _seen(self, env: str, owner: str) -> None:
+        """Mark env ``env`` (of actor process ``owner``) most recently seen; past
+        memory.max_actors envs, evict the least recently seen one (a flood of made-up ids
+        costs the envs it displaces one transition and their goal episode, never the graph,
+        and never grows the state)."""
+        self._recent[env] = None
+        self._recent.move_to_end(env)
+        self._owner[env] = owner
         while len(self._recent) > self.max_actors:
-            self._forget(next(iter(self._recent)), "lru")
+            self._forget_env(next(iter(self._recent)), "lru")
 
     def _forget(self, actor: str, reason: str) -> None:
-        """Drop every piece of per-actor state of ``actor`` (the graph keeps its nodes)."""
-        known = self._recent.pop(actor, "absent") != "absent"
-        had = self.coach.forget(actor)
-        pub = self._goals.pop(actor, None)
-        if pub is not None:
-            undeclare = getattr(pub, "undeclare", None)
-            if undeclare is not None:
-                undeclare()
+        """Drop every piece of per-env state of actor process ``actor``'s envs (the graph
+        keeps their nodes): its liveliness token went."""
+        envs = [e for e, o in self._owner.items() if o == actor] or [actor]
+        for e in envs:
+            self._forget_env(e, reason)
+
+    def _forget_env(self, env: str, reason: str) -> None:
+        """Drop every piece of per-env state of ``env``; its actor's goal publisher goes with
+        the actor's last env."""
+        known = self._recent.pop(env, "absent") != "absent"
+        had = self.coach.forget(env)
+        owner = self._owner.pop(env, env)
+        pub = None
+        if owner not in self._owner.values():
+            pub = self._goals.pop(owner, None)
+            if pub is not None:
+                undeclare = getattr(pub, "undeclare", None)
+                if undeclare is not None:
+                    undeclare()
         if known or had or pub is not None:
             self.evicted[reason] += 1
-            log.debug("actor %s forgotten (%s)", actor, reason)
+            log.debug("env %s of actor %s forgotten (%s)", env, owner, reason)
 
     def _emit(self, out: CoachOutput) -> None:
         mem, res = self.mem, out.result
@@ -290,10 +345,11 @@ class MemoryService:
                 event="edge", t=self.clock(), node=-1, pose=[0.0] * 4, a=res.edge[0],
                 b=res.edge[1], count=0 if e is None else e.count, nodes=mem.graph.n,
                 edges=len(mem.graph.edges))))
-        for g in out.goals:
-            pub = self._goals.get(g.actor)
+        for g in out.goals:          # on the env's actor's key (an env's own key for K = 1)
+            owner = self._owner.get(g.actor, g.actor)
+            pub = self._goals.get(owner)
             if pub is None:
-                pub = self._goals[g.actor] = self.bus.publisher(keys.goal(self.ns, g.actor))
+                pub = self._goals[owner] = self.bus.publisher(keys.goal(self.ns, owner))
             pub.put(wire.encode(g))  # type: ignore[attr-defined]
             self.counts["goals"] += 1
         for seg in out.segments:
