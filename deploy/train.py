@@ -64,10 +64,16 @@ class World:
 
 
 def make_world(cfg: Config, scene: str, actors: int, seed: int) -> World:
+    """``actors`` x ``sim.envs_per_actor`` robots, actor i's envs at indices
+    ``i*K .. i*K + K-1`` (in a house each at the spawn, seeded as ``dgmem up``'s actor i seeds
+    its env k: ``services.actor.run.env_seed``; in the GridWorld K grids per actor)."""
+    from services.actor.run import env_seed
+    envs = cfg.sim.envs_per_actor
     if scene == GRIDWORLD:
         from services.actor.sim.gridworld import FourRooms
         g = cfg.gridworld
-        grids = [FourRooms(g.size, (g.spawn[0], g.spawn[1]), g.cell_size) for _ in range(actors)]
+        grids = [FourRooms(g.size, (g.spawn[0], g.spawn[1]), g.cell_size)
+                 for _ in range(actors * envs)]
         counts = np.zeros(grids[0].n_states, np.int64)
         counts[grids[0].state] += len(grids)
 
@@ -84,7 +90,8 @@ def make_world(cfg: Config, scene: str, actors: int, seed: int) -> World:
     robots = []
     try:
         for i in range(actors):
-            robots.append(make_robot(cfg.sim, seed=seed + i))
+            for k in range(envs):
+                robots.append(make_robot(cfg.sim, seed=env_seed(seed + i, k)))
     except BaseException:
         for r in robots:
             r.close()
@@ -98,7 +105,8 @@ def make_world(cfg: Config, scene: str, actors: int, seed: int) -> World:
 
 class Trainer:
     """The three services over one :class:`LocalBus`, stepped in turn (one round = one step
-    of every actor, then the memory, then the learner)."""
+    of every actor, i.e. of each of its ``sim.envs_per_actor`` envs, then the memory, then the
+    learner)."""
 
     def __init__(self, cfg: Config, run_dir: Path, world: World, scene: str) -> None:
         self.cfg, self.world = cfg, world
@@ -111,16 +119,21 @@ class Trainer:
             self.memory = MemoryService(cfg, self.bus, run_dir, mem=mem,
                                         n_actions=world.n_actions)
             # actors before the learner: they receive its first broadcast like every later one
-            for i, robot in enumerate(world.robots):
+            self.envs = K = cfg.sim.envs_per_actor
+            for i in range(len(world.robots) // K):
                 core = ActorCore(enc, build_policy(enc.dim, world.n_actions, lc.fc_sizes,
-                                                   lc.gru_size), seed=seed + i)
-                self.actors.append(ActorService(cfg, self.bus, robot, f"actor{i}", core,
-                                                after_step=functools.partial(world.visit, i)))
+                                                   lc.gru_size), seed=seed + i, envs=K)
+                self.actors.append(ActorService(
+                    cfg, self.bus, world.robots[i * K:(i + 1) * K], f"actor{i}", core,
+                    after_step=functools.partial(self._visit, i * K)))
             self.learner = LearnerService(cfg, self.bus, run_dir, feature_dim=enc.dim,
                                           n_actions=world.n_actions)
         except BaseException:
             mem.close()
             raise
+
+    def _visit(self, first: int, k: int) -> None:
+        self.world.visit(first + k)
 
     def round(self) -> bool:
         """One step of every actor, then the memory and the learner; True when the learner
@@ -138,7 +151,8 @@ class Trainer:
         edge joins the end of one episode to the start of the next."""
         assert self.world.reset is not None
         for i, a in enumerate(self.actors):
-            self.world.reset(i)
+            for k in range(self.envs):
+                self.world.reset(i * self.envs + k)
             a.rename(f"actor{i}-e{episode}")
 
     @property
@@ -356,4 +370,8 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
             "steps_per_s": round(tr.env_steps / max(1e-9, wall), 1),
             "nodes": 0, "edges": 0, "coverage": round(tr.world.coverage(), 4),
             "policy_version": lr.c.version, "success_rate": round(coach.success_rate(), 3),
-            "dropped_stale": lr.c.dropped_stale, "encoder": mem.encoder.name}
+            "dropped_stale": lr.c.dropped_stale,
+            # steps the learner dropped as acted by a policy too old (learner.max_policy_lag):
+            # K envs finish their segments together, so K x actors segments wait per round
+            "dropped_stale_fraction": round(lr.c.dropped_stale / max(1, lr.c.env_steps), 4),
+            "envs_per_actor": tr.envs, "encoder": mem.encoder.name}
