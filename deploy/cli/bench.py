@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from common.config import MAX_ENVS
 from common.errors import InvalidInput
 from deploy.cli.options import Parser, add_config_args, config_from, scene_config
 
@@ -59,6 +60,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     bk = bench_sub.add_parser("stack", help="stack env steps/s vs bare simulator loops")
     bk.add_argument("--seconds", type=float, default=30.0, help="measured time per actor count")
+    bk.add_argument("--envs-per-actor", type=int, default=None, metavar="K",
+                    help="robots each actor (and each bare loop) steps; default "
+                         "sim.envs_per_actor")
     bk.add_argument("--json", action="store_true")
     add_config_args(bk)
     bk.set_defaults(func=cmd_bench_stack)
@@ -206,11 +210,16 @@ def cmd_bench_stack(args: argparse.Namespace) -> int:
     cfg = config_from(args)
     if args.seconds < 5:
         raise InvalidInput(f"--seconds must be >= 5, got {args.seconds}")
+    if args.envs_per_actor is not None and not 1 <= args.envs_per_actor <= MAX_ENVS:
+        raise InvalidInput(f"--envs-per-actor must be in [1, {MAX_ENVS}], got "
+                           f"{args.envs_per_actor}")
     from deploy.bench import stack
     with _bar("stack") as bar:
-        r = stack.run(cfg, args.seconds, args.set, progress=bar.callback())
+        r = stack.run(cfg, args.seconds, args.set, progress=bar.callback(),
+                      envs=args.envs_per_actor)
     for k in r["steps_per_s"]:  # type: ignore[attr-defined]
-        print(f"{k} actor(s): stack {r['steps_per_s'][k]:.1f} steps/s, bare sim "  # type: ignore
+        print(f"{k} actor(s) x {r['envs_per_actor']} env(s): stack "
+              f"{r['steps_per_s'][k]:.1f} steps/s, bare sim "  # type: ignore
               f"{r['raw_steps_per_s'][k]:.1f} steps/s, ratio {r['ratio'][k]:.3f}")  # type: ignore
     if args.json:
         print(json.dumps(r))

@@ -41,6 +41,20 @@ def test_train_leaves_what_eval_needs_and_resumes(run_dir: Path):
     assert s["nodes"] >= n0                  # the graph was reopened, not rebuilt
 
 
+def test_train_with_two_envs_per_actor_runs_end_to_end(tmp_path: Path):
+    """2 actors x 2 envs (issue 14): 4 robots, 4 tracks, and the update cadence per env step
+    of one env per actor (each update trains on train.actors = 2 segments)."""
+    res = dgmem("train", "--scene", "studio", "--steps", "520", "--run-dir", str(tmp_path),
+                "--json", *FAST, "--set", "sim.envs_per_actor=2")
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout.strip().splitlines()[-1])
+    assert s["env_steps"] == 520 and s["envs_per_actor"] == 2 and s["nodes"] > 3
+    assert 0.0 <= s["dropped_stale_fraction"] <= 1.0
+    rows = [json.loads(x) for x in (tmp_path / "learner_log.jsonl").read_text().splitlines()]
+    # 130 steps per env, nsteps 64: 2 segments of each of 4 envs, 2 per update
+    assert len(rows) == 4 and all(r["segments"] == 2 for r in rows)
+
+
 def test_eval_json_last_line(run_dir: Path):
     res = dgmem("eval", "--run-dir", str(run_dir), "--episodes", "2", "--json",
                 "--set", "eval.max_steps=40")
