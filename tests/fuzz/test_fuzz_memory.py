@@ -137,6 +137,73 @@ def test_fuzz_obs(built):
           f"drops {dict(mem.bad.counts)}, RSS +{grown / 2**20:.1f} MiB")
 
 
+def test_fuzz_obs_batch(built):
+    """An actor's K-env step (``obs_batch``, issue 14): the batch's own fields and, through
+    ``extra``, one entry replaced by a malformed ``obs`` variant. Each message is either
+    dropped whole under the wire's one reason, or each of its K entries is accepted or
+    dropped under one of the memory's own reasons; nothing else changes."""
+    import msgpack
+
+    from common.messages import ObsBatch
+    from tests.fuzz.malformed import Variant
+    bus, mem = built
+    g = mem.mem.graph
+    K = 2
+
+    def entry(k: int) -> Obs:
+        return _obs(f"fz-{k}", 0, [float(v) for v in g.poses[0]], g.features[0].copy(),
+                    image=jpeg(32, 32))
+
+    base = ObsBatch(actor="fz", obs=[entry(k) for k in range(K)])
+    entries = Malformed(entry(1), image_fields=(("image", "width", "height"),), seed=7)
+    inner = entries.variants(10 ** 9)
+
+    def bad_entry(rng) -> Variant:  # noqa: ANN001 - random.Random
+        v = next(inner)
+        try:
+            e = msgpack.unpackb(v.payload, raw=False, strict_map_key=False)
+        except Exception:  # noqa: BLE001 - garbage: it travels as the entry's bytes
+            e = v.payload
+        d = msgpack.unpackb(wire.encode(base), raw=False)
+        d["obs"][rng.randrange(K)] = e
+        return Variant(f"entry_{v.kind}", msgpack.packb(d, use_bin_type=True))
+
+    fuzz = Malformed(base, extra=[bad_entry] * 6)
+    pub = bus.publisher(keys.obs(NS, "fz"))
+    max_bytes = mem.cfg.transport.max_message_bytes
+    before = _snapshot(mem)
+    sent = dropped_whole = 0
+    for v in fuzz.variants(max(50, N // 4)):
+        obs0, bad0 = mem.counts["obs"], Counter(mem.bad.counts)
+        pub.put(v.payload)
+        sent += 1
+        _drain(mem)
+        grew = Counter(mem.bad.counts) - bad0
+        accepted = mem.counts["obs"] - obs0
+        try:
+            wire.decode_any((Obs, ObsBatch), v.payload, max_bytes)
+            verdict = None
+        except wire.WireError as exc:
+            verdict = exc.reason
+        if verdict is not None:
+            assert accepted == 0 and grew == Counter({verdict: 1}), (v.kind, verdict, grew)
+            dropped_whole += 1
+        else:
+            msg = wire.decode_any((Obs, ObsBatch), v.payload, max_bytes)
+            n = len(msg.obs) if isinstance(msg, ObsBatch) else 1
+            assert accepted + sum(grew.values()) == n, (v.kind, accepted, grew)
+            assert set(grew) <= SERVICE_REASONS, (v.kind, grew)
+    after = _snapshot(mem)
+    assert after["n"] == before["n"] and after["edges"] == before["edges"]
+    assert np.array_equal(after["features"], before["features"])
+    assert set(mem.coach.tracks) <= {"builder", "fz", "fz-0", "fz-1"}
+    r = bus.get(keys.query(NS, "stats"), wire.encode(NoParams()))
+    mem.step()
+    assert wire.decode(StatsReply, r.poll()[0]).nodes == 12        # alive, answering
+    print(f"\nobs_batch fuzz: {sent} messages, {dropped_whole} dropped whole, "
+          f"drops {dict(mem.bad.counts)}")
+
+
 _QUERY_BASES = {
     "stats": NoParams(), "nodes": PageQuery(offset=0, limit=5), "edges": PageQuery(limit=5),
     "node": NodeQuery(id=0), "path": PathQuery(a=0, b=5, radius=1.0, min_cos=0.5, hops=4),
