@@ -9,7 +9,10 @@ observations: each step moves 0.25 m or turns, and sees the nearest node's featu
 noise (cosine ~0.9, so it localizes) or, with probability ``novel``, a new view (admitted).
 
 The baseline, in the same run, is a bare numpy brute-force nearest neighbour over the same
-feature matrix (``argmax(F @ q)``), the cost any visual-only localization would pay. Graphs of
+feature matrix (``argmax(F @ q)``), the cost any visual-only localization would pay. The same
+stream is also ingested ``actors`` observations at a time, one of each walker, through
+:meth:`DGMem.observe_batch` (an actor process's K envs in one ``obs_batch``:
+``obs_per_s_batched``). Graphs of
 at most 10k nodes are also ingested into an SQLite store (``obs_per_s_sqlite``).
 
 With ``ann=True`` (``--ann``), sizes above ``memory.ann_threshold`` also time pose-less visual
@@ -98,6 +101,21 @@ def _ingest(cfg: Config, enc: FeatureOnly, feats: np.ndarray, poses: np.ndarray,
     return mem, load_s, time.perf_counter() - t0
 
 
+def _ingest_batched(cfg: Config, enc: FeatureOnly, feats: np.ndarray, poses: np.ndarray,
+                    stream: list, batch: int) -> float:
+    """The same stream as :func:`_ingest`, ``batch`` consecutive observations (one of each
+    walker: the envs of one ``obs_batch``) at a time through :meth:`DGMem.observe_batch`;
+    returns the ingest time."""
+    mem = DGMem(cfg.memory, enc)  # type: ignore[arg-type]
+    mem.bulk_load(feats, poses)
+    t0 = time.perf_counter()
+    for i in range(0, len(stream), batch):
+        for _ in mem.observe_batch([(a, f, p, act, None, None)
+                                    for a, f, p, act in stream[i:i + batch]]):
+            pass
+    return time.perf_counter() - t0
+
+
 def bench_ann(mem: DGMem, feats: np.ndarray, rng: np.random.Generator, n_queries: int = 200
               ) -> dict[str, object]:
     """Pose-less visual localization through the HNSW index against exact brute force, on views
@@ -134,6 +152,7 @@ def bench_size(cfg: Config, n: int, n_obs: int, actors: int, density: float, nov
             m2.close()
             sqlite_rate = round(n_obs / dt, 1)
     mem, load_s, ingest_s = _ingest(cfg, enc, feats, poses, stream)
+    batched_s = _ingest_batched(cfg, enc, feats, poses, stream, actors)
     F = mem.graph.features[:mem.graph.n]
     n_bf = min(n_obs, max(50, int(2e8 / (F.shape[0] * dim))))   # keep the baseline short
     queries = [f for _, f, _, _ in stream[:n_bf]]
@@ -144,6 +163,7 @@ def bench_size(cfg: Config, n: int, n_obs: int, actors: int, density: float, nov
     st = mem.stats()
     out: dict[str, object] = {
         "nodes": n, "obs_per_s": round(n_obs / ingest_s, 1), "obs_per_s_sqlite": sqlite_rate,
+        "obs_per_s_batched": round(n_obs / batched_s, 1), "batch": actors,
         "bruteforce_nn_per_s": round(n_bf / bf_s, 1),
         "speedup_vs_bruteforce": round((n_obs / ingest_s) / (n_bf / bf_s), 2),
         "us_per_obs": round(1e6 * ingest_s / n_obs, 1), "bulk_load_s": round(load_s, 2),

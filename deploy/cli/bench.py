@@ -163,7 +163,8 @@ def cmd_bench_memory(args: argparse.Namespace) -> int:
     print(f"memory ingestion ({r['encoder']}, {r['dim']}-d): obs/s vs bare numpy brute-force NN/s")
     for n, s in r["by_size"].items():  # type: ignore[attr-defined]
         print(f"  {int(n):7d} nodes: {s['obs_per_s']:9.1f} obs/s  brute force "
-              f"{s['bruteforce_nn_per_s']:9.1f}/s  ({s['us_per_obs']} us/obs)")
+              f"{s['bruteforce_nn_per_s']:9.1f}/s  ({s['us_per_obs']} us/obs); batches of "
+              f"{s['batch']}: {s['obs_per_s_batched']:.1f} obs/s")
         if "ann" in s:
             a = s["ann"]
             print(f"           HNSW visual search: {a['queries_per_s']:.1f} queries/s, recall@1 "

@@ -64,51 +64,6 @@ def neighbourhood(graph: Graph, feature: np.ndarray, pose: np.ndarray, radius: f
     return Neighbourhood(ids, e, s)
 
 
-def neighbourhoods(graph: Graph, features: np.ndarray, poses: np.ndarray, radius: float
-                   ) -> list[Neighbourhood]:
-    """:func:`neighbourhood` of B observations at once ([B, D] unit features, [B, 4] poses):
-    C^s of every node near any of them in one matrix product, C^e in one broadcast, so a
-    batch of K envs' observations (an ``obs_batch``) pays numpy's call overhead once, not K
-    times. Exactly :func:`neighbourhood` of each, against the graph as it is now (the nodes
-    in the same order)."""
-    near = [graph.grid.near(float(p[0]), float(p[1])) for p in poses]
-    sizes = [len(ids) for ids in near]
-    if not any(sizes):
-        empty = np.zeros(0)
-        return [Neighbourhood(np.zeros(0, np.int64), empty, empty) for _ in near]
-    ids_all = np.concatenate(near)
-    union, where = np.unique(ids_all, return_inverse=True)
-    e_u = np.linalg.norm(graph.poses[union, None, :3] - poses[None, :, :3], axis=2)  # [U, B]
-    s_u = -(graph.features[union] @ features.T).astype(np.float64)                  # [U, B]
-    out, lo = [], 0
-    for b, n in enumerate(sizes):
-        rows = where[lo:lo + n]
-        lo += n
-        e = e_u[rows, b]
-        keep = e < radius
-        out.append(Neighbourhood(near[b][keep], e[keep], s_u[rows[keep], b]))
-    return out
-
-
-def extended(nb: Neighbourhood, graph: Graph, since: int, feature: np.ndarray, pose: np.ndarray,
-             radius: float) -> Neighbourhood:
-    """``nb`` (computed when the graph had ``since`` nodes) with the nodes admitted since
-    within ``radius``: what :func:`neighbourhood` gives now, so that the observations of one
-    batch are localized and admitted in turn exactly as if they had come one by one (an
-    earlier env's new node is a later env's neighbour)."""
-    if graph.n <= since:
-        return nb
-    ids = np.arange(since, graph.n, dtype=np.int64)
-    e = np.linalg.norm(graph.poses[ids, :3] - pose[:3], axis=1)
-    keep = e < radius
-    if not keep.any():
-        return nb
-    ids, e = ids[keep], e[keep]
-    s = -(graph.features[ids] @ feature).astype(np.float64)
-    return Neighbourhood(np.concatenate([nb.ids, ids]), np.concatenate([nb.e, e]),
-                         np.concatenate([nb.s, s]))
-
-
 def violates(e: np.ndarray | float, s: np.ndarray | float, d_e: float, d_s: float
              ) -> np.ndarray | bool:
     """True where a (C^e, C^s) pair makes an observation redundant: near AND alike."""

@@ -39,7 +39,15 @@ from services.memory.images import as_rgb, decode_jpeg, encode_jpeg
 from services.memory.rewards import GoalEpisode, Reward, transition_reward
 from services.memory.scorers import Scorer
 from services.memory.store import GraphStore, NullStore
-from services.memory.validate import BadAction, as_action, as_feature, as_pose, as_score
+from services.memory.validate import (
+    BadAction,
+    as_action,
+    as_feature,
+    as_features,
+    as_pose,
+    as_poses,
+    as_score,
+)
 from services.memory.visual_index import VisualIndex
 
 log = logging.getLogger(__name__)
@@ -168,65 +176,69 @@ class DGMem:
         items (the envs of one ``obs_batch``), yielding each item's result (or the
         :class:`InvalidInput` that refused it, counted and changing nothing) in order.
 
-        The input checks run first and the images without a feature are encoded in one
-        encoder call; then the neighbourhoods of every item are found at once
-        (:func:`admission.neighbourhoods`, numpy over the batch), and the items are
-        localized, admitted and iterated in turn, each neighbourhood extended by the nodes
-        the earlier items admitted (:func:`admission.extended`): the same graph as observing
-        them one by one (paper §III-B). A generator, so the caller can finish item i (its
-        goal, reward, segment) before item i+1 changes the graph, exactly as one by one."""
+        What is batched is what pays for it: the checks of the poses and of the ready
+        features run as one numpy pass over the batch (:func:`as_poses`, :func:`as_features`;
+        a refused row gets :func:`as_pose`'s or :func:`as_feature`'s own error), and the
+        images without a feature go through one encoder call. Localization and admission
+        then run item by item (paper §III-B), so that an earlier env's new node is a later
+        env's neighbour and the graph is the one observing them one by one builds: finding
+        the batch's neighbourhoods at once was measured slower (its cost is gathering the
+        near nodes' features, the same either way; docs/memory.md). A generator, so the
+        caller can finish item i (its goal, reward, segment) before item i+1 changes the
+        graph, exactly as one by one."""
+        bound, dim = self.cfg.world_bound_m, self.encoder.dim
+        poses, pose_ok = as_poses([p if not isinstance(p, Pose) else
+                                   (p.x, p.y, p.z, p.yaw) for _, _, p, _, _, _ in items], bound)
+        ready = [i for i, it in enumerate(items)
+                 if isinstance(it[1], np.ndarray) and it[1].ndim == 1 and it[1].size == dim]
+        feats, feat_ok = (as_features(np.stack([items[i][1] for i in ready]), dim) if ready
+                          else (np.zeros((0, dim), np.float32), np.zeros(0, bool)))
+        row = dict(zip(ready, range(len(ready))))
         checked: list = []
         to_encode: list[int] = []
-        for actor_id, obs, pose, action, score, truth in items:
+        for i, (actor_id, obs, pose, action, score, truth) in enumerate(items):
             try:
-                p = as_pose(pose, self.cfg.world_bound_m)
-                t = None if truth is None else tuple(float(v) for v in as_pose(
-                    truth, self.cfg.world_bound_m))
+                p = poses[i] if pose_ok[i] else as_pose(pose, bound)
+                t = None if truth is None else tuple(float(v) for v in as_pose(truth, bound))
                 a = as_action(action, self.n_actions)
                 score = as_score(score)
-                if isinstance(obs, np.ndarray) and obs.ndim == 1:
-                    f, img = as_feature(obs, self.encoder.dim), None
+                j = row.get(i)
+                if j is not None:
+                    f, img = (feats[j] if feat_ok[j] else as_feature(obs, dim)), None
+                elif isinstance(obs, np.ndarray) and obs.ndim == 1:
+                    f, img = as_feature(obs, dim), None          # raises: the wrong length
                 else:
                     f, img = None, as_rgb(obs, self.cfg.max_image_pixels)
-                    to_encode.append(len(checked))
+                    to_encode.append(i)
                 checked.append([str(actor_id), f, p, a, score, img, t])
             except InvalidInput as exc:
                 self._reject(exc)
                 checked.append(exc)
         if to_encode:
-            feats = self.encoder.encode([checked[i][5] for i in to_encode])
-            for i, row in zip(to_encode, feats):
+            encoded = self.encoder.encode([checked[i][5] for i in to_encode])
+            for i, f_row in zip(to_encode, encoded):
                 c = checked[i]
                 try:
-                    c[1] = as_feature(row, self.encoder.dim)
+                    c[1] = as_feature(f_row, dim)
                 except InvalidInput as exc:
                     self._reject(exc)
                     checked[i] = exc
                     continue
                 if c[4] is None and self.scorer is not None:
                     c[4] = float(self.scorer.score([c[5]])[0])
-        ok = [c for c in checked if not isinstance(c, InvalidInput)]
-        nbs = iter(admission.neighbourhoods(
-            self.graph, np.stack([c[1] for c in ok]), np.stack([c[2] for c in ok]),
-            self.radius) if ok else [])
-        since = self.graph.n
         for c in checked:
             if isinstance(c, InvalidInput):
                 yield c
                 continue
             actor_id, f, p, a, score, img, t = c
-            nb = admission.extended(next(nbs), self.graph, since, f, p, self.radius)
-            res = self._ingest(actor_id, f, p, a, score, img, nb)
+            res = self._ingest(actor_id, f, p, a, score, img)
             if t is not None and res.new_node and res.node is not None:
                 self._truth[res.node] = t
                 self.store.add_truth(res.node, t)
             yield res
 
     def _ingest(self, actor_id: str, f: np.ndarray, p: np.ndarray, a: int,
-                score: float | None, img: np.ndarray | None,
-                nb: admission.Neighbourhood | None = None) -> ObserveResult:
-        """Graph iteration for one checked observation; ``nb``: its neighbourhood when
-        :meth:`observe_batch` found it already."""
+                score: float | None, img: np.ndarray | None) -> ObserveResult:
         cfg, g = self.cfg, self.graph
         st = self.actors.get(actor_id)
         if st is None:
@@ -234,8 +246,7 @@ class DGMem:
         self.counts["observations"] += 1
         prev = st.node
         passed = score is None or score >= cfg.d_c       # §III-B: C^o < d_c is discarded
-        if nb is None:
-            nb = admission.neighbourhood(g, f, p, self.radius)
+        nb = admission.neighbourhood(g, f, p, self.radius)
         d_all = nb.combined(cfg.sim_alpha)
         node, d_node, new_node = prev, float("inf"), False
         if prev is not None:

@@ -74,6 +74,37 @@ def as_feature(feature: np.ndarray | Sequence[float], dim: int) -> np.ndarray:
     return arr
 
 
+def as_poses(poses: Sequence[Sequence[float]], bound: float | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`as_pose` of a batch of (x, y, z, yaw) poses in one numpy pass: ([B, 4] float64,
+    [B] bool, True where the row passed). A refused row's own error is :func:`as_pose`'s
+    (call it on that row for the message); rows not of 4 numbers are refused here."""
+    try:
+        arr = np.asarray(poses, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.zeros((0, 4))
+    if arr.shape != (len(poses), 4):
+        return np.zeros((len(poses), 4)), np.zeros(len(poses), bool)
+    ok = np.asarray(np.isfinite(arr).all(axis=1))
+    if bound is not None:
+        with np.errstate(invalid="ignore"):
+            ok &= (np.abs(arr[:, :3]).max(axis=1) <= bound) & (np.abs(arr[:, 3]) <= MAX_YAW_RAD)
+    return arr, ok
+
+
+def as_features(rows: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`as_feature` of a [B, dim] batch in one numpy pass: (unit float32 rows, [B] bool,
+    True where the row passed). A refused row's own error is :func:`as_feature`'s."""
+    arr = np.asarray(rows, dtype=np.float32)
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        return np.zeros((len(arr), dim), np.float32), np.zeros(len(arr), bool)
+    with np.errstate(invalid="ignore", over="ignore"):
+        norm = np.linalg.norm(arr, axis=1)
+        ok = np.asarray(np.isfinite(norm) & (norm >= 1e-6))   # a NaN or inf makes it so
+        scale = np.where(ok & (np.abs(norm - 1.0) > 1e-3), norm, 1.0).astype(np.float32)
+    return arr / scale[:, None], ok
+
+
 def as_action(action: int | None, n_actions: int = len(ACTION_NAMES)) -> int:
     """An action id in the action set (``n_actions`` ids: 3 in the houses, 4 in the
     GridWorld), or -1 for 'no action' (an actor's first observation)."""

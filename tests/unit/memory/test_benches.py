@@ -22,6 +22,7 @@ def test_bench_memory_reports_obs_per_s_beside_brute_force(capsys):
     for s in r["by_size"].values():
         assert s["obs_per_s"] > 0 and s["bruteforce_nn_per_s"] > 0 and s["admitted"] > 0
         assert s["obs_per_s_sqlite"] > 0 and s["localized"] == 4
+        assert s["obs_per_s_batched"] > 0 and s["batch"] == 4
 
 
 def test_bench_encoder_reports_each_candidate(capsys):
