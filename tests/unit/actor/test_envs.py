@@ -161,3 +161,31 @@ def test_coach_batched_ingest_gives_each_env_its_goals_and_segments():
     for b, chunk in zip(stream, [o2[i:i + 3] for i in range(0, len(o2), 3)]):
         for o, out in zip(b, chunk):
             assert all(g.actor == o.actor for g in out.goals)
+
+
+def test_batched_checks_agree_with_the_one_by_one_checks():
+    from common.errors import InvalidInput
+    from services.memory.validate import as_feature, as_features, as_pose, as_poses
+    rng = np.random.default_rng(4)
+    rows = rng.standard_normal((5, 8)).astype(np.float32) * 3     # not unit: rescaled
+    rows[2] = np.nan
+    rows[3] = 0.0
+    got, ok = as_features(rows, 8)
+    assert ok.tolist() == [True, True, False, False, True]
+    for i in np.flatnonzero(ok):
+        np.testing.assert_allclose(got[i], as_feature(rows[i], 8), rtol=1e-6)
+    for i in np.flatnonzero(~ok):
+        with pytest.raises(InvalidInput):
+            as_feature(rows[i], 8)
+    poses = [[0.0, 1.0, 0.0, 0.5], [np.inf, 0, 0, 0], [2e3, 0, 0, 0], [0, 0, 0, 2e4]]
+    arr, ok = as_poses(poses, 1000.0)
+    assert ok.tolist() == [True, False, False, False]
+    np.testing.assert_array_equal(arr[0], as_pose(poses[0], 1000.0))
+    # rows that are not 4 numbers are left to as_pose, which knows (x, y, yaw) too
+    assert not as_poses([[0.0, 1.0, 0.5], [0.0, 0.0, 0.0, 0.0]])[1].any()
+    mem = _memory(8)
+    f = unit(8, 0)
+    out = list(mem.observe_batch([("a-0", f * 3, [0.0, 1.0, 0.5], None, None, None),
+                                  ("a-1", f, [0.0, 0.0, 0.0, 0.0], None, None, None)]))
+    assert not any(isinstance(r, InvalidInput) for r in out)
+    np.testing.assert_array_equal(mem.node_pose(0), [0.0, 1.0, 0.0, 0.5])
