@@ -147,8 +147,11 @@ class LearnerService:
         self.wait_s = float(cfg.learner.segment_wait_s)
         self.segments: list[Segment] = []
         self.imitation_batches = int(cfg.train.imitation_batches)
-        # received, not yet trained on; bounded (a learner far behind keeps the newest groups)
-        self.imitation: deque[ImitationBatch] = deque(maxlen=max(1, 4 * self.imitation_batches))
+        # received, not yet trained on; bounded (a learner far behind keeps the newest groups).
+        # Actors with K envs finish K segments each at once, so K groups' batches arrive
+        # together (issue 14): the bound holds 4 rounds of them, or updates would go without
+        self.imitation: deque[ImitationBatch] = deque(
+            maxlen=max(1, 4 * self.imitation_batches * cfg.sim.envs_per_actor))
         self.imitation_per_update: list[int] = []    # batches each update trained on
         self.last_stats: dict[str, float] | None = None
         self.nonfinite_updates = 0

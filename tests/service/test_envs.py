@@ -242,3 +242,26 @@ def test_a_recorded_batch_replays_as_one_robot_per_env(tmp_path):
         rec.finish()
     got = list(read_observations(path))
     assert [(o.actor, o.seq) for o in got] == [(f"a0-{k}", s) for s in range(3) for k in range(3)]
+
+
+def test_the_learner_keeps_the_imitation_batches_of_k_groups_arriving_at_once(cfg, tmp_path):
+    """K envs finish their segments together, so K groups' imitation batches arrive at once:
+    every update still trains on train.imitation_batches of them (a bound of 4 groups once
+    left the later updates of a K = 8 round without any)."""
+    from common.messages import ImitationBatch
+    from services.learner.service import LearnerService
+    from tests.service.test_services import _segment
+    cfg = with_overrides(cfg, sim={"envs_per_actor": 8}, train={"actors": 1})
+    bus = LocalBus()
+    lrn = LearnerService(cfg, bus, tmp_path, feature_dim=4, n_actions=3)
+    try:
+        seg_pub, il_pub = bus.publisher(keys.rollout(NS)), bus.publisher(keys.imitation(NS))
+        il = ImitationBatch(obs=np.zeros((2, 3, 4)), goal=np.zeros((2, 4)),
+                            actions=np.zeros((2, 3), int), mask=np.ones((2, 3), bool))
+        for k in range(8):                  # as the memory sends them: batches, then segment
+            il_pub.put(wire.encode(il))
+            seg_pub.put(wire.encode(_segment(4, f"a0-{k}")))
+        lrn.step()
+        assert lrn.learner.c.updates == 8 and lrn.imitation_per_update == [1] * 8
+    finally:
+        lrn.close()
