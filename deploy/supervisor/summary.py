@@ -70,6 +70,10 @@ def summarize(run_dir: Path, progress: Progress, restarts: int, wall: float) -> 
             "metrics_refused": dict(progress.refused),
             "weights_applied": int(progress.total("actor", "weights_applied")),
             "bad_messages": int(progress.total("memory", "bad_messages")),
+            # steps the learner dropped as acted by a policy older than learner.max_policy_lag
+            "dropped_stale": int(progress.get("learner", "dropped_stale")),
+            "dropped_stale_fraction": round(progress.get("learner", "dropped_stale")
+                                            / max(1.0, progress.get("learner", "env_steps")), 4),
             "run_dir": str(run_dir)}
 
 

@@ -54,3 +54,23 @@ def test_train_and_up_share_the_training_cadence(tmp_path):
     il = [r["imitation_batches"] for r in up]
     assert all(n <= 2 for n in il) and sum(n < 2 for n in il) <= 1, up
     assert sum(il) >= 2 * (len(up) - 1), up
+
+
+def test_up_with_two_envs_per_actor_runs_its_quotas_exactly(tmp_path):
+    """``dgmem up`` honours sim.envs_per_actor through the same ActorService (issue 14): 2
+    actors x 2 envs; the per-actor quotas add up to --steps exactly (the last step of an
+    actor steps only the envs within its quota), and every update trains on train.actors
+    segments whatever K is."""
+    port = free_port()
+    steps = 301
+    _run(["up", "--actors", "2", "--steps", str(steps), "--run-dir", str(tmp_path / "up"),
+          "--set", f"transport.router=tcp/127.0.0.1:{port}", "--set", "sim.envs_per_actor=2"],
+         300)
+    summary = json.loads((tmp_path / "up" / "summary.json").read_text())
+    assert summary["env_steps"] == steps and summary["bad_messages"] == 0
+    assert 0.0 <= summary["dropped_stale_fraction"] <= 1.0
+    beats = [json.loads((tmp_path / "up" / "heartbeat" / f"actor{i}").read_text())
+             for i in range(2)]
+    assert sorted(b["counters"]["env_steps"] for b in beats) == [150, 151]
+    rows = _log(tmp_path / "up")
+    assert rows and all(r["segments"] == 2 for r in rows[:-1]), rows
