@@ -118,7 +118,8 @@ class MemoryConfig:
     max_image_pixels: int = doc("images whose header claims more pixels are dropped (counted) "
                                 "before decoding")
     max_actors: int = doc("actors the memory service keeps state for (track, goal episode, goal "
-                          "publisher); beyond, the least recently seen is evicted (counted)")
+                          "publisher; an actor with sim.envs_per_actor = K counts K); beyond, "
+                          "the least recently seen is evicted (counted)")
     query_budget_s: float = doc("seconds of graph-query work one memory service step may spend "
                                 "before it ingests again (the rest wait for the next step)")
     query_timeout_s: float = doc("a path search running longer than this many seconds is cut "
@@ -911,6 +912,11 @@ def validate(cfg: Config) -> list[str]:
     errs: list[str] = []
     for name in SECTIONS:
         errs += VALIDATORS[name](getattr(cfg, name))
+    envs = cfg.train.actors * cfg.sim.envs_per_actor
+    if envs > cfg.memory.max_actors:     # else the memory would evict live envs round robin
+        errs.append(f"train.actors x sim.envs_per_actor = {envs} envs > memory.max_actors = "
+                    f"{cfg.memory.max_actors}: raise memory.max_actors (the memory keeps "
+                    f"state for each env)")
     return errs
 
 
