@@ -189,3 +189,15 @@ def test_batched_checks_agree_with_the_one_by_one_checks():
                                   ("a-1", f, [0.0, 0.0, 0.0, 0.0], None, None, None)]))
     assert not any(isinstance(r, InvalidInput) for r in out)
     np.testing.assert_array_equal(mem.node_pose(0), [0.0, 1.0, 0.0, 0.5])
+
+
+def test_the_config_bounds_k_and_the_envs_the_memory_must_keep():
+    from common.errors import ConfigError
+    cfg = load_config()
+    assert cfg.sim.envs_per_actor == 1                      # until measured (issue 14)
+    assert with_overrides(cfg, sim={"envs_per_actor": 64}, train={"actors": 4}).sim \
+        .envs_per_actor == 64
+    for sections in ({"sim": {"envs_per_actor": 0}}, {"sim": {"envs_per_actor": 65}},
+                     {"sim": {"envs_per_actor": 64}, "train": {"actors": 5}}):
+        with pytest.raises(ConfigError):
+            with_overrides(cfg, **sections)
