@@ -19,7 +19,8 @@ drawn from those while the edge still exists; with none yet (e.g. after a restar
 not persisted), from DGMem's edge trajectories.
 
 It is pure (no transport): the memory service calls :meth:`ingest` for each message it drains
-and publishes what comes back; ``dgmem train`` calls it in-process. One code path either way.
+(:meth:`ingest_batch` for the K envs of an ``obs_batch``, each env its own actor here) and
+publishes what comes back; ``dgmem train`` calls it in-process. One code path either way.
 
 Timing: the record of step t carries the action chosen at o_t; its reward is known only when
 o_{t+1} arrives (the transition's end), so each actor keeps one pending record.

@@ -2,10 +2,13 @@
 ``dgmem.py``).
 
 Each :meth:`MemoryService.step` drains the bounded observation queue (each message decoded
-and validated into an :class:`~common.messages.Obs`), hands every observation to the
-:class:`Coach`, publishes what comes back (goals to the actor, rollout segments and imitation
-batches to the learner, graph changes), answers graph queries, notices processes that come
-and go (liveliness) and publishes metrics once a second. Bad messages are logged once per
+and validated into an :class:`~common.messages.Obs`, or an :class:`~common.messages.ObsBatch`
+holding the K envs' observations of one step of an actor with ``sim.envs_per_actor = K``,
+each env id checked against the sending actor's key), hands every observation to the
+:class:`Coach` (a batch at once: ``Coach.ingest_batch``), publishes what comes back (goals
+to the actor, on its process's key, rollout segments and imitation batches to the learner,
+graph changes), answers graph queries, notices processes that come and go (liveliness) and
+publishes metrics once a second. Bad messages are logged once per
 sender, counted and dropped; the graph is never touched by them.
 
 Imitation cadence (paper §III-D): ``train.imitation_batches`` batches for every
