@@ -132,6 +132,16 @@ class Trainer:
             mem.close()
             raise
 
+    def split_budget(self, steps: int) -> None:
+        """Give each actor its share of the ``steps`` env steps still to run, as ``dgmem up``
+        splits ``--steps`` (the first ``steps % actors`` get one more), so that a run ends on
+        exactly ``steps`` whatever ``sim.envs_per_actor`` is: an actor's last step steps
+        only the envs within its share."""
+        left = max(0, steps - self.env_steps)
+        n = len(self.actors)
+        for i, a in enumerate(self.actors):
+            a.budget = a.steps + left // n + (i < left % n)
+
     def _visit(self, first: int, k: int) -> None:
         self.world.visit(first + k)
 
@@ -322,6 +332,7 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
         log(f"eval at step {row['env_steps']}: success {row['success']:.3f} SPL "
             f"{row['spl']:.3f} DTS {row['dts']:.2f} m ({row['episodes']} episodes)")
 
+    tr.split_budget(steps)
     with open(run_dir / "train_log.jsonl", "a") as log_f:
         while tr.env_steps < steps:
             if eval_every and tr.env_steps >= next_eval:

@@ -53,6 +53,11 @@ def test_train_with_two_envs_per_actor_runs_end_to_end(tmp_path: Path):
     rows = [json.loads(x) for x in (tmp_path / "learner_log.jsonl").read_text().splitlines()]
     # 130 steps per env, nsteps 64: 2 segments of each of 4 envs, 2 per update
     assert len(rows) == 4 and all(r["segments"] == 2 for r in rows)
+    # a budget that 4 envs do not divide still ends on it exactly (as dgmem up's quotas)
+    res = dgmem("train", "--scene", "studio", "--steps", "7", "--run-dir", str(tmp_path / "b"),
+                "--json", *FAST, "--set", "sim.envs_per_actor=2")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout.strip().splitlines()[-1])["env_steps"] == 7
 
 
 def test_eval_json_last_line(run_dir: Path):
