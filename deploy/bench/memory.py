@@ -106,7 +106,7 @@ def _ingest_batched(cfg: Config, enc: FeatureOnly, feats: np.ndarray, poses: np.
     """The same stream as :func:`_ingest`, ``batch`` consecutive observations (one of each
     walker: the envs of one ``obs_batch``) at a time through :meth:`DGMem.observe_batch`;
     returns the ingest time."""
-    mem = DGMem(cfg.memory, enc)  # type: ignore[arg-type]
+    mem = DGMem(cfg.memory, enc)
     mem.bulk_load(feats, poses)
     t0 = time.perf_counter()
     for i in range(0, len(stream), batch):
