@@ -25,6 +25,9 @@ from typing import Any, get_type_hints
 
 from common.errors import ConfigError
 
+MAX_ENVS = 64
+"""Largest ``sim.envs_per_actor`` (``common.messages.MAX_ENVS``: an obs_batch's entries)."""
+
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "default.toml"
 
 # Keys that moved: old dotted key -> its new home. A file using an old key loads as if it used
@@ -62,6 +65,12 @@ class SimConfig:
                           "accumulating) or 'reading' (Gaussian error per reading, m and rad)")
     occupancy_res: float = doc("ground-truth occupancy grid cell size in metres")
     coverage_cell: float = doc("coverage metric cell size in metres")
+    envs_per_actor: int = doc("simulated robots K one actor process steps (GridWorld: grids), "
+                              "each its own env `<actor id>-<k>` in DGMem, encoded and acted "
+                              "on in one batched call and sent as one obs_batch message; a "
+                              "real robot actor is always 1. Default 1 for now: the default is "
+                              "to be chosen by `dgmem bench stack --envs-per-actor` on a quiet "
+                              "machine (issue 14)")
 
 
 @dataclass(frozen=True)
@@ -109,7 +118,8 @@ class MemoryConfig:
     max_image_pixels: int = doc("images whose header claims more pixels are dropped (counted) "
                                 "before decoding")
     max_actors: int = doc("actors the memory service keeps state for (track, goal episode, goal "
-                          "publisher); beyond, the least recently seen is evicted (counted)")
+                          "publisher; an actor with sim.envs_per_actor = K counts K); beyond, "
+                          "the least recently seen is evicted (counted)")
     query_budget_s: float = doc("seconds of graph-query work one memory service step may spend "
                                 "before it ingests again (the rest wait for the next step)")
     query_timeout_s: float = doc("a path search running longer than this many seconds is cut "
@@ -729,6 +739,7 @@ def _validate_sim(s: SimConfig) -> list[str]:
     c.positive("move_step", "turn_deg", "robot_radius", "robot_height", "camera_height",
                "occupancy_res", "coverage_cell")
     c.at_least(0.0, "odom_noise_tau")
+    c.within(1, MAX_ENVS, "envs_per_actor")
     if s.turn_deg >= 360:
         c.fail(f"sim.turn_deg must be < 360, got {s.turn_deg}")
     return c.errs
@@ -1051,6 +1062,11 @@ def validate(cfg: Config) -> list[str]:
     errs: list[str] = []
     for name in SECTIONS:
         errs += VALIDATORS[name](getattr(cfg, name))
+    envs = cfg.train.actors * cfg.sim.envs_per_actor
+    if envs > cfg.memory.max_actors:     # else the memory would evict live envs round robin
+        errs.append(f"train.actors x sim.envs_per_actor = {envs} envs > memory.max_actors = "
+                    f"{cfg.memory.max_actors}: raise memory.max_actors (the memory keeps "
+                    f"state for each env)")
     return errs
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -39,7 +39,15 @@ from services.memory.images import as_rgb, decode_jpeg, encode_jpeg
 from services.memory.rewards import GoalEpisode, Reward, transition_reward
 from services.memory.scorers import Scorer
 from services.memory.store import GraphStore, NullStore
-from services.memory.validate import BadAction, as_action, as_feature, as_pose, as_score
+from services.memory.validate import (
+    BadAction,
+    as_action,
+    as_feature,
+    as_features,
+    as_pose,
+    as_poses,
+    as_score,
+)
 from services.memory.visual_index import VisualIndex
 
 log = logging.getLogger(__name__)
@@ -159,6 +167,75 @@ class DGMem:
             self._truth[res.node] = t              # type: ignore[assignment]
             self.store.add_truth(res.node, t)      # type: ignore[arg-type]
         return res
+
+    def observe_batch(self, items: Sequence[tuple[str, np.ndarray | bytes, Pose | Sequence[float],
+                                                  int | None, float | None,
+                                                  Sequence[float] | None]]
+                      ) -> Iterator[ObserveResult | InvalidInput]:
+        """:meth:`observe` for a batch of ``(actor_id, obs, pose, action, score, truth)``
+        items (the envs of one ``obs_batch``), yielding each item's result (or the
+        :class:`InvalidInput` that refused it, counted and changing nothing) in order.
+
+        What is batched is what pays for it: the checks of the poses and of the ready
+        features run as one numpy pass over the batch (:func:`as_poses`, :func:`as_features`;
+        a refused row gets :func:`as_pose`'s or :func:`as_feature`'s own error), and the
+        images without a feature go through one encoder call. Localization and admission
+        then run item by item (paper §III-B), so that an earlier env's new node is a later
+        env's neighbour and the graph is the one observing them one by one builds: finding
+        the batch's neighbourhoods at once was measured slower (its cost is gathering the
+        near nodes' features, the same either way; docs/memory.md). A generator, so the
+        caller can finish item i (its goal, reward, segment) before item i+1 changes the
+        graph, exactly as one by one."""
+        bound, dim = self.cfg.world_bound_m, self.encoder.dim
+        poses, pose_ok = as_poses([p if not isinstance(p, Pose) else
+                                   (p.x, p.y, p.z, p.yaw) for _, _, p, _, _, _ in items], bound)
+        ready = [i for i, it in enumerate(items)
+                 if isinstance(it[1], np.ndarray) and it[1].ndim == 1 and it[1].size == dim]
+        feats, feat_ok = (as_features(np.stack([items[i][1] for i in ready]), dim) if ready
+                          else (np.zeros((0, dim), np.float32), np.zeros(0, bool)))
+        row = dict(zip(ready, range(len(ready))))
+        checked: list = []
+        to_encode: list[int] = []
+        for i, (actor_id, obs, pose, action, score, truth) in enumerate(items):
+            try:
+                p = poses[i] if pose_ok[i] else as_pose(pose, bound)
+                t = None if truth is None else tuple(float(v) for v in as_pose(truth, bound))
+                a = as_action(action, self.n_actions)
+                score = as_score(score)
+                j = row.get(i)
+                if j is not None:
+                    f, img = (feats[j] if feat_ok[j] else as_feature(obs, dim)), None
+                elif isinstance(obs, np.ndarray) and obs.ndim == 1:
+                    f, img = as_feature(obs, dim), None          # raises: the wrong length
+                else:
+                    f, img = None, as_rgb(obs, self.cfg.max_image_pixels)
+                    to_encode.append(i)
+                checked.append([str(actor_id), f, p, a, score, img, t])
+            except InvalidInput as exc:
+                self._reject(exc)
+                checked.append(exc)
+        if to_encode:
+            encoded = self.encoder.encode([checked[i][5] for i in to_encode])
+            for i, f_row in zip(to_encode, encoded):
+                c = checked[i]
+                try:
+                    c[1] = as_feature(f_row, dim)
+                except InvalidInput as exc:
+                    self._reject(exc)
+                    checked[i] = exc
+                    continue
+                if c[4] is None and self.scorer is not None:
+                    c[4] = float(self.scorer.score([c[5]])[0])
+        for c in checked:
+            if isinstance(c, InvalidInput):
+                yield c
+                continue
+            actor_id, f, p, a, score, img, t = c
+            res = self._ingest(actor_id, f, p, a, score, img)
+            if t is not None and res.new_node and res.node is not None:
+                self._truth[res.node] = t
+                self.store.add_truth(res.node, t)
+            yield res
 
     def _ingest(self, actor_id: str, f: np.ndarray, p: np.ndarray, a: int,
                 score: float | None, img: np.ndarray | None) -> ObserveResult:
