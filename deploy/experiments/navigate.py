@@ -16,6 +16,9 @@ the memory or learner cores (the layering tests keep those free of ground truth)
 - ``ppo_dense``: PPO with the simulator's dense reward (``services/actor/sim/reward.py``: the
   geodesic progress, a success bonus and a slack penalty; the Gymnasium environment's reward).
 - ``ppo_sparse``: the same PPO with the success bonus alone.
+- ``random``: no training, a uniformly random action each step: the protocol's sanity
+  reference. Under the oracle stop (below) a random walk already "arrives" wherever 500 steps
+  pass within 1 m of the goal, so a baseline's success means something only above this row.
 
 The expert is ``services/actor/sim/expert.py``, the ground-truth controller of ``dgmem eval
 --oracle policy``. Training episodes are random start/goal pairs in the distance ranges of
@@ -55,7 +58,7 @@ from services.learner.metrics import EpisodeResult, intervals, summarize
 from services.learner.policy import PolicyNet, build_policy
 from services.memory.encoders import make_encoder
 
-NAV_BASELINES = ("bc", "dagger", "ppo_dense", "ppo_sparse")
+NAV_BASELINES = ("bc", "dagger", "ppo_dense", "ppo_sparse", "random")
 Pose3 = tuple[float, float, float]
 
 
@@ -422,9 +425,30 @@ def _save(path: Path, state: dict[str, Any]) -> None:
 
 # -- evaluation -----------------------------------------------------------------------------
 
-def evaluate_policy(house: House, net: PolicyNet, episodes: list[tuple[Pose3, Pose3, float]],
-                    seed: int = 0, progress: bool = False, desc: str = "eval"
-                    ) -> dict[str, object]:
+class RandomPolicy:
+    """The ``random`` reference: :meth:`PolicyNet.act`'s interface, a uniform action."""
+
+    def __init__(self, n_actions: int, gru_size: int = 1) -> None:
+        self.n_actions, self.gru_size = int(n_actions), int(gru_size)
+
+    def eval(self) -> RandomPolicy:
+        return self
+
+    def initial_state(self, batch: int = 1) -> torch.Tensor:
+        return torch.zeros(batch, self.gru_size)
+
+    def act(self, obs: torch.Tensor, goal: torch.Tensor, h: torch.Tensor,
+            start: torch.Tensor | None = None, greedy: bool = False,
+            generator: torch.Generator | None = None
+            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        a = torch.randint(self.n_actions, (obs.shape[0],), generator=generator)
+        lp = torch.full((obs.shape[0],), -math.log(self.n_actions))
+        return a, lp, torch.zeros(obs.shape[0]), h
+
+
+def evaluate_policy(house: House, net: PolicyNet | RandomPolicy,
+                    episodes: list[tuple[Pose3, Pose3, float]], seed: int = 0,
+                    progress: bool = False, desc: str = "eval") -> dict[str, object]:
     """The end-to-end policy on ``episodes`` (start, goal, geodesic): the success rule of
     ``dgmem eval``; the episode ends on arrival (oracle stop) or after ``eval.max_steps``."""
     ec = house.cfg.eval
@@ -470,7 +494,11 @@ def run_baseline(cfg: Config, method: str, steps: int, seed: int, cell_dir: Path
     house = House.open(cfg, seed)
     extra: list[Any] = []
     try:
-        if method == "bc":
+        net: PolicyNet | RandomPolicy
+        stats: dict[str, object]
+        if method == "random":
+            net, stats = RandomPolicy(len(house.robot.action_names)), {"env_steps": 0}
+        elif method == "bc":
             net, stats = train_bc(house, seed, log, progress)
         elif method == "dagger":
             net, stats = train_dagger(house, steps, seed, log, progress)
@@ -481,7 +509,8 @@ def run_baseline(cfg: Config, method: str, steps: int, seed: int, cell_dir: Path
                                    method == "ppo_sparse", cell_dir / "checkpoint.pt", log,
                                    progress)
         train_s = time.time() - t0
-        _save(cell_dir / "policy.pt", {"model": net.state_dict()})
+        if isinstance(net, PolicyNet):
+            _save(cell_dir / "policy.pt", {"model": net.state_dict()})
         r = evaluate_policy(house, net, episodes, seed, progress, f"eval {method}")
     finally:
         for e in extra:

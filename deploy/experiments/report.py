@@ -21,13 +21,13 @@ from services.learner.checkpoint import atomic_write
 # the sparse row (no success) count as SPL 0 and are left out of the distance mean.
 PAPER_NAV = {"bc": (0.191, 0.376, 4.65), "dagger": (0.350, 0.558, 3.17),
              "ppo_dense": (0.100, 0.273, 5.32), "ppo_sparse": (0.004, 0.006, 5.06),
-             "dgmem": (0.579, 0.541, 2.07)}
+             "dgmem": (0.579, 0.541, 2.07), "random": (math.nan, math.nan, math.nan)}
 # DGMem.tex, "Ablation Study on Pose Estimation Error" (success %, SPL %, distance)
 PAPER_NOISE = {0.1: (55.0, 52.1, 2.29), 0.2: (54.6, 51.6, 2.46), 0.3: (51.7, 49.1, 2.57)}
 EXPLORE_ORDER = ("dgmem", "rnd", "dp", "straight", "random")
 # the five largest presets by rooms (loft and townhouse tie at six): the exploration claim
 LARGEST = ("manor", "villa", "cottage", "townhouse", "loft")
-NAV_ORDER = ("dgmem", "dagger", "bc", "ppo_dense", "ppo_sparse")
+NAV_ORDER = ("dgmem", "dagger", "bc", "ppo_dense", "ppo_sparse", "random")
 
 
 def load_rows(results: Path, experiment: str) -> list[dict[str, Any]]:
@@ -95,7 +95,8 @@ def navigate_table(rows: list[dict[str, Any]]) -> list[str]:
            "Each cell: the house's shipped episode set (`deploy/episodes/<house>.json`, seed 1, "
            "never used for tuning), success = geodesic distance < 1 m at the end; 95 % "
            "Wilson interval of success in brackets for one seed. The baselines end an episode "
-           "on arrival (an oracle stop DGMem does not get). `bc` is trained on its 500 "
+           "on arrival (an oracle stop DGMem does not get): `random` (uniform actions, no "
+           "training) shows what that stop alone is worth. `bc` is trained on its 500 "
            "demonstrations, the others on the cell's env-step budget.", "",
            "| house | budget | " + " | ".join(methods) + " |",
            "|---" * (len(methods) + 2) + "|"]
@@ -120,7 +121,7 @@ def navigate_table(rows: list[dict[str, Any]]) -> list[str]:
     out.append("| **mean** | | " + " | ".join(means) + " |")
     out.append("| paper (8 Gibson scenes, 1M steps) | | " + " | ".join(
         f"{PAPER_NAV[m][0]:.2f} / {PAPER_NAV[m][1]:.2f} / {PAPER_NAV[m][2]:.2f}"
-        for m in methods) + " |")
+        if math.isfinite(PAPER_NAV[m][0]) else "–" for m in methods) + " |")
     out.append("")
     return out
 

@@ -151,3 +151,14 @@ def test_the_policy_is_dgmem_s_network_conditioned_on_the_goal_feature(studio):
         l1 = net(obs[:, None], g1[:, None], net.initial_state(1))[0]
         l2 = net(obs[:, None], g2[:, None], net.initial_state(1))[0]
     assert not torch.allclose(l1, l2)
+
+
+def test_the_random_reference_acts_uniformly_with_the_policys_interface():
+    from deploy.experiments.navigate import RandomPolicy
+    pol = RandomPolicy(3)
+    gen = torch.Generator().manual_seed(0)
+    h = pol.initial_state(1)
+    acts = [int(pol.act(torch.zeros(1, 4), torch.zeros(1, 4), h, generator=gen)[0][0])
+            for _ in range(3000)]
+    counts = np.bincount(acts, minlength=3) / 3000
+    assert np.allclose(counts, 1 / 3, atol=0.03)
