@@ -41,3 +41,13 @@ def test_tables_and_targets_from_rows(tmp_path: Path):
     assert "0.58 / 0.54 / 2.07" in md                       # the paper's DGMem row
     assert (tmp_path / "plots" / "coverage.png").is_file()
     assert (tmp_path / "plots" / "navigate.png").is_file()
+
+
+def test_the_noise_table_takes_tau_0_from_the_navigation_run_of_the_same_key(tmp_path: Path):
+    _row(tmp_path, "navigate", "dgmem__studio", method="dgmem", preset="studio", seed=0,
+         steps=2000, success=0.9, spl=0.6, dts=0.5)
+    _row(tmp_path, "noise", "dgmem__studio__reading-t0.3", method="dgmem", preset="studio",
+         seed=0, steps=2000, model="reading", tau=0.3, success=0.5, spl=0.3, dts=2.0)
+    md = render(tmp_path).read_text()
+    assert "| studio | reading | 0.90 / 0.60 / 0.50 | 0.50 / 0.30 / 2.00 |" in md
+    assert "noise, studio, reading: tau 0.3 costs 40 points" in md
