@@ -115,6 +115,8 @@ class MemoryConfig:
                                "(counted), never admitted")
     max_pose_step_m: float = doc("an actor's pose moving more than this per step (metres) is an "
                                  "odometry jump: that observation is dropped (counted)")
+    max_seq_gap: int = doc("a jump in an actor's seq beyond this many steps is a restart or "
+                           "a forgery, not lost observations: not added to obs_gaps")
     max_image_pixels: int = doc("images whose header claims more pixels are dropped (counted) "
                                 "before decoding")
     max_actors: int = doc("actors the memory service keeps state for (track, goal episode, goal "
@@ -793,6 +795,8 @@ def _validate_memory(m: MemoryConfig) -> list[str]:
             errs.append(f"memory.{name} must be >= 0, got {getattr(m, name)}")
     if not 1 <= m.jpeg_quality <= 100:
         errs.append(f"memory.jpeg_quality must be in [1, 100], got {m.jpeg_quality}")
+    if m.max_seq_gap < 1:
+        errs.append(f"memory.max_seq_gap must be >= 1, got {m.max_seq_gap}")
     for name in ("world_bound_m", "max_pose_step_m"):
         if not 0 < getattr(m, name) <= 1e9:
             errs.append(f"memory.{name} must be in (0, 1e9] metres, got {getattr(m, name)}")

@@ -262,7 +262,9 @@ class Coach:
 
     def _count_gap(self, actor: str, seq: int) -> None:
         prev = self._last_seq.pop(actor, -1)
-        if 0 <= prev < seq - 1:            # a restarted actor (seq from 0 again) is no gap
+        # a restarted actor (seq from 0 again) is no gap, nor a jump beyond memory.max_seq_gap
+        # (a forged seq near 2^64 once overflowed the metrics counter and crashed the service)
+        if 0 <= prev < seq - 1 and seq - prev - 1 <= self.mem.cfg.max_seq_gap:
             self.obs_gaps += seq - prev - 1
         self._last_seq[actor] = seq
         if len(self._last_seq) > self.SEQ_MEMORY:
