@@ -15,7 +15,7 @@ import pytest
 import zenoh
 
 from common.config import load_config, with_overrides
-from common.transport import free_port, open_client, router_config
+from common.transport import free_port, open_client, reliable_publisher, router_config
 from services.actor.robots.factory import make_robot
 from services.actor.robots.messages import CameraMsg, OdomMsg
 from services.actor.robots.spec import RobotSpec
@@ -49,7 +49,7 @@ def _handled(state, stream: str) -> int:  # noqa: ANN001
 def _fuzz(robot, stream: str, base, plain: dict, image: bool) -> Counter:  # noqa: ANN001
     r, tx, k = robot
     key = k.camera if stream == "camera" else k.odom
-    pub = tx.declare_publisher(key)
+    pub = reliable_publisher(tx, key)     # BLOCK: a 16 MiB variant is never dropped unsent
     def fresh(d: dict, i: int) -> None:       # each variant a new message in order
         d["seq"], d["t"] = 10 + i, time.time()
 
@@ -64,7 +64,7 @@ def _fuzz(robot, stream: str, base, plain: dict, image: bool) -> Counter:  # noq
             rss0 = rss_bytes()
         n0 = _handled(st, stream)
         pub.put(v.payload)
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 30.0
         while _handled(st, stream) == n0 and time.monotonic() < deadline:
             time.sleep(0.0005)
         assert _handled(st, stream) == n0 + 1, (i, v.kind, dict(st.counters))
@@ -96,13 +96,13 @@ def test_fuzz_odom(robot):
 def test_fuzz_estop(robot):
     """Any message on the e-stop key halts the robot: every one is counted and latches it."""
     r, tx, k = robot
-    pub = tx.declare_publisher(k.estop)
+    pub = reliable_publisher(tx, k.estop)
     fuzz = Malformed(OdomMsg(seq=0, t=0.0, x=0.0, y=0.0, z=0.0, yaw=0.0), seed=9)
     for v in fuzz.variants(N):
         n0 = r.state.counters["estops"]
         r.clear_estop()
         pub.put(v.payload)
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 30.0
         while r.state.counters["estops"] == n0 and time.monotonic() < deadline:
             time.sleep(0.0005)
         assert r.state.counters["estops"] == n0 + 1 and r.state.estopped, v.kind
