@@ -160,7 +160,8 @@ class LearnerConfig:
     value_coef: float = doc("value loss coefficient (not in the paper)")
     max_grad_norm: float = doc("gradient-norm clip (not in the paper)")
     max_policy_lag: int = doc("drop rollout steps acted by a policy more than this many "
-                              "versions old")
+                              "versions old, per env of an actor: the bound is this x "
+                              "sim.envs_per_actor (common.config.policy_lag_bound)")
     il_every: int = doc("run one imitation phase after every this many PPO updates (PPG-style)")
     il_epochs: int = doc("passes over the imitation batches in one phase")
     il_batch_size: int = doc("edge trajectories per imitation batch")
@@ -692,7 +693,19 @@ def resolve_total_steps(cfg: Config, run_steps: int | None = None) -> int:
 def learner_config(cfg: Config, run_steps: int | None = None) -> LearnerConfig:
     """``cfg.learner`` with ``total_steps`` resolved for a run of ``run_steps`` (see
     :func:`resolve_total_steps`): what the Learner is built from."""
-    return dataclasses.replace(cfg.learner, total_steps=resolve_total_steps(cfg, run_steps))
+    return dataclasses.replace(cfg.learner, total_steps=resolve_total_steps(cfg, run_steps),
+                               max_policy_lag=policy_lag_bound(cfg))
+
+
+def policy_lag_bound(cfg: Config) -> int:
+    """The versions a rollout step may lag the learner before it is dropped:
+    ``learner.max_policy_lag`` x ``sim.envs_per_actor``. The K envs of an actor step in
+    lockstep and finish their segments in the same step, which the learner turns into K
+    updates back to back (an update takes ``train.actors`` segments, whatever K is), so a
+    step of the same age in actor steps is K times as many versions old; the bound keeps the
+    age it allows in actor steps, not in versions (issue 14: at K = 8 a bound of 4 versions
+    dropped 0.48 of the steps)."""
+    return int(cfg.learner.max_policy_lag) * max(1, int(cfg.sim.envs_per_actor))
 
 
 # -- range checks ----------------------------------------------------------------------------

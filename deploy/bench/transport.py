@@ -17,7 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import cv2
@@ -26,7 +26,7 @@ import zenoh
 
 from common import keys, wire
 from common.config import Config
-from common.messages import Obs
+from common.messages import Obs, ObsBatch
 from common.transport import (
     channel_subscriber,
     client_config,
@@ -40,17 +40,25 @@ NS = "bench"
 _ARRAYS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _obs_payload(rng: np.random.Generator, seq: int, jpeg: bytes, dim: int, hidden: int) -> bytes:
-    """One actor-shaped observation; the feature and GRU state are the actor's own arrays
-    (computing them is the actor's work, not the transport's, so they are made once)."""
+def _obs_payload(rng: np.random.Generator, seq: int, jpeg: bytes, dim: int, hidden: int,
+                 envs: int = 1) -> bytes:
+    """One actor-shaped step: an ``obs`` message, or with ``envs`` = K > 1 the ``obs_batch``
+    of K envs ``a0-<k>`` an actor with ``sim.envs_per_actor = K`` sends. The feature and GRU
+    state are the actor's own arrays (computing them is the actor's work, not the
+    transport's, so they are made once)."""
     if (dim, hidden) not in _ARRAYS:
         _ARRAYS[(dim, hidden)] = (rng.standard_normal(dim).astype(np.float32),
                                   np.zeros(hidden, np.float32))
     feature, h = _ARRAYS[(dim, hidden)]
-    return wire.encode(Obs(actor="a0", seq=seq, t=time.time(), image=jpeg, width=64, height=64,
-                           pose=[0.1, 0.2, 0.0, 0.3], prev_action=0, collided=False, action=1,
-                           logp=-1.0, value=0.5, version=1, episode=1, subgoal=3, start=False,
-                           hidden=h, feature=feature))
+
+    def one(actor: str) -> Obs:
+        return Obs(actor=actor, seq=seq, t=time.time(), image=jpeg, width=64, height=64,
+                   pose=[0.1, 0.2, 0.0, 0.3], prev_action=0, collided=False, action=1,
+                   logp=-1.0, value=0.5, version=1, episode=1, subgoal=3, start=False,
+                   hidden=h, feature=feature)
+    if envs == 1:
+        return wire.encode(one("a0"))
+    return wire.encode(ObsBatch(actor="a0", obs=[one(f"a0-{k}") for k in range(envs)]))
 
 
 PUBLISHER = r'''
@@ -59,8 +67,8 @@ from common import keys
 from common.config import load_config
 from common.transport import client_config, reliable_publisher
 from deploy.bench.transport import _obs_payload
-endpoint, n, mode, jpeg_path, dim, hidden = sys.argv[1:7]
-n, dim, hidden = int(n), int(dim), int(hidden)
+endpoint, n, mode, jpeg_path, dim, hidden, envs = sys.argv[1:8]
+n, dim, hidden, envs = int(n), int(dim), int(hidden), int(envs)
 jpeg = open(jpeg_path, "rb").read()
 cfg = load_config()
 rng = np.random.default_rng(0)
@@ -71,24 +79,27 @@ with zenoh.open(client_config(cfg.transport, endpoint)) as s:
     else:                       # bare zenoh-python, same reliability and congestion control
         pub = s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
                                   reliability=zenoh.Reliability.RELIABLE)
-        payload = _obs_payload(rng, 0, jpeg, dim, hidden)
+        payload = _obs_payload(rng, 0, jpeg, dim, hidden, envs)
     print("ready", flush=True)
     sys.stdin.readline()
     for i in range(n):
-        pub.put(_obs_payload(rng, i, jpeg, dim, hidden) if mode == "wire" else payload)
+        pub.put(_obs_payload(rng, i, jpeg, dim, hidden, envs) if mode == "wire" else payload)
     sys.stdin.readline()        # stay connected until everything is counted
 '''
 
 
 def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str, dim: int,
-                hidden: int) -> float:
+                hidden: int, envs: int = 1) -> float:
     """Messages/s from a publisher process into a bounded FIFO drained here: with ``encode``
-    each step's message is encoded by ``common.wire`` on the publisher and validated by
-    ``wire.decode`` here, as the actor and the memory service's ingest loop do; without, the
-    same bytes are put and received bare. Separate processes, as actor and memory are."""
+    each step's message (``envs`` observations) is encoded by ``common.wire`` on the
+    publisher and validated by ``wire.decode_any`` here, as the actor and the memory
+    service's ingest loop do; without, the same bytes are put and received bare. Separate
+    processes, as actor and memory are."""
+    from services.memory.service import OBS_MESSAGES   # what the ingest loop decodes
     tcfg = cfg.transport
     proc = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, str(n),
-                             "wire" if encode else "raw", jpeg_path, str(dim), str(hidden)],
+                             "wire" if encode else "raw", jpeg_path, str(dim), str(hidden),
+                             str(envs)],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         with zenoh.open(client_config(tcfg, endpoint)) as sub_s:
@@ -105,7 +116,7 @@ def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str
             while got < n:
                 s = sub.recv()
                 if encode:
-                    wire.decode(Obs, s.payload.to_bytes(), max_bytes)
+                    wire.decode_any(OBS_MESSAGES, s.payload.to_bytes(), max_bytes)
                 else:
                     b = s.payload.to_bytes()
                     if len(b) > limit:            # the one check a bare receiver would make
@@ -197,9 +208,12 @@ def _broadcast(cfg: Config, endpoint: str, n_actors: int, dim: int, rounds: int)
 
 
 def run(cfg: Config, n: int, rounds: int,
-        progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
-    """``progress(done, total)``: called between measurements (rounds, then broadcasts)."""
-    total = rounds + 3
+        progress: Callable[[int, int], None] | None = None,
+        envs: Sequence[int] = (1, 8)) -> dict[str, object]:
+    """``n`` messages per round for each batch size K in ``envs`` (K observations per
+    message, ``n / K`` messages); ``progress(done, total)``: called between measurements
+    (rounds, then broadcasts)."""
+    total = rounds * len(envs) + 3
 
     def done(k: int) -> None:
         if progress is not None:
@@ -218,19 +232,33 @@ def run(cfg: Config, n: int, rounds: int,
         jpeg_path = str(Path(tmp) / "view.jpg")
         Path(jpeg_path).write_bytes(jpeg)
         time.sleep(0.3)
-        wire_rates, raw_rates = [], []
-        for r in range(rounds):          # alternate so machine noise hits both
-            raw_rates.append(_throughput(cfg, endpoint, n, False, jpeg_path, dim, hidden))
-            wire_rates.append(_throughput(cfg, endpoint, n, True, jpeg_path, dim, hidden))
-            done(r + 1)
-        wire_rate = float(np.median(wire_rates))
-        raw_rate = float(np.median(raw_rates))
+        rows = []
+        for j, k in enumerate(envs):
+            msgs = max(1, n // k)
+            size = len(_obs_payload(np.random.default_rng(0), 0, jpeg, dim, hidden, k))
+            wire_rates, raw_rates = [], []
+            for r in range(rounds):          # alternate so machine noise hits both
+                raw_rates.append(_throughput(cfg, endpoint, msgs, False, jpeg_path, dim,
+                                             hidden, k))
+                wire_rates.append(_throughput(cfg, endpoint, msgs, True, jpeg_path, dim,
+                                              hidden, k))
+                done(j * rounds + r + 1)
+            wire_rate = float(np.median(wire_rates))
+            raw_rate = float(np.median(raw_rates))
+            mb = size / 1e6
+            rows.append({"envs_per_message": k, "payload_bytes": size, "messages": msgs,
+                         "obs_per_s": round(wire_rate * k, 1),
+                         "raw_obs_per_s": round(raw_rate * k, 1),
+                         "mb_per_s": round(wire_rate * mb, 2),
+                         "raw_mb_per_s": round(raw_rate * mb, 2),
+                         "ratio": round(wire_rate / raw_rate, 3), "lost": 0})
         broadcast = {}
         for j, k in enumerate((1, 4, 8)):
             broadcast[str(k)] = round(_broadcast(cfg, endpoint, k, dim, rounds), 1)
-            done(rounds + j + 1)
-    mb = len(payload) / 1e6
+            done(rounds * len(envs) + j + 1)
+    first = rows[0]
     return {"bench": "transport", "payload_bytes": len(payload),
-            "msgs_per_s": round(wire_rate, 1), "mb_per_s": round(wire_rate * mb, 2),
-            "raw_msgs_per_s": round(raw_rate, 1), "raw_mb_per_s": round(raw_rate * mb, 2),
-            "ratio": round(wire_rate / raw_rate, 3), "broadcast_ms": broadcast}
+            "msgs_per_s": round(first["obs_per_s"] / first["envs_per_message"], 1),
+            "raw_msgs_per_s": round(first["raw_obs_per_s"] / first["envs_per_message"], 1),
+            "mb_per_s": first["mb_per_s"], "raw_mb_per_s": first["raw_mb_per_s"],
+            "ratio": first["ratio"], "rows": rows, "broadcast_ms": broadcast}

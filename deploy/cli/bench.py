@@ -56,15 +56,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     bt.add_argument("--messages", type=int, default=3000)
     bt.add_argument("--rounds", type=int, default=5,
                     help="throughput rounds (each way) and broadcasts per actor count")
+    bt.add_argument("--envs", default="1,8", metavar="K,K",
+                    help="observations per message: obs (1) and obs_batch (K) sizes")
     bt.add_argument("--json", action="store_true")
     add_config_args(bt)
     bt.set_defaults(func=cmd_bench_transport)
 
-    bk = bench_sub.add_parser("stack", help="stack env steps/s vs bare simulator loops")
-    bk.add_argument("--seconds", type=float, default=30.0, help="measured time per actor count")
-    bk.add_argument("--envs-per-actor", type=int, default=None, metavar="K",
-                    help="robots each actor (and each bare loop) steps; default "
-                         "sim.envs_per_actor")
+    bc = bench_sub.add_parser("cost", help="where one env step's time goes: ms per step by "
+                                           "part (simulator, encoder, policy, wire, DGMem, PPO)")
+    bc.add_argument("--scene", default="studio", metavar="PRESET|FILE")
+    bc.add_argument("--envs-per-actor", default="1,8", metavar="K,K", help="one row per K")
+    bc.add_argument("--actors", type=int, default=1, help="actors in the one process")
+    bc.add_argument("--rounds", type=int, default=2,
+                    help="timed rounds of updates (N x K x 256 env steps each)")
+    bc.add_argument("--json", action="store_true")
+    add_config_args(bc)
+    bc.set_defaults(func=cmd_bench_cost)
+
+    bk = bench_sub.add_parser("stack", help="bare loops vs dgmem train vs the stack: steps/s "
+                                            "and CPU ms per env step")
+    bk.add_argument("--seconds", type=float, default=30.0,
+                    help="measured window of each run")
+    bk.add_argument("--envs-per-actor", default="1,4,8", metavar="K,K",
+                    help="robots each actor (and each bare loop) steps, one row per K")
+    bk.add_argument("--actors", default="1,2", metavar="N,N", help="actor processes, one row "
+                                                                  "per N")
     bk.add_argument("--json", action="store_true")
     add_config_args(bk)
     bk.set_defaults(func=cmd_bench_stack)
@@ -218,13 +234,48 @@ def cmd_bench_transport(args: argparse.Namespace) -> int:
     cfg = config_from(args)
     if args.messages < 10 or args.rounds < 1:
         raise InvalidInput("--messages must be >= 10 and --rounds >= 1")
+    envs = _int_list("--envs", args.envs, 1, MAX_ENVS)
     from deploy.bench import transport
     with _bar("transport") as bar:
-        r = transport.run(cfg, args.messages, args.rounds, progress=bar.callback())
-    print(f"obs messages: wire {r['msgs_per_s']:.0f}/s ({r['mb_per_s']} MB/s), bare Zenoh "
-          f"{r['raw_msgs_per_s']:.0f}/s ({r['raw_mb_per_s']} MB/s), ratio {r['ratio']:.3f}")
+        r = transport.run(cfg, args.messages, args.rounds, progress=bar.callback(), envs=envs)
+    for row in r["rows"]:  # type: ignore[attr-defined]
+        print(f"K={row['envs_per_message']} obs per message ({row['payload_bytes']} B): wire "
+              f"{row['obs_per_s']:.0f} obs/s ({row['mb_per_s']} MB/s), bare Zenoh "
+              f"{row['raw_obs_per_s']:.0f} obs/s ({row['raw_mb_per_s']} MB/s), ratio "
+              f"{row['ratio']:.3f}, lost {row['lost']}")
     print("weight broadcast (announce -> every actor applied), median ms: " +
           ", ".join(f"{k} actors {v}" for k, v in r["broadcast_ms"].items()))  # type: ignore
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def _int_list(flag: str, text: str, lo: int, hi: int) -> list[int]:
+    try:
+        out = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise InvalidInput(f"{flag} must be comma-separated integers, got {text!r}") from None
+    if not out or not all(lo <= k <= hi for k in out):
+        raise InvalidInput(f"{flag} must be in [{lo}, {hi}], got {text!r}")
+    return out
+
+
+def cmd_bench_cost(args: argparse.Namespace) -> int:
+    envs = _int_list("--envs-per-actor", args.envs_per_actor, 1, MAX_ENVS)
+    if not 1 <= args.actors <= 16 or args.rounds < 1:
+        raise InvalidInput("--actors must be in [1, 16] and --rounds >= 1")
+    scene = args.scene
+    cfg = scene_config(config_from(args), scene, None)
+    from deploy.bench import cost
+    with _bar("cost") as bar:
+        r = cost.run(cfg, scene, envs, args.actors, args.rounds, progress=bar.callback())
+    rows = r["rows"]  # type: ignore[assignment]
+    print(f"ms per env step, {scene}, {args.actors} actor(s):")
+    print(f"{'part':<20}" + "".join(f"{'K=' + str(w['envs_per_actor']):>10}" for w in rows))
+    for part in cost.ORDER:
+        print(f"{part:<20}" + "".join(f"{w['ms_per_step'][part]:10.3f}" for w in rows))
+    print(f"{'total (wall)':<20}" + "".join(f"{w['wall_ms_per_step']:10.3f}" for w in rows))
+    print(f"{'total (CPU)':<20}" + "".join(f"{w['cpu_ms_per_step']:10.3f}" for w in rows))
     if args.json:
         print(json.dumps(r))
     return 0
@@ -234,17 +285,21 @@ def cmd_bench_stack(args: argparse.Namespace) -> int:
     cfg = config_from(args)
     if args.seconds < 5:
         raise InvalidInput(f"--seconds must be >= 5, got {args.seconds}")
-    if args.envs_per_actor is not None and not 1 <= args.envs_per_actor <= MAX_ENVS:
-        raise InvalidInput(f"--envs-per-actor must be in [1, {MAX_ENVS}], got "
-                           f"{args.envs_per_actor}")
+    envs = _int_list("--envs-per-actor", args.envs_per_actor, 1, MAX_ENVS)
+    actors = _int_list("--actors", args.actors, 1, 16)
     from deploy.bench import stack
     with _bar("stack") as bar:
-        r = stack.run(cfg, args.seconds, args.set, progress=bar.callback(),
-                      envs=args.envs_per_actor)
-    for k in r["steps_per_s"]:  # type: ignore[attr-defined]
-        print(f"{k} actor(s) x {r['envs_per_actor']} env(s): stack "
-              f"{r['steps_per_s'][k]:.1f} steps/s, bare sim "  # type: ignore
-              f"{r['raw_steps_per_s'][k]:.1f} steps/s, ratio {r['ratio'][k]:.3f}")  # type: ignore
+        r = stack.run(cfg, args.seconds, args.set, progress=bar.callback(), envs=envs,
+                      actors=actors)
+    print("N x K   bare/s  inproc/s  stack/s (trained)  CPU ms/step bare inproc stack  "
+          "stale  lag  ratio_bare ratio_inproc")
+    for w in r["rows"]:  # type: ignore[attr-defined]
+        print(f"{w['actors']} x {w['envs_per_actor']:<3} {w['bare_steps_per_s']:7.1f} "
+              f"{w['inproc_steps_per_s']:8.1f} {w['stack_steps_per_s']:8.1f} "
+              f"({w['stack_trained_steps_per_s']:.1f})      {w['bare_cpu_ms_per_step']:5.2f} "
+              f"{w['inproc_cpu_ms_per_step']:6.2f} {w['stack_cpu_ms_per_step']:5.2f}   "
+              f"{w['stack_stale_fraction']:.2f} {w['stack_policy_lag_mean']:4.1f}  "
+              f"{w['ratio_bare']:.3f}      {w['ratio_inproc']:.3f}")
     if args.json:
         print(json.dumps(r))
     return 0

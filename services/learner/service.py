@@ -297,7 +297,10 @@ class LearnerService:
         c = self.learner.c
         row = json.dumps({"version": c.version, "updates": c.updates, "env_steps": c.env_steps,
                           "segments": len(segments), "imitation_batches": len(il),
-                          "dropped_stale": c.dropped_stale}) + "\n"
+                          "dropped_stale": c.dropped_stale,
+                          **{k: round(behaviour[k], 3) for k in ("policy_lag_mean",
+                                                                 "policy_lag_max")
+                             if k in behaviour}}) + "\n"
         self._write("log", lambda: _append(self.run_dir / "learner_log.jsonl", row))
         self.scalars.add({**stats, **behaviour, "segments": len(segments),
                           "imitation_batches": len(il), "dropped_stale_total": c.dropped_stale,

@@ -178,3 +178,17 @@ def test_gae_by_hand():
     seg.starts[2] = True
     adv2, _ = gae(seg, discount=0.9, lam=0.5)
     np.testing.assert_allclose(adv2, [a0, a1, a2], rtol=1e-6)
+
+
+def test_the_lag_bound_scales_with_the_envs_per_actor(cfg):
+    """K envs in lockstep turn one actor step into K updates: the bound is
+    max_policy_lag x K versions, so a step 7 versions old survives at K = 2, not at K = 1."""
+    from common.config import learner_config, policy_lag_bound, with_overrides
+    k2 = with_overrides(cfg, sim={"envs_per_actor": 2})
+    assert policy_lag_bound(cfg) == cfg.learner.max_policy_lag == 4
+    assert policy_lag_bound(k2) == learner_config(k2).max_policy_lag == 8
+    for c, dropped in ((cfg, 6), (k2, 0)):
+        learner = Learner(learner_config(c), D, 3, c.learner.beta, seed=0)
+        learner.c.version = 10
+        learner.update([_segment(version=3)])
+        assert learner.c.dropped_stale == dropped
