@@ -120,8 +120,13 @@ def zenoh_ms_per_message(cfg: Config, payload: bytes, n: int) -> float:
     router on loopback (all in this process: the router's forwarding is counted too)."""
     import zenoh
 
-    from common.transport import channel_subscriber, client_config, free_port, \
-        reliable_publisher, router_config
+    from common.transport import (
+        channel_subscriber,
+        client_config,
+        free_port,
+        reliable_publisher,
+        router_config,
+    )
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(router_config(cfg.transport, endpoint)), \
             zenoh.open(client_config(cfg.transport, endpoint)) as rx, \

@@ -175,6 +175,7 @@ def measure(cmd: list[str], run_dir: Path, round_steps: int, seconds: float,
                 proc.wait(10)
         if proc.stderr:
             proc.stderr.close()
+    assert start is not None and end is not None
     steps = end.env_steps - start.env_steps
     dropped = end.dropped - start.dropped
     lag_mean = sum(x[0] for x in lags) / len(lags) if lags else 0.0

@@ -95,7 +95,7 @@ def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str
     publisher and validated by ``wire.decode_any`` here, as the actor and the memory
     service's ingest loop do; without, the same bytes are put and received bare. Separate
     processes, as actor and memory are."""
-    from services.memory.service import OBS_MESSAGES   # what the ingest loop decodes
+    from services.memory.service import OBS_MESSAGES  # what the ingest loop decodes
     tcfg = cfg.transport
     proc = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint, str(n),
                              "wire" if encode else "raw", jpeg_path, str(dim), str(hidden),

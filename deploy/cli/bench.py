@@ -269,7 +269,7 @@ def cmd_bench_cost(args: argparse.Namespace) -> int:
     from deploy.bench import cost
     with _bar("cost") as bar:
         r = cost.run(cfg, scene, envs, args.actors, args.rounds, progress=bar.callback())
-    rows = r["rows"]  # type: ignore[assignment]
+    rows: list[dict] = r["rows"]  # type: ignore[assignment]
     print(f"ms per env step, {scene}, {args.actors} actor(s):")
     print(f"{'part':<20}" + "".join(f"{'K=' + str(w['envs_per_actor']):>10}" for w in rows))
     for part in cost.ORDER:
