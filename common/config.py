@@ -68,9 +68,8 @@ class SimConfig:
     envs_per_actor: int = doc("simulated robots K one actor process steps (GridWorld: grids), "
                               "each its own env `<actor id>-<k>` in DGMem, encoded and acted "
                               "on in one batched call and sent as one obs_batch message; a "
-                              "real robot actor is always 1. Default 1 for now: the default is "
-                              "to be chosen by `dgmem bench stack --envs-per-actor` on a quiet "
-                              "machine (issue 14)")
+                              "real robot actor is always 1. Default 4: the most trained env "
+                              "steps/s of 2 actors on 2 cores (`dgmem bench stack`, README)")
 
 
 @dataclass(frozen=True)

@@ -57,9 +57,10 @@ def _split(text: str | None, what: str, conv=str) -> list | None:  # noqa: ANN00
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     from deploy.experiments.report import render
-    from deploy.experiments.runner import QUICK_PROFILE, Runner, cells, check_methods
+    from deploy.experiments.runner import PROFILE, QUICK_PROFILE, Runner, cells, check_methods
     from services.actor.sim.presets import get_preset
-    cfg = load_config(args.config, args.set, profiles=[QUICK_PROFILE] if args.quick else [])
+    cfg = load_config(args.config, args.set, profiles=[PROFILE, QUICK_PROFILE] if args.quick
+                     else [PROFILE])
     x = cfg.experiment
     if args.render:
         print(render(Path(args.results)))

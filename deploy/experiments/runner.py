@@ -35,6 +35,8 @@ from services.learner.checkpoint import atomic_write
 EXPERIMENTS = ("explore", "navigate", "noise")
 NAV_METHODS = ("dgmem", *NAV_BASELINES)
 QUICK_PROFILE = Path(__file__).resolve().parent.parent / "config" / "experiment_quick.toml"
+PROFILE = Path(__file__).resolve().parent.parent / "config" / "experiment.toml"
+"""Every experiment's profile (one robot per actor process, as the committed cells ran)."""
 
 
 @dataclass(frozen=True)

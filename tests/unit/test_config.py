@@ -17,6 +17,7 @@ from common.config import (
     learner_config,
     load_config,
     parse_override,
+    policy_lag_bound,
     resolve_total_steps,
     save_config,
     validate,
@@ -176,7 +177,8 @@ def test_total_steps_follows_the_run_by_default(cfg):
     fixed = with_overrides(cfg, learner={"total_steps": 1_000_000})
     assert resolve_total_steps(fixed, run_steps=400) == 1_000_000
     assert resolve_total_steps(with_overrides(cfg, train={"steps": 0})) == 0
-    assert learner_config(cfg, 400) == dataclasses.replace(cfg.learner, total_steps=400)
+    assert learner_config(cfg, 400) == dataclasses.replace(
+        cfg.learner, total_steps=400, max_policy_lag=policy_lag_bound(cfg))
 
 
 def test_the_default_run_decays_the_learning_rate_to_lr_final(cfg):

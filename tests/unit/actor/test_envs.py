@@ -194,7 +194,11 @@ def test_batched_checks_agree_with_the_one_by_one_checks():
 def test_the_config_bounds_k_and_the_envs_the_memory_must_keep():
     from common.errors import ConfigError
     cfg = load_config()
-    assert cfg.sim.envs_per_actor == 1                      # until measured (issue 14)
+    assert cfg.sim.envs_per_actor == 4                      # dgmem bench stack (issue 14)
+    from deploy.experiments.runner import PROFILE
+    from deploy.gridworld_check import load_gridworld_config
+    assert load_gridworld_config().sim.envs_per_actor == 1  # their figures were measured so
+    assert load_config(profiles=[PROFILE]).sim.envs_per_actor == 1
     assert with_overrides(cfg, sim={"envs_per_actor": 64}, train={"actors": 4}).sim \
         .envs_per_actor == 64
     for sections in ({"sim": {"envs_per_actor": 0}}, {"sim": {"envs_per_actor": 65}},

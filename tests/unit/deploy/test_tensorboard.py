@@ -14,7 +14,8 @@ from deploy.train import Trainer, _loop, make_world
 
 
 def test_a_training_run_writes_the_listed_scalars(cfg, tmp_path):
-    c = with_overrides(cfg, learner={"nsteps": 16}, train={"actors": 2, "steps": 96})
+    c = with_overrides(cfg, learner={"nsteps": 16}, train={"actors": 2, "steps": 96},
+                       sim={"envs_per_actor": 1})           # 96 steps: 3 segments per env
     world = make_world(c, "gridworld", 2, 0)
     tr = Trainer(c, tmp_path, world, "gridworld")
     try:

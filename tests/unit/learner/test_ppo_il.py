@@ -184,10 +184,11 @@ def test_the_lag_bound_scales_with_the_envs_per_actor(cfg):
     """K envs in lockstep turn one actor step into K updates: the bound is
     max_policy_lag x K versions, so a step 7 versions old survives at K = 2, not at K = 1."""
     from common.config import learner_config, policy_lag_bound, with_overrides
+    k1 = with_overrides(cfg, sim={"envs_per_actor": 1})
     k2 = with_overrides(cfg, sim={"envs_per_actor": 2})
-    assert policy_lag_bound(cfg) == cfg.learner.max_policy_lag == 4
+    assert policy_lag_bound(k1) == cfg.learner.max_policy_lag == 4
     assert policy_lag_bound(k2) == learner_config(k2).max_policy_lag == 8
-    for c, dropped in ((cfg, 6), (k2, 0)):
+    for c, dropped in ((k1, 6), (k2, 0)):
         learner = Learner(learner_config(c), D, 3, c.learner.beta, seed=0)
         learner.c.version = 10
         learner.update([_segment(version=3)])
