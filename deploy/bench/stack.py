@@ -18,7 +18,8 @@ and actors; for the bare loops each process's own ``time.process_time``).
 
 The window. Both runs write ``learner_log.jsonl`` (one row per PPO update: env steps consumed,
 steps dropped as stale, policy lag) from the same learner service; the window opens and closes
-on rows that end a *round* of updates (consumed steps a multiple of N x K x 256, when every
+on rows that end a *round* of updates (consumed steps a multiple of N x K x
+``learner.nsteps``, when every
 env's segment of the round has been trained on), the first one after ``warmup_s`` and the first
 one ``seconds`` later, and the process tree's CPU time is read when each of the two rows
 appears. Steps in the window = the steps consumed between them; steps trained = those less
@@ -198,21 +199,23 @@ def _common(n: int, envs: int, run_dir: Path, sets: list[str]) -> list[str]:
             "--set", f"sim.envs_per_actor={envs}", *sets]
 
 
-def _inproc(n: int, envs: int, seconds: float, sets: list[str], tmp: Path) -> Window:
+def _inproc(n: int, envs: int, seconds: float, sets: list[str], tmp: Path,
+            nsteps: int) -> Window:
     run_dir = tmp / f"inproc-{n}x{envs}"
     cmd = [sys.executable, "-m", "deploy.cli", "train", "--steps", "100000000", "--json",
            *_common(n, envs, run_dir, sets)]
-    return measure(cmd, run_dir, n * envs * 256, seconds, 3.0, 30 * seconds + 300)
+    return measure(cmd, run_dir, n * envs * nsteps, seconds, 3.0, 30 * seconds + 300)
 
 
-def _stack(n: int, envs: int, seconds: float, sets: list[str], tmp: Path) -> Window:
+def _stack(n: int, envs: int, seconds: float, sets: list[str], tmp: Path,
+           nsteps: int) -> Window:
     port = free_port()
     run_dir = tmp / f"stack-{n}x{envs}"
     cmd = [sys.executable, "-m", "deploy.cli", "up", "--steps", "0",
            *_common(n, envs, run_dir, sets),
            "--set", f"transport.router=tcp/127.0.0.1:{port}",
            "--set", f"transport.namespace=bench{port}"]
-    return measure(cmd, run_dir, n * envs * 256, seconds, 3.0, 30 * seconds + 300)
+    return measure(cmd, run_dir, n * envs * nsteps, seconds, 3.0, 30 * seconds + 300)
 
 
 def run(cfg: Config, seconds: float, overrides: Sequence[str] = (),
@@ -238,9 +241,9 @@ def run(cfg: Config, seconds: float, overrides: Sequence[str] = (),
             for k in ks:
                 bare, bare_cpu = _bare(n, seconds, k)
                 tick()
-                inproc = _inproc(n, k, seconds, sets, tmp)
+                inproc = _inproc(n, k, seconds, sets, tmp, cfg.learner.nsteps)
                 tick()
-                stack = _stack(n, k, seconds, sets, tmp)
+                stack = _stack(n, k, seconds, sets, tmp, cfg.learner.nsteps)
                 tick()
                 rows.append({
                     "actors": n, "envs_per_actor": k,

@@ -126,3 +126,35 @@ def test_replay_of_a_file_that_is_not_mcap(tmp_path: Path):
     bad.write_bytes(b"definitely not mcap")
     assert_one_line_error(dgmem("replay", str(bad), "--run-dir", str(tmp_path / "r")),
                           "not an MCAP file")
+
+
+@pytest.mark.slow
+def test_bench_cost_accounts_for_the_steps_it_timed():
+    """The parts add up to the measured total (the rest is "other"), one row per K."""
+    res = dgmem("bench", "cost", "--envs-per-actor", "1,2", "--rounds", "1",
+                "--set", "learner.nsteps=16", "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert [r["envs_per_actor"] for r in out["rows"]] == [1, 2]
+    for r in out["rows"]:
+        assert r["env_steps"] == 16 * r["envs_per_actor"]          # one round of updates
+        parts = r["ms_per_step"]
+        assert parts["sim"] > 0 and parts["ppo update"] > 0 and parts["dgmem update"] > 0
+        inside = sum(v for k, v in parts.items() if k != "zenoh put+receive")
+        assert inside == pytest.approx(r["wall_ms_per_step"], rel=0.02)
+
+
+@pytest.mark.slow
+def test_bench_stack_rows_carry_both_rates_and_cpu_per_step():
+    res = dgmem("bench", "stack", "--actors", "1", "--envs-per-actor", "2", "--seconds", "5",
+                "--set", "learner.nsteps=16", "--json", timeout=600)
+    assert res.returncode == 0, res.stderr
+    (row,) = json.loads(res.stdout.strip().splitlines()[-1])["rows"]
+    assert (row["actors"], row["envs_per_actor"]) == (1, 2)
+    for k in ("bare", "inproc", "stack"):
+        assert row[f"{k}_steps_per_s"] > 0 and row[f"{k}_cpu_ms_per_step"] > 0
+    assert row["window_steps"]["stack"] % 32 == 0 and row["window_steps"]["inproc"] % 32 == 0
+    assert row["ratio_bare"] == pytest.approx(row["stack_trained_steps_per_s"] /
+                                              row["bare_steps_per_s"], rel=0.01)
+    assert row["ratio_inproc"] == pytest.approx(row["inproc_cpu_ms_per_step"] /
+                                                row["stack_cpu_ms_per_step"], rel=0.01)
