@@ -2,9 +2,10 @@
 typed layout classes (``foxglove.layouts``) so that panel and field names are the SDK's, not
 hand-typed JSON; a test checks that the shipped file is what this module writes.
 
-``python -m deploy.live.layout [--actors N] [--out FILE]`` writes it (the shipped one is for
-``actor0`` and ``actor1``, ``dgmem up``'s two default actors; with more actors, write one with
-``--actors``). In Foxglove: Layouts -> Import from file.
+``python -m deploy.live.layout [--actors N] [--envs K] [--out FILE]`` writes it (the shipped
+one is for ``dgmem up``'s two default actors at the default ``sim.envs_per_actor``, robots
+``actor0-0`` .. ``actor1-3``; for other counts, write one with ``--actors`` and ``--envs``).
+In Foxglove: Layouts -> Import from file.
 
 Panels: a 3-D view (top-down over the map, fixed frame ``map``) with the graph scene, the
 actors' markers and poses and the house grid; each actor's camera; the map image; plots of
@@ -32,9 +33,23 @@ def _plot(title: str, series: list[tuple[str, str]]) -> fl.PlotPanel:
         show_legend=True, legend_display="top"))
 
 
-def layout(actors: int = 2) -> fl.Layout:
-    """The dgmem live layout for actors ``actor0`` .. ``actor<actors-1>``."""
-    ids = [f"actor{i}" for i in range(actors)]
+def env_ids(actors: int, envs: int) -> list[str]:
+    """The robots ``dgmem up --actors N`` draws: ``actor<i>``, or with K > 1 envs per actor
+    ``actor<i>-<k>`` (each env its own robot in the view)."""
+    return [f"actor{i}" if envs == 1 else f"actor{i}-{k}" for i in range(actors)
+            for k in range(envs)]
+
+
+def layout(actors: int = 2, envs: int | None = None) -> fl.Layout:
+    """The dgmem live layout for actors ``actor0`` .. ``actor<actors-1>`` of ``envs`` envs
+    each (default ``sim.envs_per_actor``): every robot's pose in the 3-D panel, the camera of
+    each actor's first env (K cameras per actor would crowd the layout; add panels in
+    Foxglove for the others)."""
+    if envs is None:
+        from common.config import load_config
+        envs = load_config().sim.envs_per_actor
+    ids = env_ids(actors, envs)
+    firsts = env_ids(actors, envs)[::envs]
     topics: dict[str, fl.BaseRendererTopicSettings] = {
         "/dgmem/graph/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
         # recordings only: the changes since the last whole graph (deploy/recorder.py)
@@ -51,7 +66,7 @@ def layout(actors: int = 2) -> fl.Layout:
     cameras = [fl.SplitItem(content=fl.ImagePanel(
         title=f"{a} camera",
         config=fl.ImageConfig(image_mode=fl.ImageModeConfig(image_topic=f"/dgmem/{a}/camera"))))
-        for a in ids]
+        for a in firsts]
     cameras.append(fl.SplitItem(content=fl.ImagePanel(
         title="house map (ground truth)",
         config=fl.ImageConfig(image_mode=fl.ImageModeConfig(image_topic="/dgmem/map/image")))))
@@ -78,20 +93,24 @@ def layout(actors: int = 2) -> fl.Layout:
     ]))
 
 
-def layout_json(actors: int = 2) -> str:
+def layout_json(actors: int = 2, envs: int | None = None) -> str:
     """The layout as Foxglove imports it, indented for review."""
-    return json.dumps(json.loads(layout(actors).to_json()), indent=2) + "\n"
+    return json.dumps(json.loads(layout(actors, envs).to_json()), indent=2) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m deploy.live.layout",
                                 description="write dgmem's Foxglove layout")
     p.add_argument("--actors", type=int, default=2)
+    p.add_argument("--envs", type=int, default=None, help="envs per actor (default "
+                                                           "sim.envs_per_actor)")
     p.add_argument("--out", default=str(SHIPPED))
     args = p.parse_args(argv)
     if not 1 <= args.actors <= 64:
         p.error(f"--actors must be in 1..64, got {args.actors}")
-    Path(args.out).write_text(layout_json(args.actors))
+    if args.envs is not None and not 1 <= args.envs <= 64:
+        p.error(f"--envs must be in 1..64, got {args.envs}")
+    Path(args.out).write_text(layout_json(args.actors, args.envs))
     return 0
 
 

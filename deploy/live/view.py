@@ -15,7 +15,7 @@ Channels (the layout ``deploy/foxglove_layout.json`` opens them):
 
 | topic | schema |
 |---|---|
-| ``/dgmem/<actor>/camera`` | ``foxglove.CompressedImage`` (JPEG as the actor sent it) |
+| ``/dgmem/<actor>/camera`` | ``foxglove.CompressedImage`` (JPEG as the actor sent it); ``<actor>`` is an env id ``<actor>-<k>`` for an actor process of K > 1 envs (an ``obs_batch``), and so below |
 | ``/dgmem/<actor>/pose`` | ``foxglove.PoseInFrame`` (frame ``odom_<actor>``) |
 | ``/dgmem/<actor>/goal`` | JSON: ``episode``, ``goal``, ``subgoal`` |
 | ``/dgmem/graph/scene`` | ``foxglove.SceneUpdate`` (``deploy.live.scene``) |
@@ -65,7 +65,16 @@ from foxglove.websocket import ServerListener
 from common import heartbeat, keys, wire
 from common.bus import Sample
 from common.config import Config, load_config
-from common.messages import MAX_PAGE, EdgesReply, Goal, GraphChange, Metrics, NodesReply, Obs
+from common.messages import (
+    MAX_PAGE,
+    EdgesReply,
+    Goal,
+    GraphChange,
+    Metrics,
+    NodesReply,
+    Obs,
+    ObsBatch,
+)
 from common.service import BadInput, run_main, stop_on_signals
 from deploy.live.housemap import MapBuilder
 from deploy.live.scene import GraphModel, marker_update, pose_in_frame, stamp, transforms
@@ -147,6 +156,10 @@ class _Actor:
     goal_node: int = -1
     subgoal_node: int = -1
     markers_dirty: bool = True
+    process: bool = False
+    """An actor process stepping K > 1 envs: its ``obs_batch`` messages arrive under its key
+    and each entry is drawn as its own env ``<actor>-<k>``; the process itself has no camera
+    or pose to draw."""
 
 
 class _Snapshot:
@@ -356,16 +369,22 @@ class LiveView:
     def _send_actors(self, now: float) -> None:
         period = 1.0 / self.live.camera_hz if self.live.camera_hz > 0 else 0.0
         poses: dict[str, list[float]] = {}
-        for ident, a in self.actors.items():
-            o = self._due(ident, a, now, period)
-            if o is not None:
+        for ident, a in list(self.actors.items()):
+            for o in self._due(ident, a, now, period):
+                env = a if o.actor == ident else self._actor(o.actor)
+                if env is None:
+                    continue
                 t_ns = round(o.t * 1e9)
-                a.camera.log(CompressedImage(timestamp=stamp(t_ns), frame_id=f"camera_{ident}",
-                                             data=o.image, format=_image_format(o.image)),
-                             log_time=time.time_ns())
-                a.pose.log(pose_in_frame(ident, list(o.pose), t_ns), log_time=time.time_ns())
-                a.pose_xyzyaw = list(o.pose)
+                env.camera.log(CompressedImage(timestamp=stamp(t_ns),
+                                               frame_id=f"camera_{o.actor}", data=o.image,
+                                               format=_image_format(o.image)),
+                               log_time=time.time_ns())
+                env.pose.log(pose_in_frame(o.actor, list(o.pose), t_ns), log_time=time.time_ns())
+                env.pose_xyzyaw = list(o.pose)
                 self.counts["camera_sent"] += 1
+        for ident, a in self.actors.items():
+            if a.process:
+                continue
             poses[ident] = a.pose_xyzyaw
             if a.markers_dirty:
                 a.markers_dirty = False
@@ -376,20 +395,25 @@ class LiveView:
             self.next_tf = now + (period or 0.05)
             self.tf.log(transforms(self.origin, poses, time.time_ns()), log_time=time.time_ns())
 
-    def _due(self, ident: str, a: _Actor, now: float, period: float) -> Obs | None:
-        """The actor's newest observation, decoded and checked, when a frame is due."""
+    def _due(self, ident: str, a: _Actor, now: float, period: float) -> list[Obs]:
+        """The actor process's newest step, decoded and checked, when a frame is due: its
+        ``obs``, or the K entries of its ``obs_batch`` (each an env ``<ident>-<k>``)."""
         s = a.latest
         if s is None or now - a.last_sent < period:
-            return None
+            return []
         a.latest, a.last_sent = None, now
         try:
-            o = wire.decode(Obs, s.payload, self.cfg.transport.max_message_bytes)
-            if o.actor != ident:
-                raise wire.WireError("bad_field", f"actor {o.actor!r} differs from key {s.key}")
+            m = wire.decode_any((Obs, ObsBatch), s.payload, self.cfg.transport.max_message_bytes)
+            assert isinstance(m, (Obs, ObsBatch))
+            if m.actor != ident:
+                raise wire.WireError("bad_field", f"actor {m.actor!r} differs from key {s.key}")
         except wire.WireError as exc:
             self.bad.drop(s.key, exc.reason, str(exc))
-            return None
-        return o
+            return []
+        if isinstance(m, ObsBatch):             # checked: every entry is one of ident's envs
+            a.process = True
+            return list(m.obs)
+        return [m]
 
     def _send_map(self) -> None:
         b = self.map_builder

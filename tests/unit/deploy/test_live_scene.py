@@ -95,7 +95,8 @@ def test_the_shipped_layout_is_the_generated_one():
         "deploy/foxglove_layout.json is stale: run python -m deploy.live.layout"
     doc = json.loads(SHIPPED.read_text())
     text = json.dumps(doc)
-    for topic in ("/dgmem/graph/scene", "/dgmem/actor0/camera", "/dgmem/map/image",
+    for topic in ("/dgmem/graph/scene", "/dgmem/actor0-0/camera", "/dgmem/actor1-3/pose",
+                  "/dgmem/map/image",
                   "/dgmem/training.nodes", "/dgmem/live/stats"):
         assert topic in text
 
