@@ -22,6 +22,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 STEPS = 386           # 2 actors x (3 segments of 64 transitions + 1 observation): 3 updates
 SETS = ["learner.nsteps=64", "learner.fc_sizes=[32,32]", "learner.gru_size=16",
         "train.imitation_batches=2", "train.seed=3"]
+K1 = ["--set", "sim.envs_per_actor=1"]     # STEPS counts on one env per actor
 
 
 def _run(args: list[str], timeout: float) -> None:
@@ -38,10 +39,10 @@ def _log(run_dir: Path) -> list[dict]:
 
 def test_train_and_up_share_the_training_cadence(tmp_path):
     _run(["train", "--scene", "studio", "--steps", str(STEPS), "--actors", "2",
-          "--run-dir", str(tmp_path / "train"), "--json"], 300)
+          "--run-dir", str(tmp_path / "train"), "--json", *K1], 300)
     port = free_port()
     _run(["up", "--actors", "2", "--steps", str(STEPS), "--run-dir", str(tmp_path / "up"),
-          "--set", f"transport.router=tcp/127.0.0.1:{port}"], 300)
+          "--set", f"transport.router=tcp/127.0.0.1:{port}", *K1], 300)
     train, up = _log(tmp_path / "train"), _log(tmp_path / "up")
     assert len(train) == 3
     assert abs(len(up) - len(train)) <= 1, (train, up)

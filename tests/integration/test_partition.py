@@ -121,7 +121,8 @@ def test_an_actor_partitioned_for_30_s_rejoins_and_what_it_lost_is_counted(netns
     port = free_port()
     namespace = f"p{port}"
     sets = ["--config", str(certs / "secure.toml"), "--set", f"transport.namespace={namespace}",
-            "--set", "learner.nsteps=128", "--set", "learner.segment_wait_s=5"]
+            "--set", "learner.nsteps=128", "--set", "learner.segment_wait_s=5",
+            "--set", "sim.envs_per_actor=1"]        # the far actor's obs are read one by one
     run_dir, far_dir = tmp_path / "run", tmp_path / "far"
     stack = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
                               "--steps", "0", "--run-dir", str(run_dir), *sets, "--set",

@@ -50,7 +50,8 @@ def stack(tmp_path):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     sets = ["--set", f"transport.router={endpoint}", "--set", "learner.nsteps=128",
-            "--set", f"transport.namespace=t{port}"]
+            "--set", f"transport.namespace=t{port}",
+            "--set", "sim.envs_per_actor=1"]   # per-actor channels and counts below
     run_dir = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "2",
                              "--steps", "2500", "--run-dir", str(run_dir), "--record", *sets],
@@ -181,7 +182,8 @@ def test_a_mixed_run_with_the_reference_robot_driver(tmp_path, mode):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     sets = ["--set", f"transport.router={endpoint}", "--set", "learner.nsteps=64",
-            "--set", f"transport.namespace=m{port}"]
+            "--set", f"transport.namespace=m{port}",
+            "--set", "sim.envs_per_actor=1"]   # 2 tracks: one sim env, one robot
     run_dir = tmp_path / "run"
     up = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
                            "--robot", "bot" if mode == "native" else "bot,mode=ros2dds",

@@ -54,7 +54,8 @@ def test_training_resumes_from_an_old_checkpoint(tmp_path):
     old = json.loads((run / "summary.json").read_text())
     r = _dgmem("train", "--scene", "studio", "--steps", "130", "--run-dir", str(run), "--json",
                "--set", "learner.nsteps=64", "--set", "learner.fc_sizes=[32,32]",
-               "--set", "learner.gru_size=16")
+               "--set", "learner.gru_size=16",
+               "--set", "sim.envs_per_actor=1")           # the old run had one env
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads(r.stdout.strip().splitlines()[-1])
     assert s["policy_version"] == old["policy_version"] + 1       # one more update on top

@@ -11,8 +11,10 @@ import pytest
 
 from tests.smoke.test_cli import assert_one_line_error, dgmem
 
+# one env per actor: the budgets below count on one robot's segments (K > 1 runs give each env
+# a share of --steps; those are run with sim.envs_per_actor=2 explicitly)
 FAST = ["--set", "learner.nsteps=64", "--set", "learner.fc_sizes=[64, 64]",
-        "--set", "learner.gru_size=32"]
+        "--set", "learner.gru_size=32", "--set", "sim.envs_per_actor=1"]
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +47,7 @@ def test_train_with_two_envs_per_actor_runs_end_to_end(tmp_path: Path):
     """2 actors x 2 envs (issue 14): 4 robots, 4 tracks, and the update cadence per env step
     of one env per actor (each update trains on train.actors = 2 segments)."""
     res = dgmem("train", "--scene", "studio", "--steps", "520", "--run-dir", str(tmp_path),
-                "--json", *FAST, "--set", "sim.envs_per_actor=2")
+                "--json", *FAST[:-2], "--set", "sim.envs_per_actor=2")
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout.strip().splitlines()[-1])
     assert s["env_steps"] == 520 and s["envs_per_actor"] == 2 and s["nodes"] > 3
@@ -55,7 +57,7 @@ def test_train_with_two_envs_per_actor_runs_end_to_end(tmp_path: Path):
     assert len(rows) == 4 and all(r["segments"] == 2 for r in rows)
     # a budget that 4 envs do not divide still ends on it exactly (as dgmem up's quotas)
     res = dgmem("train", "--scene", "studio", "--steps", "7", "--run-dir", str(tmp_path / "b"),
-                "--json", *FAST, "--set", "sim.envs_per_actor=2")
+                "--json", *FAST[:-2], "--set", "sim.envs_per_actor=2")
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout.strip().splitlines()[-1])["env_steps"] == 7
 
