@@ -51,3 +51,21 @@ def test_the_noise_table_takes_tau_0_from_the_navigation_run_of_the_same_key(tmp
     md = render(tmp_path).read_text()
     assert "| studio | reading | 0.90 / 0.60 / 0.50 | 0.50 / 0.30 / 2.00 |" in md
     assert "noise, studio, reading: tau 0.3 costs 40 points" in md
+
+
+def test_success_by_distance_comes_from_the_episodes_of_the_shipped_set():
+    """A baseline row has only per-episode outcomes: its bins come from the house's episode
+    set; DGMem's row carries its evaluation's own by_range."""
+    from deploy.episodes import EPISODE_DIR
+    from deploy.experiments.report import range_table
+    eps = json.loads((EPISODE_DIR / "studio.json").read_text())["episodes"]
+    near = [i for i, e in enumerate(eps) if e["range"] == "1-3m"]
+    per = [{"episode": i, "success": i in near[:3]} for i in range(len(eps))]
+    rows = [{"preset": "studio", "method": "bc", "per_episode": per},
+            {"preset": "studio", "method": "dgmem",
+             "by_range": {"1-3m": {"success": 0.5}, "3-5m": {"success": 0.25}}}]
+    lines = range_table(rows)
+    near_row = next(x for x in lines if x.startswith("| studio | 1-3m |"))
+    assert near_row == f"| studio | 1-3m | 0.50 | {3 / len(near):.2f} |"
+    far_row = next(x for x in lines if x.startswith("| studio | 5-8m |"))
+    assert far_row == "| studio | 5-8m | – | 0.00 |"
