@@ -11,11 +11,13 @@ of it at once, and after a refresh at most every ``live.snapshot_s`` (every enti
 for a big graph, whose snapshot costs O(graph) to build); the refresh's differences go out
 as a delta otherwise.
 
-Channels (the layout ``deploy/foxglove_layout.json`` opens them):
+Channels (the layout ``deploy/foxglove_layout.json`` opens them); ``<actor>`` is a robot: an
+actor id, or an env id ``<actor>-<k>`` of an actor process stepping K > 1 envs (whose steps
+arrive as ``obs_batch`` messages):
 
 | topic | schema |
 |---|---|
-| ``/dgmem/<actor>/camera`` | ``foxglove.CompressedImage`` (JPEG as the actor sent it); ``<actor>`` is an env id ``<actor>-<k>`` for an actor process of K > 1 envs (an ``obs_batch``), and so below |
+| ``/dgmem/<actor>/camera`` | ``foxglove.CompressedImage`` (JPEG as the actor sent it) |
 | ``/dgmem/<actor>/pose`` | ``foxglove.PoseInFrame`` (frame ``odom_<actor>``) |
 | ``/dgmem/<actor>/goal`` | JSON: ``episode``, ``goal``, ``subgoal`` |
 | ``/dgmem/graph/scene`` | ``foxglove.SceneUpdate`` (``deploy.live.scene``) |
