@@ -146,7 +146,7 @@ def zenoh_ms_per_message(cfg: Config, payload: bytes, n: int) -> float:
 
 def measure(cfg: Config, scene: str, actors: int, envs: int, rounds: int) -> dict[str, Any]:
     """One row: ms per env step by part, for ``actors`` x ``envs`` envs, over ``rounds``
-    rounds of updates (each N x K x 256 env steps) after one warm-up round."""
+    rounds of updates (each N x K x ``learner.nsteps`` env steps) after one warm-up round."""
     import torch
 
     from deploy.train import Trainer, make_world

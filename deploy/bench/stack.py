@@ -134,7 +134,11 @@ def measure(cmd: list[str], run_dir: Path, round_steps: int, seconds: float,
             warmup_s: float, timeout_s: float) -> Window:
     """Run ``cmd`` (a ``dgmem train`` or ``dgmem up`` writing ``run_dir``), measure the window
     described in the module docstring, then stop it (SIGINT, then SIGKILL of its group)."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    # stderr to a file, not a pipe: nobody reads it while the run goes, and a full pipe
+    # would block the run's logging (and the run) after 64 kB
+    err_path = run_dir.parent / f"{run_dir.name}.stderr"
+    err_file = open(err_path, "wb")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file,
                             start_new_session=True)
     log = run_dir / "learner_log.jsonl"
     seen, start, end = 0, None, None
@@ -143,7 +147,7 @@ def measure(cmd: list[str], run_dir: Path, round_steps: int, seconds: float,
     try:
         while end is None:
             if proc.poll() is not None:
-                err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+                err = err_path.read_bytes().decode(errors="replace")
                 raise RuntimeError(f"{cmd[3]} exited ({proc.returncode}) before the window "
                                    f"closed: {err.strip().splitlines()[-1:] }")
             if time.monotonic() - t_begin > timeout_s:
@@ -174,8 +178,7 @@ def measure(cmd: list[str], run_dir: Path, round_steps: int, seconds: float,
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(10)
-        if proc.stderr:
-            proc.stderr.close()
+        err_file.close()
     assert start is not None and end is not None
     steps = end.env_steps - start.env_steps
     dropped = end.dropped - start.dropped
