@@ -43,6 +43,8 @@ def test_bench_encoder_reports_each_candidate(capsys):
     (["bench", "stack", "--envs-per-actor", "1,x"], "--envs-per-actor must be comma-separated"),
     (["bench", "stack", "--actors", "0"], "--actors must be in [1, 16]"),
     (["bench", "transport", "--envs", "65"], "--envs must be in [1, 64]"),
+    (["bench", "cost", "--rounds", "0"], "--rounds >= 1"),
+    (["bench", "cost", "--envs-per-actor", "0"], "--envs-per-actor must be in [1, 64]"),
 ])
 def test_bad_bench_arguments_are_one_line_errors_with_exit_2(capsys, argv, msg):
     assert main(argv) == 2
