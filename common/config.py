@@ -286,6 +286,10 @@ class ExperimentConfig:
     dagger_decay: float = doc("dagger: beta_i = dagger_decay ** i, the chance the expert acts "
                               "in round i (round 0: the expert alone)")
     dagger_epochs: int = doc("dagger: passes over the aggregated data after each round")
+    train_distance_bins: list[float] = doc(
+        "geodesic ranges (metres, as eval.distance_bins) of the baselines' training start-goal "
+        "pairs; [] = eval.distance_bins. Other ranges make other cells, named __pairs<bins> "
+        "(the dense-PPO sanity check trains on [1, 2])")
 
 
 @dataclass(frozen=True)
@@ -1046,6 +1050,10 @@ def _validate_experiment(x: ExperimentConfig) -> list[str]:
     for m in x.noise_models:
         if m not in ("drift", "reading"):
             c.fail(f"experiment.noise_models: unknown model {m!r} (known: drift, reading)")
+    b = x.train_distance_bins
+    if b and (len(b) < 2 or b[0] < 0 or any(hi <= lo for lo, hi in zip(b, b[1:]))):
+        c.fail(f"experiment.train_distance_bins must be [] or >= 2 increasing distances >= 0 "
+               f"(metres), got {b}")
     return c.errs
 
 

@@ -88,7 +88,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     bad = [m for m in models if m not in ("drift", "reading")]
     if bad:
         raise InvalidInput(f"--models: unknown model {', '.join(bad)} (known: drift, reading)")
-    todo = cells(args.which, methods, presets, seeds, steps, taus, models)
+    todo = cells(args.which, methods, presets, seeds, steps, taus, models,
+                 x.train_distance_bins)
     runner = Runner(cfg, Path(args.results), Path(args.runs), progress=True)
     if args.list:
         for c in todo:

@@ -22,8 +22,9 @@ the memory or learner cores (the layering tests keep those free of ground truth)
 
 The expert is ``services/actor/sim/expert.py``, the ground-truth controller of ``dgmem eval
 --oracle policy``. Training episodes are random start/goal pairs in the distance ranges of
-``eval.distance_bins``, drawn from the cell's seed (never the episode-set file's seed); an
-episode ends on arrival (geodesic < ``eval.success_distance``) or after ``eval.max_steps``.
+``experiment.train_distance_bins`` (by default ``eval.distance_bins``), drawn from the cell's
+seed (never the episode-set file's seed); an episode ends on arrival (geodesic <
+``eval.success_distance``) or after ``eval.max_steps``.
 
 Evaluation (:func:`evaluate_policy`): the house's episode-set file, the same success rule as
 ``dgmem eval`` (geodesic distance below ``eval.success_distance`` at the end). These policies
@@ -95,7 +96,8 @@ class House:
 
     def pairs(self, n: int, rng: np.random.Generator) -> list[tuple[Pose3, Pose3, float]]:
         from deploy.evaluate import _episodes
-        return _episodes(self.gt, n, list(self.cfg.eval.distance_bins), rng)
+        bins = self.cfg.experiment.train_distance_bins or self.cfg.eval.distance_bins
+        return _episodes(self.gt, n, list(bins), rng)
 
     def start(self, s0: Pose3, goal: Pose3) -> tuple[np.ndarray, np.ndarray]:
         """Place the robot at ``s0``: (observation feature, goal feature)."""
@@ -410,9 +412,10 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
                     f"({len(successes)} episodes)")
     if ckpt is not None:
         _save(ckpt, {"learner": learner.state_dict(), "episode": episode})
-    recent = successes[-100:]
+    recent, first = successes[-100:], successes[:100]
     return learner.net, {"env_steps": learner.c.env_steps, "updates": learner.c.updates,
                          "train_episodes": len(successes),
+                         "train_success_first100": float(np.mean(first)) if first else 0.0,
                          "train_success_last100": float(np.mean(recent)) if recent else 0.0}
 
 

@@ -50,10 +50,13 @@ class Cell:
     steps: int
     model: str = ""          # noise: sim.odom_model
     tau: float = 0.0         # noise: sim.odom_noise_tau
+    pairs: tuple[float, ...] = ()   # navigate baselines: experiment.train_distance_bins
 
     @property
     def name(self) -> str:
         base = f"{self.method}__{self.preset}__s{self.seed}__{self.steps}"
+        if self.pairs:
+            base += "__pairs" + "-".join(f"{b:g}" for b in self.pairs)
         return base + (f"__{self.model}-t{self.tau:g}" if self.experiment == "noise" else "")
 
     def dgmem_key(self) -> str:
@@ -64,8 +67,14 @@ class Cell:
 
 def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
           seeds: Sequence[int], steps: int, taus: Sequence[float] = (),
-          models: Sequence[str] = ()) -> list[Cell]:
-    """The table's cells, house by house (every method of a house before the next house)."""
+          models: Sequence[str] = (), pairs: Sequence[float] = ()) -> list[Cell]:
+    """The table's cells, house by house (every method of a house before the next house).
+    ``pairs``: the baselines' own training ranges (``experiment.train_distance_bins``); only
+    navigation baselines train on start-goal pairs, so nothing else takes them."""
+    if pairs and (experiment != "navigate" or "dgmem" in methods):
+        raise InvalidInput("experiment.train_distance_bins sets the navigation baselines' "
+                           "training pairs: use it with `navigate --methods` of baselines only "
+                           "(DGMem trains without goals from the simulator)")
     out = []
     for seed in seeds:
         for preset in presets:
@@ -74,7 +83,8 @@ def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
                     for tau in taus:
                         out.append(Cell(experiment, "dgmem", preset, seed, steps, model, tau))
             else:
-                out += [Cell(experiment, m, preset, seed, steps) for m in methods]
+                out += [Cell(experiment, m, preset, seed, steps, pairs=tuple(pairs))
+                        for m in methods]
     return out
 
 
@@ -145,7 +155,8 @@ class Runner:
         from deploy.experiments.navigate import run_baseline
         cfg = self._house_cfg(cell)
         return {"method": cell.method, "preset": cell.preset, "seed": cell.seed,
-                "steps": cell.steps,
+                "steps": cell.steps, **({"train_distance_bins": list(cell.pairs)}
+                                        if cell.pairs else {}),
                 **run_baseline(cfg, cell.method, cell.steps, cell.seed, work,
                                self._episodes(cfg, cell.preset), self.log, self.progress)}
 
@@ -153,7 +164,8 @@ class Runner:
         sim: dict[str, object] = {"preset": cell.preset, "scene_file": ""}
         if cell.tau > 0:
             sim.update(odom_noise_tau=cell.tau, odom_model=cell.model)
-        return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed})
+        return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed},
+                              experiment={"train_distance_bins": list(cell.pairs)})
 
     def _dgmem_dir(self, cell: Cell) -> Path:
         return self.runs / "dgmem" / cell.dgmem_key()

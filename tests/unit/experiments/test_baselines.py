@@ -162,3 +162,36 @@ def test_the_random_reference_acts_uniformly_with_the_policys_interface():
             for _ in range(3000)]
     counts = np.bincount(acts, minlength=3) / 3000
     assert np.allclose(counts, 1 / 3, atol=0.03)
+
+
+def test_training_pairs_come_from_the_baselines_own_ranges_when_set(studio):
+    """experiment.train_distance_bins (the dense-PPO sanity check's near goals) replaces
+    eval.distance_bins for the training pairs only."""
+    rng = np.random.default_rng(3)
+    default = [d for _, _, d in studio.pairs(6, rng)]
+    assert max(default) >= 3.0                      # the eval bins cycle up to 8 m
+    import dataclasses
+    near = with_overrides(studio.cfg, experiment={"train_distance_bins": [1.0, 2.0]})
+    ds = [d for _, _, d in dataclasses.replace(studio, cfg=near).pairs(6, rng)]
+    assert all(1.0 <= d < 2.0 for d in ds), ds
+
+
+def test_a_cell_with_its_own_training_pairs_is_another_cell_and_dgmem_refuses_them():
+    from common.errors import InvalidInput
+    from deploy.experiments.runner import cells
+    plain, = cells("navigate", ["ppo_dense"], ["studio"], [0], 2000)
+    near, = cells("navigate", ["ppo_dense"], ["studio"], [0], 2000, pairs=[1.0, 2.0])
+    assert plain.name == "ppo_dense__studio__s0__2000"
+    assert near.name == "ppo_dense__studio__s0__2000__pairs1-2"
+    with pytest.raises(InvalidInput, match="baselines"):
+        cells("navigate", ["dgmem", "ppo_dense"], ["studio"], [0], 2000, pairs=[1.0, 2.0])
+    with pytest.raises(InvalidInput):
+        cells("explore", ["random"], ["studio"], [0], 2000, pairs=[1.0, 2.0])
+
+
+def test_the_config_refuses_training_ranges_that_do_not_increase():
+    from common.errors import ConfigError
+    with pytest.raises(ConfigError, match="train_distance_bins"):
+        load_config(overrides=["experiment.train_distance_bins=[2.0, 1.0]"])
+    assert load_config(overrides=["experiment.train_distance_bins=[1.0, 2.0]"]) \
+        .experiment.train_distance_bins == [1.0, 2.0]

@@ -69,3 +69,22 @@ def test_success_by_distance_comes_from_the_episodes_of_the_shipped_set():
     assert near_row == f"| studio | 1-3m | 0.50 | {3 / len(near):.2f} |"
     far_row = next(x for x in lines if x.startswith("| studio | 5-8m |"))
     assert far_row == "| studio | 5-8m | – | 0.00 |"
+
+
+def test_a_baseline_trained_on_near_goals_is_a_sanity_row_not_a_table_cell(tmp_path: Path):
+    per = [{"episode": i, "success": i % 2 == 0, "spl": 0.0, "dts": 1.0, "steps": 9}
+           for i in range(6)]
+    _row(tmp_path, "navigate", "ppo_dense__studio", method="ppo_dense", preset="studio",
+         seed=0, steps=2000, success=0.2, spl=0.1, dts=2.0, per_episode=per)
+    _row(tmp_path, "navigate", "random__studio", method="random", preset="studio", seed=0,
+         steps=2000, success=0.3, spl=0.1, dts=2.0, per_episode=per)
+    _row(tmp_path, "navigate", "ppo_dense__studio__pairs1-2", method="ppo_dense",
+         preset="studio", seed=0, steps=2000, success=0.6, spl=0.4, dts=1.0,
+         train_distance_bins=[1.0, 2.0], per_episode=[{**e, "success": True} for e in per],
+         train={"train_success_first100": 0.3, "train_success_last100": 0.9})
+    md = render(tmp_path).read_text()
+    table = md.split("### Navigation success by start-goal distance")[0]
+    assert "| studio | 2000 | 0.20" in table          # the main cell is the plain one
+    sanity = md.split("### Sanity checks")[1].split("\n## ")[0]
+    assert "| studio | ppo_dense | 2000 | 1, 2 | 0.30 → 0.90 | 0.60 (1-3m: 1.00) | 0.50 |" \
+        in sanity
