@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import json
+import re
 import socket
 import struct
 import threading
@@ -24,6 +25,9 @@ from collections.abc import Callable
 from typing import Any
 
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+_UNKNOWN_CHANNEL = re.compile(r"Unknown channel ID: (\d+)")
+RETRY_S = 0.05            # the n-th retry waits n * RETRY_S
+MAX_RETRIES = 10
 
 
 def _message_class(schema_name: str, schema_b64: str) -> Any:
@@ -51,6 +55,10 @@ class FoxgloveClient:
         self.connected = threading.Event()
         self.lock = threading.Lock()
         self._subs: dict[int, int] = {}           # subscription id -> channel id
+        self._retry: list[tuple[float, int]] = []  # (when, channel id) to subscribe again
+        self._tries: Counter[int] = Counter()
+        self.resubscribed = 0
+        self.status: list[str] = []               # the server's other status messages
         self._classes: dict[int, Any] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="foxglove-client")
@@ -81,21 +89,25 @@ class FoxgloveClient:
             next_id = 0
             while not self._stop.is_set():
                 try:
-                    msg = await asyncio.wait_for(ws.recv(), 0.2)
+                    msg = await asyncio.wait_for(ws.recv(), 0.05 if self._retry else 0.2)
                 except asyncio.TimeoutError:
-                    continue
-                if isinstance(msg, str):
-                    new = self._text(json.loads(msg))
-                    if new:
-                        subs = []
-                        for cid in new:
-                            self._subs[next_id] = cid
-                            subs.append({"id": next_id, "channelId": cid})
-                            next_id += 1
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                        if self.stall:
-                            break
-                else:
+                    msg = None
+                new = self._text(json.loads(msg)) if isinstance(msg, str) else []
+                now = time.monotonic()
+                due = [cid for t, cid in self._retry if t <= now and cid in self.channels]
+                self._retry = [(t, cid) for t, cid in self._retry if t > now]
+                new += due
+                self.resubscribed += len(due)
+                if new:
+                    subs = []
+                    for cid in new:
+                        self._subs[next_id] = cid
+                        subs.append({"id": next_id, "channelId": cid})
+                        next_id += 1
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    if self.stall:
+                        break
+                if isinstance(msg, bytes):
                     self._binary(msg)
             while self.stall and not self._stop.is_set():
                 await asyncio.sleep(0.1)           # connected, reading nothing
@@ -110,6 +122,22 @@ class FoxgloveClient:
                     self.topics[c["topic"]] = c
                 if self.want is None or self.want(c["topic"]):
                     new.append(c["id"])
+        elif d.get("op") == "status":
+            # foxglove-sdk 0.30 sends a new channel's advertisement before it registers the
+            # channel for this client: a subscription sent at once is refused. Ask again a
+            # little later (an app would show that channel empty until it reconnects).
+            m = _UNKNOWN_CHANNEL.search(str(d.get("message", "")))
+            if m:
+                cid = int(m.group(1))
+                for sub in [s for s, c in self._subs.items() if c == cid]:
+                    del self._subs[sub]
+                self._tries[cid] += 1
+                if self._tries[cid] <= MAX_RETRIES:
+                    self._retry.append((time.monotonic() + RETRY_S * self._tries[cid], cid))
+                else:
+                    self.errors.append(f"channel {cid}: refused {MAX_RETRIES} times")
+            else:
+                self.status.append(str(d.get("message", "")))
         elif d.get("op") == "unadvertise":
             with self.lock:
                 for cid in d.get("channelIds", []):

@@ -50,6 +50,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -67,6 +68,7 @@ from foxglove.websocket import ServerListener
 from common import heartbeat, keys, wire
 from common.bus import Sample
 from common.config import Config, load_config
+from common.errors import InvalidInput
 from common.messages import (
     MAX_PAGE,
     EdgesReply,
@@ -76,6 +78,7 @@ from common.messages import (
     NodesReply,
     Obs,
     ObsBatch,
+    env_id,
 )
 from common.service import BadInput, run_main, stop_on_signals
 from deploy.live.housemap import MapBuilder
@@ -148,9 +151,10 @@ class _LossyCounter(logging.Handler):
 
 @dataclass
 class _Actor:
-    camera: CompressedImageChannel
-    pose: PoseInFrameChannel
-    goal: foxglove.Channel
+    ident: str
+    camera: CompressedImageChannel | None = None
+    pose: PoseInFrameChannel | None = None
+    goal: foxglove.Channel | None = None
     last_sent: float = 0.0
     latest: Sample | None = None
     """The newest observation not yet sent, as received (decoded only when sent)."""
@@ -162,6 +166,16 @@ class _Actor:
     """An actor process stepping K > 1 envs: its ``obs_batch`` messages arrive under its key
     and each entry is drawn as its own env ``<actor>-<k>``; the process itself has no camera
     or pose to draw."""
+
+    def declare(self, ctx: foxglove.Context) -> _Actor:
+        """Its camera, pose and goal channels, created when first needed (an actor process
+        stepping K > 1 envs never needs them: its envs are drawn)."""
+        if self.camera is None:
+            self.camera = CompressedImageChannel(f"/dgmem/{self.ident}/camera", context=ctx)
+            self.pose = PoseInFrameChannel(f"/dgmem/{self.ident}/pose", context=ctx)
+            self.goal = foxglove.Channel(f"/dgmem/{self.ident}/goal", schema=GOAL_SCHEMA,
+                                         context=ctx)
+        return self
 
 
 class _Snapshot:
@@ -219,7 +233,11 @@ class LiveView:
     """The view's state and its loop body (:meth:`step`); :func:`run` drives it."""
 
     def __init__(self, cfg: Config, bus: Any, port: int | None = None,
-                 clock: Any = time.time) -> None:
+                 clock: Any = time.time, actors: Sequence[str] = (),
+                 robots: Sequence[str] = ()) -> None:
+        """``actors`` (simulated, ``sim.envs_per_actor`` robots each) and ``robots`` (one
+        robot each) are the actor processes the supervisor starts: their channels are
+        declared before the server listens (see below)."""
         self.cfg, self.bus, self.clock = cfg, bus, clock
         self.live = cfg.live
         self.ns = cfg.transport.namespace
@@ -231,25 +249,48 @@ class LiveView:
         foxglove.set_log_level("INFO")          # the SDK's lines reach Python logging
         self.ctx = foxglove.Context()
         self.listener = _Listener()
-        self.server = foxglove.start_server(
-            name=f"dgmem {self.ns}", host=self.live.host,
-            port=self.live.port if port is None else port, context=self.ctx,
-            server_listener=self.listener, message_backlog_size=self.live.backlog)
-        self.port = self.server.port
         c = self.ctx
         self.scene = SceneUpdateChannel(SCENE_TOPIC, context=c)
         self.actor_scene = SceneUpdateChannel(ACTORS_TOPIC, context=c)
         self.tf = FrameTransformsChannel("/tf", context=c)
         self.training = foxglove.Channel(TRAINING_TOPIC, schema=TRAINING_SCHEMA, context=c)
         self.stats_ch = foxglove.Channel(STATS_TOPIC, schema=STATS_SCHEMA, context=c)
-        self.map_grid: GridChannel | None = None
-        self.map_image: CompressedImageChannel | None = None
-        self.model = GraphModel()
         self.actors: dict[str, _Actor] = {}
         self.metric_channels: dict[tuple[str, str], foxglove.Channel] = {}
-        self.latest_metrics: dict[tuple[str, str], dict[str, float]] = {}
         self.bad = BadInput()
         self.counts: Counter[str] = Counter()
+        self.map_builder = MapBuilder(cfg.sim, time.time_ns()) if self.live.map else None
+        self.map_grid: GridChannel | None = None
+        self.map_image: CompressedImageChannel | None = None
+        if self.map_builder is not None:
+            self.map_grid = GridChannel("/dgmem/map/grid", context=c)
+            self.map_image = CompressedImageChannel("/dgmem/map/image", context=c)
+        self.map_origin = False
+        self.map_sent = False
+        # Channels known in advance are declared before the server listens. foxglove-sdk
+        # 0.30 sends a new channel's advertisement to connected clients before it registers
+        # the channel for them, so a client that subscribes at once can be refused ("unknown
+        # channel") and never hear that channel; a channel declared before it connected is
+        # in its first advertisement and safe. Channels of ids not named here (a robot that
+        # joins later, ``dgmem view``) are still created when they first appear.
+        k = cfg.sim.envs_per_actor
+        for a in actors:
+            self._metric_channel(("actor", a))
+            for ident in ([a] if k == 1 else [env_id(a, j) for j in range(k)]):
+                self._actor(ident)
+        for r in robots:
+            self._metric_channel(("actor", r))
+            self._actor(r)
+        if actors or robots:
+            self._metric_channel(("memory", "main"))
+            self._metric_channel(("learner", "main"))
+        self.server = foxglove.start_server(
+            name=f"dgmem {self.ns}", host=self.live.host,
+            port=self.live.port if port is None else port, context=self.ctx,
+            server_listener=self.listener, message_backlog_size=self.live.backlog)
+        self.port = self.server.port
+        self.model = GraphModel()
+        self.latest_metrics: dict[tuple[str, str], dict[str, float]] = {}
         self.origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.subs = {"graph": bus.subscribe(keys.graph_changes(self.ns), QUEUE["graph"],
                                             QUEUE_BYTES),
@@ -265,8 +306,6 @@ class LiveView:
         self.next_stats = now
         self.next_tf = now
         self.last_full = 0.0
-        self.map_builder = MapBuilder(cfg.sim, time.time_ns()) if self.live.map else None
-        self.map_sent = False
 
     # -- input -----------------------------------------------------------------------------
 
@@ -296,6 +335,7 @@ class LiveView:
             a = self._actor(g.actor)
             if a is not None:
                 a.goal_node, a.subgoal_node, a.markers_dirty = g.goal, g.subgoal, True
+                assert a.goal is not None
                 a.goal.log(json.dumps({"episode": g.episode, "goal": g.goal,
                                        "subgoal": g.subgoal}).encode(), log_time=time.time_ns())
         elif name == "metrics":
@@ -305,35 +345,38 @@ class LiveView:
             # kept undecoded: only the newest of each actor is decoded, when its frame is due
             # (the key names the actor; the decode checks that the message agrees)
             ident = s.key.rsplit("/", 1)[-1]
-            a = self._actor(ident) if _CHUNK.match(ident) else None
+            a = self._actor(ident, declare=False) if _CHUNK.match(ident) else None
             if a is not None:
                 if a.latest is not None:
                     self.counts["camera_skipped"] += 1
                 a.latest = s
 
-    def _actor(self, ident: str) -> _Actor | None:
+    def _actor(self, ident: str, declare: bool = True) -> _Actor | None:
+        """The robot (or actor process) ``ident``; with ``declare`` its channels exist."""
         a = self.actors.get(ident)
         if a is None:
             if len(self.actors) >= MAX_ACTORS:
                 self.counts["actors_refused"] += 1
                 return None
-            c = self.ctx
-            a = self.actors[ident] = _Actor(
-                CompressedImageChannel(f"/dgmem/{ident}/camera", context=c),
-                PoseInFrameChannel(f"/dgmem/{ident}/pose", context=c),
-                foxglove.Channel(f"/dgmem/{ident}/goal", schema=GOAL_SCHEMA, context=c))
-        return a
+            a = self.actors[ident] = _Actor(ident)
+        return a.declare(self.ctx) if declare else a
 
-    def _metrics(self, m: Metrics) -> None:
-        key = (m.role, m.id)
+    def _metric_channel(self, key: tuple[str, str]) -> foxglove.Channel | None:
         ch = self.metric_channels.get(key)
         if ch is None:
             if len(self.metric_channels) >= MAX_SENDERS or not (
-                    _CHUNK.match(m.role) and _CHUNK.match(m.id)):
+                    _CHUNK.match(key[0]) and _CHUNK.match(key[1])):
                 self.counts["metrics_refused"] += 1
-                return
+                return None
             ch = self.metric_channels[key] = foxglove.Channel(
-                f"/dgmem/metrics/{m.role}/{m.id}", schema=METRICS_SCHEMA, context=self.ctx)
+                f"/dgmem/metrics/{key[0]}/{key[1]}", schema=METRICS_SCHEMA, context=self.ctx)
+        return ch
+
+    def _metrics(self, m: Metrics) -> None:
+        key = (m.role, m.id)
+        ch = self._metric_channel(key)
+        if ch is None:
+            return
         self.latest_metrics[key] = dict(m.values)
         ch.log(json.dumps(dict(m.values)).encode(), log_time=time.time_ns())
         self._training()
@@ -354,7 +397,8 @@ class LiveView:
     # -- output ----------------------------------------------------------------------------
 
     def _watching_actors(self) -> bool:
-        return any(a.camera.has_sinks() or a.pose.has_sinks() for a in self.actors.values()) \
+        return any(a.camera is not None and a.pose is not None and (
+            a.camera.has_sinks() or a.pose.has_sinks()) for a in self.actors.values()) \
             or self.tf.has_sinks() or self.actor_scene.has_sinks()
 
     def _update_obs_subscription(self) -> None:
@@ -373,9 +417,10 @@ class LiveView:
         poses: dict[str, list[float]] = {}
         for ident, a in list(self.actors.items()):
             for o in self._due(ident, a, now, period):
-                env = a if o.actor == ident else self._actor(o.actor)
+                env = a.declare(self.ctx) if o.actor == ident else self._actor(o.actor)
                 if env is None:
                     continue
+                assert env.camera is not None and env.pose is not None
                 t_ns = round(o.t * 1e9)
                 env.camera.log(CompressedImage(timestamp=stamp(t_ns),
                                                frame_id=f"camera_{o.actor}", data=o.image,
@@ -421,13 +466,12 @@ class LiveView:
         b = self.map_builder
         if b is None or not b.done.is_set() or b.result is None:
             return
-        if self.map_grid is None:
-            self.origin = b.result.spawn
-            self.map_grid = GridChannel("/dgmem/map/grid", context=self.ctx)
-            self.map_image = CompressedImageChannel("/dgmem/map/image", context=self.ctx)
+        if not self.map_origin:
+            self.origin, self.map_origin = b.result.spawn, True
             self.map_sent = False
         if not self.map_sent:
             self.map_sent = True
+            assert self.map_grid is not None
             self.map_grid.log(b.result.grid, log_time=time.time_ns())
             assert self.map_image is not None
             self.map_image.log(b.result.image, log_time=time.time_ns())
@@ -519,7 +563,8 @@ def _image_format(data: bytes) -> str:
 
 
 def run(cfg: Config, connect: str | None = None, port: int | None = None,
-        stop: threading.Event | None = None) -> dict[str, float]:
+        stop: threading.Event | None = None, actors: Sequence[str] = (),
+        robots: Sequence[str] = ()) -> dict[str, float]:
     """Serve the view until ``stop`` (SIGINT/SIGTERM by default). Prints ``live view on
     ws://HOST:PORT`` once it listens (the supervisor and tests wait for it) and its counts as
     one JSON line on exit."""
@@ -528,7 +573,7 @@ def run(cfg: Config, connect: str | None = None, port: int | None = None,
     stop = stop if stop is not None else stop_on_signals(threading.Event())
     with ZenohBus.open(cfg.transport, connect) as bus:
         try:
-            view = LiveView(cfg, bus, port)
+            view = LiveView(cfg, bus, port, actors=actors, robots=robots)
         except RuntimeError as exc:          # foxglove-sdk: the port is taken, ...
             raise TransportError(f"cannot serve the live view on {cfg.live.host}:"
                                  f"{cfg.live.port if port is None else port}: {exc}") from None
@@ -553,13 +598,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--port", type=int, default=None, help="WebSocket port (live.port)")
     p.add_argument("--config", metavar="FILE")
     p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[])
+    p.add_argument("--actors", default="", metavar="ID,ID",
+                   help="simulated actor processes to expect (their channels are declared "
+                        "before the first viewer can connect)")
+    p.add_argument("--robots", default="", metavar="ID,ID",
+                   help="real-robot actor processes to expect (one robot each)")
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s",
                         stream=sys.stderr)
     cfg = load_config(args.config, args.set)
-    run(cfg, args.connect, args.port)
+    ids = [[i for i in v.split(",") if i] for v in (args.actors, args.robots)]
+    bad = [i for v in ids for i in v if not _CHUNK.match(i)]
+    if bad:
+        raise InvalidInput(f"--actors/--robots: bad actor id {bad[0]!r}")
+    run(cfg, args.connect, args.port, actors=ids[0], robots=ids[1])
     return 0
 
 

@@ -160,12 +160,22 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
                            "--connect", local_endpoint(endpoint),
                            "--config", str(run_dir / "config.toml")],
                           logs / "recorder.log"))
+    sims: list[str] = []
+    robots: list[str] = []
+    if "actors" in roles:
+        prefix = opts.actor_prefix or ("actor" if set(roles) == set(ROLES) else host_prefix())
+        sims = [f"{prefix}{i}" for i in range(opts.actors)]
+        robots = [f"robot{k}" for k in range(len(opts.robots))]
     if opts.live is not None:
         # a real robot's house has no ground truth: the simulated preset's map would be wrong
         no_map = ["--set", "live.map=false"] if opts.robots else []
+        # the actors it will hear from: their channels exist before a viewer can connect
+        expect = [*(["--actors", ",".join(sims)] if sims else []),
+                  *(["--robots", ",".join(robots)] if robots else [])]
         kids.append(Child("live", "live",
                           [py, "-m", "deploy.live", "--connect", endpoint, "--port",
-                           str(opts.live), "--config", str(run_dir / "config.toml"), *no_map],
+                           str(opts.live), "--config", str(run_dir / "config.toml"), *no_map,
+                           *expect],
                           logs / "live.log"))
     if "memory" in roles:
         kids.append(Child("memory", "memory", [py, "-m", "services.memory", *common],
@@ -174,19 +184,16 @@ def build_children(cfg: Config, opts: UpOptions, endpoint: str,
         kids.append(Child("learner", "learner", [py, "-m", "services.learner", *common],
                           logs / "learner.log"))
     if "actors" in roles:
-        prefix = opts.actor_prefix or ("actor" if set(roles) == set(ROLES) else host_prefix())
         # with --steps and only simulated actors, each runs its share and stops: the run
         # trains on exactly the steps asked for (a real robot's pace is its own: no quota)
         split = opts.steps > 0 and not opts.robots and opts.actors > 0
-        for i in range(opts.actors):
-            ident = f"{prefix}{i}"
+        for i, ident in enumerate(sims):
             quota = opts.steps // opts.actors + (i < opts.steps % opts.actors) if split else 0
             kids.append(Child(ident, "actor", [py, "-m", "services.actor", *common, "--id", ident,
                                                "--seed", str(cfg.train.seed + i),
                                                *(["--steps", str(quota)] if quota else [])],
                               logs / f"{ident}.log", quota=quota))
-        for k, spec in enumerate(opts.robots):
-            ident = f"robot{k}"
+        for ident, spec in zip(robots, opts.robots):
             kids.append(Child(ident, "actor", [py, "-m", "services.actor", *common, "--id", ident,
                                                "--robot", "zenoh", "--robot-key", spec],
                               logs / f"{ident}.log"))

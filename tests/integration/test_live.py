@@ -30,7 +30,10 @@ from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
-CAMERA, POSE, GOAL = "/dgmem/actor0/camera", "/dgmem/actor0/pose", "/dgmem/actor0/goal"
+# the default sim.envs_per_actor (4): actor0's steps arrive as obs_batch messages and each env
+# actor0-<k> is drawn as its own robot
+CAMERA, POSE, GOAL = "/dgmem/actor0-0/camera", "/dgmem/actor0-0/pose", "/dgmem/actor0-0/goal"
+CAMERA3 = "/dgmem/actor0-3/camera"
 SCENE, TRAINING, STATS = "/dgmem/graph/scene", "/dgmem/training", "/dgmem/live/stats"
 MEMORY_METRICS = "/dgmem/metrics/memory/main"
 
@@ -76,11 +79,7 @@ def stack(tmp_path_factory):
     # a small outbox and every camera frame sent: a viewer that stops reading fills it fast
     sets = ["--set", f"transport.router={endpoint}", "--set", f"transport.namespace=l{port}",
             "--set", "learner.nsteps=128", "--set", "live.camera_hz=0",
-            "--set", "live.backlog=8", "--set", "live.snapshot_s=2",
-            # one env per actor: at K = 4 one CI run saw a client's subscription to a channel
-            # advertised in the burst of new env channels refused as "unknown channel" (a
-            # foxglove-sdk race, not yet understood); K > 1 drawing is left to be tested
-            "--set", "sim.envs_per_actor=1"]
+            "--set", "live.backlog=8", "--set", "live.snapshot_s=2"]
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
                              "--steps", "0", "--run-dir", str(run_dir), "--live", str(ws), *sets],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -121,7 +120,7 @@ def _node_entities(updates) -> set[int]:
 def test_a_viewer_gets_camera_pose_scene_and_metrics(stack):
     c = _client(stack)
     assert c.subprotocol in ("foxglove.websocket.v1", "foxglove.sdk.v1")
-    wanted = {CAMERA, POSE, GOAL, SCENE, TRAINING, STATS, MEMORY_METRICS, "/tf"}
+    wanted = {CAMERA, CAMERA3, POSE, GOAL, SCENE, TRAINING, STATS, MEMORY_METRICS, "/tf"}
     wait_until(lambda: wanted <= c.advertised(), 90, f"the channels {sorted(wanted)}")
     assert c.topics[CAMERA]["schemaName"] == "foxglove.CompressedImage"
     assert c.topics[POSE]["schemaName"] == "foxglove.PoseInFrame"
@@ -132,11 +131,15 @@ def test_a_viewer_gets_camera_pose_scene_and_metrics(stack):
     rgb = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_COLOR)
     assert rgb is not None and rgb.shape == (64, 64, 3)
     pose = c.last(POSE)[-1]
-    assert pose.frame_id == "odom_actor0"
+    assert pose.frame_id == "odom_actor0-0"
     q = pose.pose.orientation
     assert math.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0, rel_tol=1e-6)
     frames = {(t.parent_frame_id, t.child_frame_id) for m in c.last("/tf") for t in m.transforms}
-    assert {("map", "graph"), ("graph", "odom_actor0"), ("odom_actor0", "base_actor0")} <= frames
+    assert {("map", "graph"), ("graph", "odom_actor0-0"), ("odom_actor0-0", "base_actor0-0"),
+            ("graph", "odom_actor0-3")} <= frames
+    assert not any("odom_actor0" == child for _, child in frames)   # the process is no robot
+    assert "/dgmem/actor0/camera" not in c.advertised()            # and has no channels
+    assert not c.errors, c.errors
     wait_until(lambda: _node_entities(c.last(SCENE)), 60, "a node in the graph scene")
     training = c.last(TRAINING)[-1]
     assert {"reward", "success", "nodes", "steps_per_s", "version"} <= set(training)

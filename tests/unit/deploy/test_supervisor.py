@@ -120,6 +120,11 @@ def test_children_start_in_order(cfg: Config, tmp_path: Path):
     assert [k.name for k in live] == ["router", "live", "memory", "learner", "actor0"]
     assert live[1].argv[2:7] == ["deploy.live", "--connect", "tcp/127.0.0.1:7999", "--port",
                                  "8799"]
+    assert live[1].argv[-2:] == ["--actors", "actor0"]     # declared before a viewer connects
+    bots = build_children(cfg, UpOptions(run_dir=tmp_path, actors=2, steps=0, live=8799,
+                                         robots=["bot/a"]), "tcp/127.0.0.1:7999", set(ROLES))
+    assert bots[1].argv[-5:] == ["live.map=false", "--actors", "actor0,actor1",
+                                 "--robots", "robot0"]
     # joining another host's stack: no router, actor ids carry the host name
     joined = build_children(cfg, UpOptions(run_dir=tmp_path, actors=1, steps=0),
                             "tcp/10.0.0.1:7447", {"actors"})

@@ -1,0 +1,109 @@
+"""The live view's channels and our Foxglove client against foxglove-sdk's subscription race,
+in one process: the view over the in-process bus, real WebSocket connections on loopback."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+from common.bus import LocalBus
+from common.config import load_config
+from deploy.live.client import FoxgloveClient
+from tests.wait import wait_until
+
+
+def test_the_expected_robots_channels_exist_before_any_viewer_connects():
+    """foxglove-sdk 0.30 advertises a channel created while a client is connected before it
+    registers it for that client; channels the view declares before listening avoid that."""
+    from deploy.live.view import LiveView
+    cfg = load_config(overrides=["sim.envs_per_actor=2", "live.map=false"])
+    view = LiveView(cfg, LocalBus(), port=0, actors=["actor0"], robots=["robot0"])
+    try:
+        c = FoxgloveClient(f"ws://127.0.0.1:{view.port}")
+        try:
+            c.wait_connected(10)
+            want = {"/dgmem/actor0-0/camera", "/dgmem/actor0-1/pose", "/dgmem/actor0-1/goal",
+                    "/dgmem/robot0/camera", "/dgmem/metrics/actor/actor0",
+                    "/dgmem/metrics/actor/robot0", "/dgmem/metrics/memory/main",
+                    "/dgmem/metrics/learner/main", "/dgmem/graph/scene", "/tf"}
+            got = wait_until(lambda: want <= c.advertised() and c.advertised(), 10,
+                             "the declared channels")
+            assert "/dgmem/actor0/camera" not in got       # K = 2: the process is no robot
+            assert not c.errors
+        finally:
+            c.close()
+    finally:
+        view.close()
+
+
+def test_the_view_refuses_a_bad_actor_id_in_one_line():
+    r = subprocess.run([sys.executable, "-m", "deploy.live", "--actors", "actor0,../x",
+                        "--port", "0"], capture_output=True, text=True, timeout=120,
+                       cwd=Path(__file__).resolve().parents[2])
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == ["dgmem: error: --actors/--robots: bad actor id "
+                                             "'../x'"]
+
+
+class _RefusingServer:
+    """A WebSocket server that behaves as foxglove-sdk does in its race: it advertises a
+    channel, refuses the first subscription to it as unknown, and serves the next."""
+
+    def __init__(self) -> None:
+        self.port = 0
+        self.subscribes: list[dict] = []
+        self.ready = threading.Event()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
+        self.thread.start()
+        assert self.ready.wait(10)
+
+    async def _main(self) -> None:
+        import websockets
+
+        async def handler(ws) -> None:
+            await ws.send(json.dumps({"op": "serverInfo", "name": "x", "capabilities": []}))
+            await ws.send(json.dumps({"op": "advertise", "channels": [
+                {"id": 5, "topic": "/t", "encoding": "json", "schemaName": "", "schema": ""}]}))
+            while not self.stop.is_set():
+                try:
+                    msg = json.loads(await asyncio.wait_for(ws.recv(), 0.1))
+                except asyncio.TimeoutError:
+                    continue
+                except websockets.ConnectionClosed:
+                    return
+                if msg.get("op") != "subscribe":
+                    continue
+                self.subscribes.append(msg)
+                if len(self.subscribes) == 1:
+                    await ws.send(json.dumps({"op": "status", "level": 2,
+                                              "message": "Unknown channel ID: 5"}))
+                    continue
+                sub = msg["subscriptions"][0]["id"]
+                for _ in range(3):
+                    await ws.send(struct.pack("<BIQ", 1, sub, 0) + b'{"a": 1}')
+
+        async with websockets.serve(handler, "127.0.0.1", 0,
+                                    subprotocols=["foxglove.sdk.v1"]) as srv:  # type: ignore[list-item]
+            self.port = srv.sockets[0].getsockname()[1]
+            self.ready.set()
+            while not self.stop.is_set():
+                await asyncio.sleep(0.05)
+
+
+def test_the_client_subscribes_again_when_the_server_refused_a_fresh_channel():
+    srv = _RefusingServer()
+    c = FoxgloveClient(f"ws://127.0.0.1:{srv.port}")
+    try:
+        wait_until(lambda: c.counts["/t"] >= 3, 10, "messages after the second subscription")
+        assert c.resubscribed == 1 and len(srv.subscribes) == 2
+        assert srv.subscribes[1]["subscriptions"][0]["channelId"] == 5
+        assert c.last("/t")[-1] == {"a": 1} and not c.errors
+    finally:
+        c.close()
+        srv.stop.set()
