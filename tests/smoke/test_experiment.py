@@ -93,6 +93,21 @@ def test_a_ppo_cell_killed_mid_run_resumes_from_its_learner_checkpoint(tmp_path:
     assert row["method"] == "ppo_dense" and row["train"]["env_steps"] >= 1500
 
 
+def test_a_baseline_on_near_training_goals_is_its_own_cell_and_a_sanity_row(tmp_path: Path):
+    near = ["--set", "experiment.train_distance_bins=[1.0,2.0]"]
+    res = dgmem("experiment", "navigate", "--quick", "--methods", "ppo_sparse", "--steps", "64",
+                *near, *_dirs(tmp_path))
+    assert res.returncode == 0, res.stderr
+    row = json.loads((tmp_path / "res" / "navigate" / "cells" /
+                      "ppo_sparse__studio__s0__64__pairs1-2.json").read_text())
+    assert row["train_distance_bins"] == [1.0, 2.0]
+    assert {"train_success_first100", "train_success_last100"} <= set(row["train"])
+    md = (tmp_path / "res" / "results.md").read_text()
+    assert "| studio | ppo_sparse | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
+    assert_one_line_error(dgmem("experiment", "navigate", "--quick", *near, *_dirs(tmp_path)),
+                          "baselines only")
+
+
 def test_bad_experiment_input_is_one_line_and_exit_2(tmp_path: Path):
     assert_one_line_error(dgmem("experiment", "explore", "--methods", "teleport",
                                 *_dirs(tmp_path)), "teleport")
