@@ -54,10 +54,11 @@ def _range_name(bins: list[float], d: float) -> str:
 
 
 def make_episode_set(gt: Any, scene: str, layout_seed: int, n: int, seed: int,
-                     bins: list[float]) -> dict[str, Any]:
-    """``n`` episodes of ``scene`` drawn with ``seed``, as the file's JSON object."""
+                     bins: list[float], free: Any = None) -> dict[str, Any]:
+    """``n`` episodes of ``scene`` drawn with ``seed``, as the file's JSON object; ``free``:
+    the robot's collision check (``deploy.evaluate._episodes``)."""
     from deploy.evaluate import _episodes
-    eps = _episodes(gt, n, bins, np.random.default_rng(seed))
+    eps = _episodes(gt, n, bins, np.random.default_rng(seed), free)
     return {
         "version": VERSION, "scene": scene, "layout_seed": layout_seed,
         "scene_digest": scene_digest(gt), "seed": seed, "distance_bins": list(bins),

@@ -107,9 +107,14 @@ def load_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()
     return cfg, scene, mem, policy
 
 
-def _episodes(gt, n: int, bins: list[float], rng: np.random.Generator
+def _episodes(gt, n: int, bins: list[float], rng: np.random.Generator,
+              free: Callable[[float, float], bool] | None = None
               ) -> list[tuple[tuple[float, float, float], tuple[float, float, float], float]]:
-    """(start, goal, geodesic) triples, cycling through the distance ranges."""
+    """(start, goal, geodesic) triples, cycling through the distance ranges. ``free``: the
+    robot's own collision check (``not robot.collides``); the ground truth's reachable grid is
+    a raster of the same geometry, and a few of its cell centres touch an obstacle's edge for
+    the robot's body (one in the villa), where the robot cannot be placed. A pair with such a
+    pose is drawn again; without ``free`` (or where no pose is refused) the draws are the same."""
     ranges = list(zip(bins[:-1], bins[1:]))
     out: list[tuple[tuple[float, float, float], tuple[float, float, float], float]] = []
     tries = 0
@@ -120,7 +125,7 @@ def _episodes(gt, n: int, bins: list[float], rng: np.random.Generator
         d = gt.geodesic(s[:2], g[:2])
         tries += 1
         if lo <= d < hi or tries > 200 * n:
-            if math.isfinite(d) and d > 0:
+            if math.isfinite(d) and d > 0 and (free is None or (free(*s[:2]) and free(*g[:2]))):
                 out.append((s, g, d))
     return out
 
@@ -198,7 +203,8 @@ def _run_episodes(cfg: Config, sim, mem: DGMem, policy: PolicyNet, robot, episod
     ec = cfg.eval
     n = episodes or ec.episodes
     eps = fixed if fixed is not None else \
-        _episodes(gt, n, list(ec.distance_bins), np.random.default_rng(seed))
+        _episodes(gt, n, list(ec.distance_bins), np.random.default_rng(seed),
+                  lambda x, y: not robot.collides(x, y))
     # where the actors started: the frame of the pose estimates (for graphs without truth)
     start = robot.scene.spawn or (*gt.open_point(), 0.0)
     g = mem.graph

@@ -33,7 +33,7 @@ label-using side of the comparison, as the baselines are.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +65,8 @@ def _config(config: str | Path | Config | None, overrides: Sequence[str], preset
 
 def episodes_for(cfg: Config, gt: GroundTruth, preset: str,
                  episodes_file: str | Path | None = None, episode_seed: int = 1,
-                 n: int = 100) -> tuple[list[Episode], str]:
+                 n: int = 100, free: Callable[[float, float], bool] | None = None
+                 ) -> tuple[list[Episode], str]:
     """(episodes, where they came from) of a house: ``episodes_file``, else the shipped
     ``deploy/episodes/<preset>.json`` when it was made for this layout, else ``n`` episodes
     drawn from ``episode_seed`` as ``dgmem eval --seed`` draws them."""
@@ -80,7 +81,8 @@ def episodes_for(cfg: Config, gt: GroundTruth, preset: str,
         except InvalidInput:          # another layout seed or robot: draw instead
             pass
     from deploy.evaluate import _episodes
-    eps = _episodes(gt, n, list(cfg.eval.distance_bins), np.random.default_rng(episode_seed))
+    eps = _episodes(gt, n, list(cfg.eval.distance_bins), np.random.default_rng(episode_seed),
+                    free)
     return eps, f"drawn, seed {episode_seed}"
 
 
@@ -177,7 +179,8 @@ class ImageNavEnv(_HouseEnv):
         super().__init__(preset, **kw)
         try:
             self.episodes, self.episode_source = episodes_for(
-                self.cfg, self.gt, preset, episodes_file, episode_seed, episodes)
+                self.cfg, self.gt, preset, episodes_file, episode_seed, episodes,
+                lambda x, y: not self.robot.collides(x, y))
         except BaseException:
             self.close()
             raise

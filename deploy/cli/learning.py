@@ -129,7 +129,8 @@ def cmd_episodes(args: argparse.Namespace) -> int:
         from services.actor.sim.presets import get_preset
         layout = cfg.sim.seed if cfg.sim.seed >= 0 else get_preset(args.scene).seed
         data = make_episode_set(gt, args.scene, layout, args.episodes, args.seed,
-                                list(cfg.eval.distance_bins))
+                                list(cfg.eval.distance_bins),
+                                lambda x, y: not robot.collides(x, y))
     finally:
         robot.close()
     write_episode_set(Path(args.out), data)

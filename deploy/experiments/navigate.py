@@ -97,7 +97,8 @@ class House:
     def pairs(self, n: int, rng: np.random.Generator) -> list[tuple[Pose3, Pose3, float]]:
         from deploy.evaluate import _episodes
         bins = self.cfg.experiment.train_distance_bins or self.cfg.eval.distance_bins
-        return _episodes(self.gt, n, list(bins), rng)
+        return _episodes(self.gt, n, list(bins), rng,
+                         lambda x, y: not self.robot.collides(x, y))
 
     def start(self, s0: Pose3, goal: Pose3) -> tuple[np.ndarray, np.ndarray]:
         """Place the robot at ``s0``: (observation feature, goal feature)."""

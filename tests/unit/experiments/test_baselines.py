@@ -195,3 +195,27 @@ def test_the_config_refuses_training_ranges_that_do_not_increase():
         load_config(overrides=["experiment.train_distance_bins=[2.0, 1.0]"])
     assert load_config(overrides=["experiment.train_distance_bins=[1.0, 2.0]"]) \
         .experiment.train_distance_bins == [1.0, 2.0]
+
+
+def test_pairs_never_put_the_robot_where_its_body_touches_an_obstacle(studio):
+    """The ground truth's reachable raster and the robot's collision check can disagree at
+    an obstacle's edge (a villa cell did): a pose the robot refuses is drawn again."""
+    from deploy.evaluate import _episodes
+    xs = [studio.gt.sample_pose(np.random.default_rng(k))[0] for k in range(50)]
+    mid = float(np.median(xs))
+    refused: list[tuple[float, float]] = []
+
+    def free(x: float, y: float) -> bool:          # refuse every pose west of the middle
+        ok = x > mid
+        if not ok:
+            refused.append((x, y))
+        return ok
+    eps = _episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0), free)
+    assert len(eps) == 6 and refused
+    assert all(s[0] > mid and g[0] > mid for s, g, _ in eps)
+    plain = _episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0))
+    same = _episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0),
+                     lambda x, y: True)
+    assert plain == same                           # nothing refused: the same draws
+    for s, g, _ in studio.pairs(4, np.random.default_rng(1)):
+        assert not studio.robot.collides(*s[:2]) and not studio.robot.collides(*g[:2])
