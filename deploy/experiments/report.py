@@ -110,8 +110,10 @@ def navigate_table(rows: list[dict[str, Any]]) -> list[str]:
             budget |= {r["steps"] for r in rs}
             s, spl, d = (_mean([r[k] for r in rs]) for k in ("success", "spl", "dts"))
             ci = rs[0].get("success_ci95") if len(rs) == 1 else None
+            lo, hi = min(r["success"] for r in rs), max(r["success"] for r in rs)
             cells.append(f"{s:.2f}" + (f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else
-                                       f" ({len(rs)} seeds)") + f" / {spl:.2f} / {_fmt(d)}")
+                                       f" ({len(rs)} seeds: {lo:.2f}-{hi:.2f})")
+                         + f" / {spl:.2f} / {_fmt(d)}")
         out.append(f"| {p} | {', '.join(map(str, sorted(budget)))} | " + " | ".join(cells) + " |")
     means = []
     for m in methods:

@@ -88,3 +88,11 @@ def test_a_baseline_trained_on_near_goals_is_a_sanity_row_not_a_table_cell(tmp_p
     sanity = md.split("### Sanity checks")[1].split("\n## ")[0]
     assert "| studio | ppo_dense | 2000 | 1, 2 | 0.30 → 0.90 | 0.60 (1-3m: 1.00) | 0.50 |" \
         in sanity
+
+
+def test_a_cell_of_several_seeds_shows_their_mean_and_range(tmp_path: Path):
+    for seed, s in ((0, 0.86), (1, 0.88), (2, 0.83)):
+        _row(tmp_path, "navigate", f"dgmem__studio__s{seed}", method="dgmem", preset="studio",
+             seed=seed, steps=2000, success=s, spl=0.6, dts=0.6, success_ci95=[0.7, 0.9])
+    md = render(tmp_path).read_text()
+    assert "| studio | 2000 | 0.86 (3 seeds: 0.83-0.88) / 0.60 / 0.60 |" in md
