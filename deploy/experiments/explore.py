@@ -91,16 +91,23 @@ def explore_cell(cfg: Config, preset: str, method: str, steps: int, seed: int, r
     cfg = _scene_cfg(cfg, preset, seed)
     t0 = time.time()
     if method == "dgmem":
-        summary = train(cfg, run_dir, preset, steps, log=log, progress=progress,
-                        progress_desc=f"explore dgmem {preset}")
+        done = run_dir / "summary.json"
+        summary = json.loads(done.read_text()) if done.is_file() else {}
+        if int(summary.get("env_steps", 0)) >= steps:
+            # trained already (the navigation table's run of the same key): `dgmem train`
+            # on a finished run would train `steps` more on top of it
+            log(f"{run_dir}: trained already ({summary['env_steps']} steps), reading its log")
+        else:
+            summary = train(cfg, run_dir, preset, steps, log=log, progress=progress,
+                            progress_desc=f"explore dgmem {preset}")
         points = [[0, 0.0]]
         with open(run_dir / "train_log.jsonl") as f:
             for line in f:
                 row = json.loads(line)
                 points.append([int(row["env_steps"]), float(row["coverage"])])
-        final = float(summary["coverage"])  # type: ignore[arg-type]
+        final = float(summary["coverage"])
         if points[-1][0] != summary["env_steps"]:
-            points.append([int(summary["env_steps"]), final])  # type: ignore[call-overload]
+            points.append([int(summary["env_steps"]), final])
         extra = {"nodes": summary["nodes"], "run_dir": str(run_dir)}
     else:
         world = make_world(cfg, preset, cfg.train.actors, seed)

@@ -167,6 +167,10 @@ def _by_house(rows: list[dict[str, Any]], key: str) -> dict[tuple[str, str], flo
     return {k: _mean(v) for k, v in acc.items()}
 
 
+def _names(rows: list[tuple[str, float]]) -> str:
+    return ", ".join(f"{m} {v:.3f}" for m, v in rows)
+
+
 def targets(explore: list[dict[str, Any]], navigate: list[dict[str, Any]],
             noise: list[dict[str, Any]]) -> list[str]:
     """The issue's targets, checked against the rows present (what is missing says so)."""
@@ -175,10 +179,13 @@ def targets(explore: list[dict[str, Any]], navigate: list[dict[str, Any]],
     houses = [p for p in LARGEST if (p, "dgmem") in cov]
     for p in houses:
         rivals = {m: v for (h, m), v in cov.items() if h == p and m != "dgmem"}
-        ahead = all(cov[(p, "dgmem")] > v for v in rivals.values())
-        out.append(f"- exploration, {p}: DGMem {cov[(p, 'dgmem')]:.3f} "
-                   f"{'ahead of' if ahead else 'NOT ahead of'} "
-                   + ", ".join(f"{m} {v:.3f}" for m, v in sorted(rivals.items()))
+        d = cov[(p, "dgmem")]
+        behind = sorted((m, v) for m, v in rivals.items() if v >= d)
+        past = sorted((m, v) for m, v in rivals.items() if v < d)
+        verdict = (f"ahead of {_names(past)}" if not behind else
+                   f"NOT ahead: behind {_names(behind)}"
+                   + (f"; ahead of {_names(past)}" if past else ""))
+        out.append(f"- exploration, {p}: DGMem {d:.3f} {verdict}"
                    + ("" if len(rivals) == 4 else f" ({4 - len(rivals)} baselines missing)"))
     if len(houses) < len(LARGEST):
         out.append(f"- exploration: {len(LARGEST) - len(houses)} of the five largest houses "

@@ -43,6 +43,24 @@ def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_pa
     assert [p.stat().st_mtime_ns for p in rows] == mtimes
 
 
+def test_the_exploration_dgmem_cell_reuses_a_finished_navigation_run(tmp_path: Path):
+    """Same house, seed and budget: one DGMem run for both tables, whichever ran first; a
+    finished run is read, never trained again."""
+    nav = dgmem("experiment", "navigate", "--quick", "--methods", "dgmem", *_dirs(tmp_path))
+    assert nav.returncode == 0, nav.stderr
+    run = tmp_path / "runs" / "dgmem" / "studio__s0__256"
+    log_rows = (run / "train_log.jsonl").read_text()
+    ckpt = (run / "checkpoint.pt").stat().st_mtime_ns
+    res = dgmem("experiment", "explore", "--quick", "--methods", "dgmem", *_dirs(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "trained already" in res.stdout
+    assert (run / "train_log.jsonl").read_text() == log_rows
+    assert (run / "checkpoint.pt").stat().st_mtime_ns == ckpt
+    row = json.loads((tmp_path / "res" / "explore" / "cells" /
+                      "dgmem__studio__s0__256.json").read_text())
+    assert row["curve"][-1][0] == 256 and 0 < row["coverage"] <= 1
+
+
 def _start(args: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "deploy.cli", *args], cwd=ROOT,
                             stdout=log.open("w"), stderr=subprocess.STDOUT,

@@ -22,6 +22,9 @@ def test_tables_and_targets_from_rows(tmp_path: Path):
          steps=1000, coverage=0.3, curve=[[0, 0.0], [1000, 0.3]])
     _row(tmp_path, "explore", "dgmem__manor", method="dgmem", preset="manor", seed=0,
          steps=1000, coverage=0.2, curve=[[0, 0.0], [1000, 0.2]])
+    for m, c in (("dgmem", 0.5), ("random", 0.6), ("straight", 0.7), ("rnd", 0.4), ("dp", 0.3)):
+        _row(tmp_path, "explore", f"{m}__loft", method=m, preset="loft", seed=0,
+             steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]])
     for m, s in (("dgmem", 0.8), ("bc", 0.3), ("dagger", 0.82), ("ppo_dense", 0.1),
                  ("ppo_sparse", 0.0)):
         _row(tmp_path, "navigate", f"{m}__studio", method=m, preset="studio", seed=0,
@@ -32,9 +35,12 @@ def test_tables_and_targets_from_rows(tmp_path: Path):
              spl=0.5, dts=1.0)
     md = render(tmp_path).read_text()
     assert "| villa | **0.900** | 0.700 | 0.400 | 0.600 | 0.500 | 1000 |" in md
-    assert "exploration, villa: DGMem 0.900 ahead of" in md
-    assert "exploration, manor: DGMem 0.200 NOT ahead of random 0.300 (3 baselines missing)" \
-        in md
+    assert "exploration, villa: DGMem 0.900 ahead of dp 0.400, random 0.500, rnd 0.700, " \
+           "straight 0.600" in md
+    assert "exploration, manor: DGMem 0.200 NOT ahead: behind random 0.300 (3 baselines " \
+           "missing)" in md
+    assert "exploration, loft: DGMem 0.500 NOT ahead: behind random 0.600, straight 0.700; " \
+           "ahead of dp 0.300, rnd 0.400" in md
     assert "navigation, studio: DGMem success 0.80 ahead of bc, ppo_dense, ppo_sparse; " \
            "dagger 0.82" in md
     assert "noise, studio, reading: tau 0.3 costs 3 points" in md
