@@ -219,6 +219,12 @@ def env_id(actor: str, k: int) -> str:
     return f"{actor}-{k}"
 
 
+def env_ids(actor: str, envs: int) -> list[str]:
+    """The env ids of actor process ``actor`` stepping ``envs`` envs: itself alone for one,
+    else :func:`env_id` of each."""
+    return [actor] if envs == 1 else [env_id(actor, k) for k in range(envs)]
+
+
 def env_owner(env: str, actor: str) -> bool:
     """Does env id ``env`` belong to actor process ``actor`` (``<actor>-<k>``, k a decimal
     index below :data:`MAX_ENVS` without leading zeros)? The memory service refuses a batch

@@ -78,7 +78,7 @@ from common.messages import (
     NodesReply,
     Obs,
     ObsBatch,
-    env_id,
+    env_ids,
 )
 from common.service import BadInput, run_main, stop_on_signals
 from deploy.live.housemap import MapBuilder
@@ -276,7 +276,7 @@ class LiveView:
         k = cfg.sim.envs_per_actor
         for a in actors:
             self._metric_channel(("actor", a))
-            for ident in ([a] if k == 1 else [env_id(a, j) for j in range(k)]):
+            for ident in env_ids(a, k):
                 self._actor(ident)
         for r in robots:
             self._metric_channel(("actor", r))
@@ -468,7 +468,6 @@ class LiveView:
             return
         if not self.map_origin:
             self.origin, self.map_origin = b.result.spawn, True
-            self.map_sent = False
         if not self.map_sent:
             self.map_sent = True
             assert self.map_grid is not None

@@ -31,7 +31,7 @@ from common.messages import (
     ObsBatch,
     WeightsAnnounce,
     WeightsChunk,
-    env_id,
+    env_ids,
 )
 from common.robot import Observation
 from common.service import BadInput, Every, QueueDrops
@@ -196,7 +196,7 @@ class ActorService:
 
     def _declare(self, ident: str) -> None:
         keys.check_name(ident, "actor id")
-        ids = [ident] if self.envs == 1 else [env_id(ident, k) for k in range(self.envs)]
+        ids = env_ids(ident, self.envs)
         for e in ids:
             keys.check_name(e, "env id")             # <id>-<k> must still be one key chunk
         self.ident, self.env_ids = ident, ids
