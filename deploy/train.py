@@ -110,6 +110,7 @@ class Trainer:
 
     def __init__(self, cfg: Config, run_dir: Path, world: World, scene: str) -> None:
         self.cfg, self.world = cfg, world
+        self.step0 = 0                  # steps before this process: see ``env_steps``
         self.bus = LocalBus()
         lc, seed = cfg.learner, cfg.train.seed
         mem = open_memory(cfg, run_dir, scene=scene, n_actions=world.n_actions)
@@ -167,7 +168,9 @@ class Trainer:
 
     @property
     def env_steps(self) -> int:
-        return sum(a.steps for a in self.actors)
+        """Steps of the run: ``step0`` (a resumed whole-length run, ``train(total=True)``:
+        the steps its checkpoint holds) plus the actors' steps since this process started."""
+        return self.step0 + sum(a.steps for a in self.actors)
 
     def bad_messages(self) -> dict[str, int]:
         """Messages dropped by the three services so far, by reason."""
@@ -220,9 +223,16 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
           log: Callable[[str], None] = print, episode_steps: int = 0,
           on_world: Callable[[World], None] | None = None,
           eval_every: int = 0, progress: bool = False,
-          progress_desc: str = "train") -> dict[str, object]:
+          progress_desc: str = "train", total: bool = False) -> dict[str, object]:
     """Train for ``steps`` environment steps (all actors); resume from ``run_dir`` if it holds
     a checkpoint. Returns the summary also written to ``run_dir/summary.json``.
+
+    A resumed run trains ``steps`` *more* (``dgmem train --steps``), unless ``total``: then
+    ``steps`` is the run's whole length, counted as the steps its checkpointed learner has
+    consumed, and a resumed run trains only what is left, under the learning-rate schedule of
+    the whole length (the experiment runner's cells: a killed cell ends on its budget, as one
+    that ran in one go). Its summary's ``env_steps``, ``train_log.jsonl`` and scalars then
+    count the whole run's steps, and ``resumed_at_steps`` says where this part began.
 
     ``eval_every`` > 0 (houses only): every so many environment steps, and at the end, the
     navigator is evaluated on the live graph and policy (:func:`curve_point`) and a row is
@@ -243,8 +253,13 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
     try:
         trainer = Trainer(cfg, run_dir, world, scene)
         try:
+            if total:
+                trainer.step0 = trainer.learner.learner.c.env_steps
+                _drop_log_rows_after(run_dir / "train_log.jsonl", trainer.step0)
             summary = _loop(cfg, run_dir, trainer, steps, log, episode_steps, eval_every,
                             scene, progress, progress_desc)
+            if total:
+                summary["resumed_at_steps"] = trainer.step0
         finally:
             trainer.close()
         st = trainer.memory.mem.stats()
@@ -291,6 +306,17 @@ def curve_point(cfg: Config, tr: Trainer, scene: str, run_dir: Path) -> dict[str
             "episodes": r["episodes"], "episode_source": source,
             **{k: round(float(r[k]), 4) for k in ("success", "spl", "dts")},  # type: ignore[arg-type]
             "nodes": tr.memory.mem.graph.n, "wall_s": round(time.time() - t0, 1)}
+
+
+def _drop_log_rows_after(path: Path, steps: int) -> None:
+    """Forget the rows a killed run logged after its last checkpoint: a whole-length resumed
+    run steps them again, and its log stays one run's history."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    keep = [ln for ln in lines if ln.strip() and json.loads(ln)["env_steps"] <= steps]
+    if len(keep) != len(lines):
+        atomic_write(path, "".join(keep).encode())
 
 
 def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[str], None],
@@ -355,7 +381,8 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
                    "coverage": round(tr.world.coverage(), 4),
                    "success_rate": round(coach.success_rate(), 3),
                    "reward_mean": round(reward_mean, 4),
-                   "steps_per_s": round(tr.env_steps / max(1e-9, time.time() - t0), 1),
+                   "steps_per_s": round((tr.env_steps - tr.step0) / max(1e-9, time.time() - t0),
+                                        1),
                    "imitation_batches": tr.learner.imitation_per_update[-1],
                    **{k: round(v, 4) for k, v in stats.items()
                       if k != "version" and math.isfinite(v)}}
@@ -378,7 +405,7 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
     wall = time.time() - t0 - eval_s             # training only: the curve has its own time
     return {"env_steps": tr.env_steps, "wall_s": round(wall, 1),
             **({"eval_s": round(eval_s, 1)} if eval_every else {}),
-            "steps_per_s": round(tr.env_steps / max(1e-9, wall), 1),
+            "steps_per_s": round((tr.env_steps - tr.step0) / max(1e-9, wall), 1),
             "nodes": 0, "edges": 0, "coverage": round(tr.world.coverage(), 4),
             "policy_version": lr.c.version, "success_rate": round(coach.success_rate(), 3),
             "dropped_stale": lr.c.dropped_stale,

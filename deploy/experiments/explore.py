@@ -23,9 +23,11 @@ The coverage ground truth only measures; no method reads it.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -91,15 +93,26 @@ def explore_cell(cfg: Config, preset: str, method: str, steps: int, seed: int, r
     cfg = _scene_cfg(cfg, preset, seed)
     t0 = time.time()
     if method == "dgmem":
-        done = run_dir / "summary.json"
-        summary = json.loads(done.read_text()) if done.is_file() else {}
-        if int(summary.get("env_steps", 0)) >= steps:
-            # trained already (the navigation table's run of the same key): `dgmem train`
-            # on a finished run would train `steps` more on top of it
-            log(f"{run_dir}: trained already ({summary['env_steps']} steps), reading its log")
+        # A resumed run restarts its robots at the spawn and its coverage raster empty: its
+        # curve is not one run's coverage. So a run is read only if it ran in one go (the
+        # navigation table's run of the same key, or this cell's own); else this cell trains
+        # its own run from the start, leaving the navigation table's partial one as it is.
+        own = run_dir.with_name(run_dir.name + "__coverage")
+        for d in (run_dir, own):
+            summary = _summary(d)
+            if int(summary.get("env_steps", 0)) >= steps and \
+                    not summary.get("resumed_at_steps"):
+                run_dir = d
+                log(f"{d}: trained already ({summary['env_steps']} steps), reading its log")
+                break
         else:
+            if (run_dir / "checkpoint.pt").is_file() or (run_dir / "summary.json").is_file():
+                run_dir = own
+                if own.exists():
+                    log(f"{own}: an interrupted coverage run, starting it again")
+                    shutil.rmtree(own)
             summary = train(cfg, run_dir, preset, steps, log=log, progress=progress,
-                            progress_desc=f"explore dgmem {preset}")
+                            progress_desc=f"explore dgmem {preset}", total=True)
         points = [[0, 0.0]]
         with open(run_dir / "train_log.jsonl") as f:
             for line in f:
@@ -121,6 +134,11 @@ def explore_cell(cfg: Config, preset: str, method: str, steps: int, seed: int, r
     return {"method": method, "preset": preset, "seed": seed, "steps": steps,
             "actors": cfg.train.actors, "coverage": round(final, 4),
             "curve": points, "wall_s": round(time.time() - t0, 1), **extra}
+
+
+def _summary(run_dir: Path) -> dict[str, Any]:
+    path = run_dir / "summary.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,

@@ -201,7 +201,8 @@ class Runner:
         if int(summary.get("env_steps", 0)) < cell.steps:
             run_dir.mkdir(parents=True, exist_ok=True)
             summary = train(cfg, run_dir, cell.preset, cell.steps, log=self.log,
-                            progress=self.progress, progress_desc=f"dgmem {cell.preset}")
+                            progress=self.progress, progress_desc=f"dgmem {cell.preset}",
+                            total=True)
         else:
             self.log(f"{run_dir}: trained already ({summary['env_steps']} steps), evaluating")
         train_s = time.time() - t0

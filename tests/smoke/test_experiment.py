@@ -61,6 +61,27 @@ def test_the_exploration_dgmem_cell_reuses_a_finished_navigation_run(tmp_path: P
     assert row["curve"][-1][0] == 256 and 0 < row["coverage"] <= 1
 
 
+def test_the_exploration_dgmem_cell_never_reads_a_resumed_run(tmp_path: Path):
+    """A resumed run restarted its robots and coverage: the exploration cell trains its own
+    uninterrupted run beside it and leaves the navigation table's run untouched."""
+    nav = dgmem("experiment", "navigate", "--quick", "--methods", "dgmem", *_dirs(tmp_path))
+    assert nav.returncode == 0, nav.stderr
+    run = tmp_path / "runs" / "dgmem" / "studio__s0__256"
+    summary = json.loads((run / "summary.json").read_text())
+    summary["resumed_at_steps"] = 128            # as a killed and resumed run's summary says
+    (run / "summary.json").write_text(json.dumps(summary))
+    ckpt = (run / "checkpoint.pt").stat().st_mtime_ns
+    res = dgmem("experiment", "explore", "--quick", "--methods", "dgmem", *_dirs(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert (run / "checkpoint.pt").stat().st_mtime_ns == ckpt
+    row = json.loads((tmp_path / "res" / "explore" / "cells" /
+                      "dgmem__studio__s0__256.json").read_text())
+    assert row["run_dir"].endswith("studio__s0__256__coverage")
+    own = json.loads((Path(row["run_dir"]) / "summary.json").read_text())
+    assert own["env_steps"] == 256 and own["resumed_at_steps"] == 0
+    assert row["curve"][-1][0] == 256
+
+
 def _start(args: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "deploy.cli", *args], cwd=ROOT,
                             stdout=log.open("w"), stderr=subprocess.STDOUT,
@@ -89,7 +110,16 @@ def test_a_dgmem_cell_killed_mid_run_resumes_from_its_checkpoint(tmp_path: Path)
     assert "resumed from" in res.stdout
     (row_path,) = (tmp_path / "res" / "navigate" / "cells").glob("*.json")
     row = json.loads(row_path.read_text())
-    assert row["train"]["env_steps"] >= 1200 and row["episodes"] == 3
+    # the resumed run trains only what its checkpoint lacks: the budget is the whole run's
+    assert row["train"]["env_steps"] == 1200 and row["episodes"] == 3
+    summary = json.loads((run / "summary.json").read_text())
+    assert 0 < summary["resumed_at_steps"] < 1200
+    learned = [json.loads(x)["env_steps"] for x in
+               (run / "learner_log.jsonl").read_text().splitlines()]
+    assert learned[-1] <= 1200
+    logged = [json.loads(x)["env_steps"] for x in
+              (run / "train_log.jsonl").read_text().splitlines()]
+    assert logged == sorted(set(logged)) and logged[-1] <= 1200   # one run's history
     assert "| studio | 1200 |" in (tmp_path / "res" / "results.md").read_text()
 
 
