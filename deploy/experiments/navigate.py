@@ -341,6 +341,8 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
     feats: list[np.ndarray] = [np.zeros(house.enc.dim, np.float32)] * n
     t_ep = [0] * n
     successes: list[bool] = []
+    lengths: list[int] = []          # steps per finished episode: learning shows as fewer
+    shortest: list[float] = []       # each episode's geodesic start-goal distance in moves
 
     def new_episode(i: int) -> None:
         nonlocal episode
@@ -354,6 +356,7 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
         feats[i], gfeat[i], goals[i] = f[0], f[1], goal
         rewards[i].reset(d)
         t_ep[i] = 0
+        shortest.append(d / cfg.sim.move_step)
 
     for i in range(n):
         new_episode(i)
@@ -381,6 +384,7 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
                     starts[i] = False
                     if terms.arrived or trunc:
                         successes.append(terms.arrived)
+                        lengths.append(t_ep[i])
                         new_episode(i)
                         starts[i] = True
                     else:
@@ -417,7 +421,14 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
     return learner.net, {"env_steps": learner.c.env_steps, "updates": learner.c.updates,
                          "train_episodes": len(successes),
                          "train_success_first100": float(np.mean(first)) if first else 0.0,
-                         "train_success_last100": float(np.mean(recent)) if recent else 0.0}
+                         "train_success_last100": float(np.mean(recent)) if recent else 0.0,
+                         "train_steps_first100": _mean(lengths[:100]),
+                         "train_steps_last100": _mean(lengths[-100:]),
+                         "train_shortest_moves_mean": _mean(shortest)}
+
+
+def _mean(xs: list[int] | list[float]) -> float:
+    return round(float(np.mean(xs)), 1) if xs else 0.0
 
 
 def _save(path: Path, state: dict[str, Any]) -> None:

@@ -348,16 +348,18 @@ def range_table(rows: list[dict[str, Any]]) -> list[str]:
 def sanity_table(sanity: list[dict[str, Any]], navigate: list[dict[str, Any]]) -> list[str]:
     """Baselines trained on their own start-goal ranges (``experiment.train_distance_bins``,
     cells named ``__pairs...``): does the learner learn at all where the task is easy? Beside
-    each: its training success over its first and last 100 episodes, and its and the random
-    reference's success in the episode set's nearest bin."""
+    each: its training success and steps per episode over its first and last 100 episodes
+    (with the mean shortest path: the oracle stop makes success alone flatter than it is),
+    and its and the random reference's success in the episode set's nearest bin."""
     if not sanity:
         return []
     out = ["### Sanity checks: baselines trained on near goals", "",
            "Trained on start-goal pairs of the ranges shown (`experiment.train_distance_bins`) "
            "instead of the episode set's; scored on the same episode set as the table above.",
            "", "| house | method | budget | training pairs (m) | training success, first → "
-           "last 100 episodes | episode-set success (nearest bin) | random (nearest bin) |",
-           "|---|---|---|---|---|---|---|"]
+           "last 100 episodes | steps per training episode, first → last 100 (shortest path, in "
+           "moves) | episode-set success (nearest bin) | random (nearest bin) |",
+           "|---|---|---|---|---|---|---|---|"]
     rand = {r["preset"]: _range_success(r) for r in navigate if r["method"] == "random"}
     for r in sorted(sanity, key=lambda r: (r["preset"], r["method"], r["steps"])):
         near = _range_success(r)
@@ -367,11 +369,14 @@ def sanity_table(sanity: list[dict[str, Any]], navigate: list[dict[str, Any]]) -
         first, last = t.get("train_success_first100"), t.get("train_success_last100")
         learned = (f"{first:.2f} → {last:.2f}" if first is not None and last is not None
                    else "–")
+        s1, s2 = t.get("train_steps_first100"), t.get("train_steps_last100")
+        length = (f"{s1:.0f} → {s2:.0f} ({t.get('train_shortest_moves_mean', 0):.1f})"
+                  if s1 is not None and s2 is not None else "–")
         scored = f"{r['success']:.2f}" + (f" ({b}: {near[b]:.2f})" if b else "")
         ref = f"{rr[b]:.2f}" if b and b in rr else "–"
         bins = ", ".join(f"{x:g}" for x in r["train_distance_bins"])
         out.append(f"| {r['preset']} | {r['method']} | {r['steps']} | {bins} | {learned} | "
-                   f"{scored} | {ref} |")
+                   f"{length} | {scored} | {ref} |")
     out.append("")
     return out
 

@@ -149,7 +149,10 @@ def test_a_baseline_on_near_training_goals_is_its_own_cell_and_a_sanity_row(tmp_
     row = json.loads((tmp_path / "res" / "navigate" / "cells" /
                       "ppo_sparse__studio__s0__64__pairs1-2.json").read_text())
     assert row["train_distance_bins"] == [1.0, 2.0]
-    assert {"train_success_first100", "train_success_last100"} <= set(row["train"])
+    assert {"train_success_first100", "train_success_last100", "train_steps_first100",
+            "train_steps_last100"} <= set(row["train"])
+    # every training pair was drawn from 1-2 m: 4 to 8 moves of 0.25 m at the least
+    assert 4.0 <= row["train"]["train_shortest_moves_mean"] <= 8.0
     md = (tmp_path / "res" / "results.md").read_text()
     assert "| studio | ppo_sparse | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
     assert_one_line_error(dgmem("experiment", "navigate", "--quick", *near, *_dirs(tmp_path)),

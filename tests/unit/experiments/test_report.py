@@ -87,13 +87,15 @@ def test_a_baseline_trained_on_near_goals_is_a_sanity_row_not_a_table_cell(tmp_p
     _row(tmp_path, "navigate", "ppo_dense__studio__pairs1-2", method="ppo_dense",
          preset="studio", seed=0, steps=2000, success=0.6, spl=0.4, dts=1.0,
          train_distance_bins=[1.0, 2.0], per_episode=[{**e, "success": True} for e in per],
-         train={"train_success_first100": 0.3, "train_success_last100": 0.9})
+         train={"train_success_first100": 0.3, "train_success_last100": 0.9,
+                "train_steps_first100": 180.0, "train_steps_last100": 12.4,
+                "train_shortest_moves_mean": 6.04})
     md = render(tmp_path).read_text()
     table = md.split("### Navigation success by start-goal distance")[0]
     assert "| studio | 2000 | 0.20" in table          # the main cell is the plain one
     sanity = md.split("### Sanity checks")[1].split("\n## ")[0]
-    assert "| studio | ppo_dense | 2000 | 1, 2 | 0.30 → 0.90 | 0.60 (1-3m: 1.00) | 0.50 |" \
-        in sanity
+    assert "| studio | ppo_dense | 2000 | 1, 2 | 0.30 → 0.90 | 180 → 12 (6.0) | " \
+           "0.60 (1-3m: 1.00) | 0.50 |" in sanity
 
 
 def test_a_cell_of_several_seeds_shows_their_mean_and_range(tmp_path: Path):
