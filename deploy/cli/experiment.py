@@ -20,7 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="houses (default: experiment.presets, all eight)")
     ex.add_argument("--methods", default=None, metavar="A,B",
                     help="explore: random,straight,rnd,dp,dgmem; navigate: dgmem,bc,dagger,"
-                         "ppo_dense,ppo_sparse (default: all)")
+                         "ppo_dense,ppo_sparse,random (default: these), and ppo_point (the "
+                         "PPO baselines' sanity check: told where the goal is)")
     ex.add_argument("--seeds", default=None, metavar="0,1",
                     help="training seeds (default: experiment.seeds)")
     ex.add_argument("--steps", type=int, default=None,
@@ -72,8 +73,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if any(s < 0 for s in seeds):
         raise InvalidInput("--seeds must be >= 0")
     from deploy.experiments.explore import EXPLORE_METHODS
-    from deploy.experiments.runner import NAV_METHODS
-    default_methods = {"explore": EXPLORE_METHODS, "navigate": NAV_METHODS,
+    from deploy.experiments.runner import NAV_DEFAULT
+    default_methods = {"explore": EXPLORE_METHODS, "navigate": NAV_DEFAULT,
                        "noise": ("dgmem",)}[args.which]
     methods = _split(args.methods, "methods") or list(default_methods)
     check_methods(args.which, methods)

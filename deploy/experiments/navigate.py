@@ -16,6 +16,10 @@ the memory or learner cores (the layering tests keep those free of ground truth)
 - ``ppo_dense``: PPO with the simulator's dense reward (``services/actor/sim/reward.py``: the
   geodesic progress, a success bonus and a slack penalty; the Gymnasium environment's reward).
 - ``ppo_sparse``: the same PPO with the success bonus alone.
+- ``ppo_point``: not a baseline but the PPO baselines' sanity check: dense PPO told where
+  the goal is (:func:`point_goal`, PointGoal's GPS + compass, in the goal feature's slot), so
+  that PPO, the reward and the network are checked apart from recognising a goal image.
+  Never in the main table, nor run unless named.
 - ``random``: no training, a uniformly random action each step: the protocol's sanity
   reference. Under the oracle stop (below) a random walk already "arrives" wherever 500 steps
   pass within 1 m of the goal, so a baseline's success means something only above this row.
@@ -59,7 +63,10 @@ from services.learner.metrics import EpisodeResult, intervals, summarize
 from services.learner.policy import PolicyNet, build_policy
 from services.memory.encoders import make_encoder
 
-NAV_BASELINES = ("bc", "dagger", "ppo_dense", "ppo_sparse", "random")
+NAV_BASELINES = ("bc", "dagger", "ppo_dense", "ppo_sparse", "random", "ppo_point")
+SANITY_ONLY = ("ppo_point",)
+"""Methods that check a baseline's machinery, not ImageNav baselines: never in the main table
+nor run by default (``ppo_point`` is told where the goal is)."""
 Pose3 = tuple[float, float, float]
 
 
@@ -115,6 +122,18 @@ class House:
             return self.expert.next_action(self.pose(), goal[:2], tol)
         except Unreachable:
             return None
+
+
+def point_goal(pose: Pose3, goal: Pose3, dim: int) -> np.ndarray:
+    """The goal as PointGoal gives it (GPS + compass; Savva et al. 2019), in the slot of the
+    goal image's feature: [distance / 2 m, cos, sin of the bearing in the robot's frame], the
+    rest zero. ``ppo_point``'s input: a task whose goal needs no recognising, so that PPO,
+    the reward and the network are checked apart from image-goal conditioning."""
+    dx, dy = goal[0] - pose[0], goal[1] - pose[1]
+    bearing = math.atan2(dy, dx) - pose[2]
+    v = np.zeros(dim, np.float32)
+    v[:3] = (math.hypot(dx, dy) / 2.0, math.cos(bearing), math.sin(bearing))
+    return v
 
 
 def _cell_seed(seed: int, role: int) -> np.random.Generator:
@@ -319,9 +338,13 @@ def train_dagger(house: House, steps: int, seed: int, log: Callable[[str], None]
 
 def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bool,
               ckpt: Path | None = None, log: Callable[[str], None] = print,
-              progress: bool = False) -> tuple[PolicyNet, dict[str, object]]:
+              progress: bool = False, point: bool = False
+              ) -> tuple[PolicyNet, dict[str, object]]:
     """PPO on the dense (or, ``sparse``, success-only) ImageNav reward; ``robots`` (one per
-    actor, ``house.robot`` among them) share the budget. Resumes from ``ckpt``."""
+    actor, ``house.robot`` among them) share the budget. Resumes from ``ckpt``. ``point``:
+    the goal input is :func:`point_goal` at every step instead of the goal image's feature
+    (``ppo_point``, dense reward)."""
+    name = "ppo_point" if point else "ppo_sparse" if sparse else "ppo_dense"
     cfg, ec = house.cfg, house.cfg.eval
     rc = cfg.reward if not sparse else with_overrides(cfg, reward={"progress": 0.0,
                                                                    "slack": 0.0}).reward
@@ -354,6 +377,8 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
         obs = r.place(*s0)
         f = house.enc.encode([obs.image, gimg])
         feats[i], gfeat[i], goals[i] = f[0], f[1], goal
+        if point:
+            gfeat[i] = point_goal(s0, goal, house.enc.dim)
         rewards[i].reset(d)
         t_ep[i] = 0
         shortest.append(d / cfg.sim.move_step)
@@ -363,7 +388,7 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
     hs = [learner.net.initial_state(1) for _ in range(n)]
     starts = [True] * n
     act_gen = torch.Generator().manual_seed(seed + learner.c.updates)
-    bar = ProgressBar(steps, "ppo_sparse" if sparse else "ppo_dense", "step",
+    bar = ProgressBar(steps, name, "step",
                       initial=learner.c.env_steps, enabled=progress)
     with bar:
         while learner.c.env_steps < steps:
@@ -389,6 +414,8 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
                         starts[i] = True
                     else:
                         feats[i] = house.enc.encode([obs.image])[0]
+                        if point:
+                            gfeat[i] = point_goal((r.x, r.y, r.yaw), goals[i], house.enc.dim)
             segs = []
             for i, b in enumerate(bufs):
                 T = len(b)
@@ -412,7 +439,7 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
                 _save(ckpt, {"learner": learner.state_dict(), "episode": episode})
             if learner.c.updates % 20 == 0:
                 recent = successes[-100:]
-                log(f"{'ppo_sparse' if sparse else 'ppo_dense'}: {learner.c.env_steps} steps, "
+                log(f"{name}: {learner.c.env_steps} steps, "
                     f"training success {np.mean(recent) if recent else 0.0:.2f} "
                     f"({len(successes)} episodes)")
     if ckpt is not None:
@@ -463,9 +490,11 @@ class RandomPolicy:
 
 def evaluate_policy(house: House, net: PolicyNet | RandomPolicy,
                     episodes: list[tuple[Pose3, Pose3, float]], seed: int = 0,
-                    progress: bool = False, desc: str = "eval") -> dict[str, object]:
+                    progress: bool = False, desc: str = "eval", point: bool = False
+                    ) -> dict[str, object]:
     """The end-to-end policy on ``episodes`` (start, goal, geodesic): the success rule of
-    ``dgmem eval``; the episode ends on arrival (oracle stop) or after ``eval.max_steps``."""
+    ``dgmem eval``; the episode ends on arrival (oracle stop) or after ``eval.max_steps``.
+    ``point``: the goal input is :func:`point_goal` at every step (``ppo_point``)."""
     ec = house.cfg.eval
     net.eval()
     results, per = [], []
@@ -478,6 +507,8 @@ def evaluate_policy(house: House, net: PolicyNet | RandomPolicy,
             path, steps = 0.0, 0
             dist = house.distance(goal)
             while steps < ec.max_steps and not dist < ec.success_distance:
+                if point:
+                    g = point_goal(house.pose(), goal, house.enc.dim)
                 a, _, _, h = net.act(torch.as_tensor(f)[None], torch.as_tensor(g)[None], h,
                                      torch.tensor([steps == 0]), generator=gen)
                 p0 = (house.robot.x, house.robot.y)
@@ -522,11 +553,12 @@ def run_baseline(cfg: Config, method: str, steps: int, seed: int, cell_dir: Path
                 extra.append(make_robot(cfg.sim, seed=seed + i))
             net, stats = train_ppo(house, [house.robot, *extra], steps, seed,
                                    method == "ppo_sparse", cell_dir / "checkpoint.pt", log,
-                                   progress)
+                                   progress, point=method == "ppo_point")
         train_s = time.time() - t0
         if isinstance(net, PolicyNet):
             _save(cell_dir / "policy.pt", {"model": net.state_dict()})
-        r = evaluate_policy(house, net, episodes, seed, progress, f"eval {method}")
+        r = evaluate_policy(house, net, episodes, seed, progress, f"eval {method}",
+                            point=method == "ppo_point")
     finally:
         for e in extra:
             e.close()

@@ -29,11 +29,13 @@ from pathlib import Path
 from common.config import Config, save_config, with_overrides
 from common.errors import InvalidInput
 from deploy.experiments.explore import EXPLORE_METHODS, explore_cell
-from deploy.experiments.navigate import NAV_BASELINES
+from deploy.experiments.navigate import NAV_BASELINES, SANITY_ONLY
 from services.learner.checkpoint import atomic_write
 
 EXPERIMENTS = ("explore", "navigate", "noise")
 NAV_METHODS = ("dgmem", *NAV_BASELINES)
+NAV_DEFAULT = tuple(m for m in NAV_METHODS if m not in SANITY_ONLY)
+"""What ``dgmem experiment navigate`` runs when ``--methods`` is not given."""
 QUICK_PROFILE = Path(__file__).resolve().parent.parent / "config" / "experiment_quick.toml"
 PROFILE = Path(__file__).resolve().parent.parent / "config" / "experiment.toml"
 """Every experiment's profile (one robot per actor process, as the committed cells ran)."""

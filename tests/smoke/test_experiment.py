@@ -143,8 +143,8 @@ def test_a_ppo_cell_killed_mid_run_resumes_from_its_learner_checkpoint(tmp_path:
 
 def test_a_baseline_on_near_training_goals_is_its_own_cell_and_a_sanity_row(tmp_path: Path):
     near = ["--set", "experiment.train_distance_bins=[1.0,2.0]"]
-    res = dgmem("experiment", "navigate", "--quick", "--methods", "ppo_sparse", "--steps", "64",
-                *near, *_dirs(tmp_path))
+    res = dgmem("experiment", "navigate", "--quick", "--methods", "ppo_sparse,ppo_point",
+                "--steps", "64", *near, *_dirs(tmp_path))
     assert res.returncode == 0, res.stderr
     row = json.loads((tmp_path / "res" / "navigate" / "cells" /
                       "ppo_sparse__studio__s0__64__pairs1-2.json").read_text())
@@ -155,6 +155,8 @@ def test_a_baseline_on_near_training_goals_is_its_own_cell_and_a_sanity_row(tmp_
     assert 4.0 <= row["train"]["train_shortest_moves_mean"] <= 8.0
     md = (tmp_path / "res" / "results.md").read_text()
     assert "| studio | ppo_sparse | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
+    assert "| studio | ppo_point | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
+    assert "ppo_point" not in md.split("### Sanity checks")[0]
     assert_one_line_error(dgmem("experiment", "navigate", "--quick", *near, *_dirs(tmp_path)),
                           "baselines only")
 

@@ -219,3 +219,36 @@ def test_pairs_never_put_the_robot_where_its_body_touches_an_obstacle(studio):
     assert plain == same                           # nothing refused: the same draws
     for s, g, _ in studio.pairs(4, np.random.default_rng(1)):
         assert not studio.robot.collides(*s[:2]) and not studio.robot.collides(*g[:2])
+
+
+def test_point_goal_is_distance_and_bearing_in_the_robot_frame():
+    from deploy.experiments.navigate import point_goal
+    ahead = point_goal((1.0, 1.0, 0.0), (3.0, 1.0, 0.0), 8)
+    assert ahead.shape == (8,) and ahead.dtype == np.float32
+    assert np.allclose(ahead[:3], [1.0, 1.0, 0.0], atol=1e-6) and not ahead[3:].any()
+    # facing +y, a goal 1 m along +x is on the robot's right: bearing -90 degrees
+    right = point_goal((0.0, 0.0, math.pi / 2), (1.0, 0.0, 0.0), 8)
+    assert np.allclose(right[:3], [0.5, 0.0, -1.0], atol=1e-6)
+
+
+def test_ppo_point_is_told_the_goal_from_its_pose_at_every_step(studio):
+    from deploy.experiments.navigate import RandomPolicy, evaluate_policy, point_goal
+
+    class Recording(RandomPolicy):
+        def act(self, obs, goal, h, start=None, greedy=False, generator=None):
+            seen.append((goal[0].numpy().copy(), studio.pose()))
+            return super().act(obs, goal, h, start, greedy, generator)
+
+    seen: list = []
+    (s0, goal, d), = studio.pairs(1, np.random.default_rng(3))
+    evaluate_policy(studio, Recording(3), [(s0, goal, d)], point=True)
+    assert len(seen) > 3
+    for g, pose in seen:
+        assert np.allclose(g, point_goal(pose, goal, studio.enc.dim), atol=1e-6)
+    assert len({tuple(np.round(g[:3], 4)) for g, _ in seen}) > 1   # it moves with the robot
+
+
+def test_ppo_point_is_a_sanity_check_never_run_by_default():
+    from deploy.experiments.runner import NAV_DEFAULT, NAV_METHODS
+    assert "ppo_point" in NAV_METHODS and "ppo_point" not in NAV_DEFAULT
+    assert {"dgmem", "bc", "dagger", "ppo_dense", "ppo_sparse", "random"} == set(NAV_DEFAULT)

@@ -104,3 +104,16 @@ def test_a_cell_of_several_seeds_shows_their_mean_and_range(tmp_path: Path):
              seed=seed, steps=2000, success=s, spl=0.6, dts=0.6, success_ci95=[0.7, 0.9])
     md = render(tmp_path).read_text()
     assert "| studio | 2000 | 0.86 (3 seeds: 0.83-0.88) / 0.60 / 0.60 |" in md
+
+
+def test_ppo_point_is_a_sanity_row_even_on_the_episode_sets_ranges(tmp_path: Path):
+    per = [{"episode": i, "success": True, "spl": 0.5, "dts": 0.5, "steps": 9} for i in range(4)]
+    _row(tmp_path, "navigate", "ppo_point__studio", method="ppo_point", preset="studio", seed=0,
+         steps=2000, success=0.9, spl=0.5, dts=0.5, per_episode=per,
+         train={"train_success_first100": 0.5, "train_success_last100": 0.9})
+    _row(tmp_path, "navigate", "random__studio", method="random", preset="studio", seed=0,
+         steps=2000, success=0.3, spl=0.1, dts=2.0, per_episode=per)
+    md = render(tmp_path).read_text()
+    assert "ppo_point" not in md.split("### Sanity checks")[0]
+    sanity = md.split("### Sanity checks")[1].split("\n## ")[0]
+    assert "| studio | ppo_point | 2000 | the episode set's | 0.50 → 0.90 | – |" in sanity

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The cells of the session of 2026-12-21 (evening), as they ran in parallel lanes on the
+# 2-core machine; resumable: rerun it and finished cells are kept (dgmem experiment).
+# Run from a checkout: bash results/experiments/queue_2026-12-21_evening.sh
+set -euo pipefail
+PY=${PY:-python}
+R=${RESULTS:-results/experiments}
+W=${RUNS:-runs/experiments}
+ex() { "$PY" -m deploy.cli experiment "$@" --results "$R" --runs "$W"; }
+# lane A: the dense-PPO sanity check on near goals at 100k steps
+ex navigate --presets studio --methods ppo_dense --steps 100000 \
+  --set experiment.train_distance_bins=[1.0,2.0]
+# lane B: dense and sparse PPO in the seven houses besides the studio
+ex navigate --presets apartment,bungalow,townhouse,cottage,loft,villa,manor \
+  --methods ppo_dense,ppo_sparse --steps 50000
+# lane C: DAgger beside the studio's
+ex navigate --presets apartment,bungalow --methods dagger --steps 50000
+# diagnosis (its own results directory, not a table cell): dense PPO on near goals at 10x
+# the paper's learning rate, held constant
+"$PY" -m deploy.cli experiment navigate --presets studio --methods ppo_dense --steps 50000 \
+  --set experiment.train_distance_bins=[1.0,2.0] --set learner.lr=1e-3 \
+  --set learner.lr_final=1e-3 --results "$R/diagnosis/ppo_lr1e-3" \
+  --runs "${W%/*}/diagnosis/ppo_lr1e-3"
+# lane D: exploration of two of the small houses (the apartment's DGMem cell reads the
+# navigation table's run of its key)
+ex explore --presets apartment,bungalow --steps 50000 --methods dgmem,straight,random,dp,rnd
