@@ -286,6 +286,10 @@ class ExperimentConfig:
     dagger_decay: float = doc("dagger: beta_i = dagger_decay ** i, the chance the expert acts "
                               "in round i (round 0: the expert alone)")
     dagger_epochs: int = doc("dagger: passes over the aggregated data after each round")
+    ppo_lr: float = doc(
+        "ppo_dense / ppo_sparse / ppo_point: Adam learning rate, held constant; 0 = the "
+        "learner's (learner.lr decaying to learner.lr_final, the paper's). A value other than "
+        "the default makes other cells, named __lr<value> (__lr0: the learner's)")
     train_distance_bins: list[float] = doc(
         "geodesic ranges (metres, as eval.distance_bins) of the baselines' training start-goal "
         "pairs; [] = eval.distance_bins. Other ranges make other cells, named __pairs<bins> "
@@ -1039,6 +1043,7 @@ def _validate_experiment(x: ExperimentConfig) -> list[str]:
                "curiosity_epochs", "bc_demos", "bc_batch", "bc_max_epochs", "bc_patience",
                "dagger_iterations", "dagger_epochs")
     c.positive("curiosity_lr", "bc_lr")
+    c.at_least(0.0, "ppo_lr")
     c.within(0.0, 0.9, "bc_holdout")
     c.within(0.0, 1.0, "dagger_decay")
     if not x.presets or not x.seeds:

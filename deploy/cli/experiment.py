@@ -58,7 +58,14 @@ def _split(text: str | None, what: str, conv=str) -> list | None:  # noqa: ANN00
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     from deploy.experiments.report import render
-    from deploy.experiments.runner import PROFILE, QUICK_PROFILE, Runner, cells, check_methods
+    from deploy.experiments.runner import (
+        PROFILE,
+        QUICK_PROFILE,
+        Runner,
+        cells,
+        check_methods,
+        ppo_lr_of,
+    )
     from services.actor.sim.presets import get_preset
     cfg = load_config(args.config, args.set, profiles=[PROFILE, QUICK_PROFILE] if args.quick
                      else [PROFILE])
@@ -90,7 +97,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if bad:
         raise InvalidInput(f"--models: unknown model {', '.join(bad)} (known: drift, reading)")
     todo = cells(args.which, methods, presets, seeds, steps, taus, models,
-                 x.train_distance_bins)
+                 x.train_distance_bins, ppo_lr_of(cfg))
     runner = Runner(cfg, Path(args.results), Path(args.runs), progress=True)
     if args.list:
         for c in todo:

@@ -40,6 +40,7 @@ greedy end-to-end policies wedge against walls.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -64,6 +65,7 @@ from services.learner.policy import PolicyNet, build_policy
 from services.memory.encoders import make_encoder
 
 NAV_BASELINES = ("bc", "dagger", "ppo_dense", "ppo_sparse", "random", "ppo_point")
+PPO_METHODS = ("ppo_dense", "ppo_sparse", "ppo_point")
 SANITY_ONLY = ("ppo_point",)
 """Methods that check a baseline's machinery, not ImageNav baselines: never in the main table
 nor run by default (``ppo_point`` is told where the goal is)."""
@@ -349,6 +351,8 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
     rc = cfg.reward if not sparse else with_overrides(cfg, reward={"progress": 0.0,
                                                                    "slack": 0.0}).reward
     lc = learner_config(cfg, steps)
+    if cfg.experiment.ppo_lr > 0:           # the baselines' own rate, held constant
+        lc = dataclasses.replace(lc, lr=cfg.experiment.ppo_lr, lr_final=cfg.experiment.ppo_lr)
     n_actions = len(house.robot.action_names)
     learner = Learner(lc, house.enc.dim, n_actions, lc.beta, seed)
     episode = 0
@@ -446,6 +450,7 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
         _save(ckpt, {"learner": learner.state_dict(), "episode": episode})
     recent, first = successes[-100:], successes[:100]
     return learner.net, {"env_steps": learner.c.env_steps, "updates": learner.c.updates,
+                         "lr": lc.lr, "lr_final": lc.lr_final,
                          "train_episodes": len(successes),
                          "train_success_first100": float(np.mean(first)) if first else 0.0,
                          "train_success_last100": float(np.mean(recent)) if recent else 0.0,

@@ -14,7 +14,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from deploy.experiments.navigate import SANITY_ONLY
+from deploy.experiments.navigate import PPO_METHODS, SANITY_ONLY
 from services.actor.sim.presets import PRESETS
 from services.learner.checkpoint import atomic_write
 
@@ -346,6 +346,17 @@ def range_table(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _ppo_lr(r: dict[str, Any]) -> float:
+    """The row's ``experiment.ppo_lr`` (0: the learner's schedule, as before it existed)."""
+    return float(r.get("ppo_lr", 0.0))
+
+
+def _other_lr(r: dict[str, Any]) -> bool:
+    """A PPO row at a learning rate other than the shipped default's: not a table cell."""
+    from common.config import default_config
+    return r["method"] in PPO_METHODS and _ppo_lr(r) != default_config().experiment.ppo_lr
+
+
 def sanity_table(sanity: list[dict[str, Any]], navigate: list[dict[str, Any]]) -> list[str]:
     """Baselines trained on their own start-goal ranges (``experiment.train_distance_bins``,
     cells named ``__pairs...``), and ``ppo_point`` (PPO told where the goal is): does the
@@ -361,12 +372,13 @@ def sanity_table(sanity: list[dict[str, Any]], navigate: list[dict[str, Any]]) -
            "`ppo_point` is dense PPO told the goal's distance and bearing at every step "
            "(PointGoal) instead of shown its image: it checks PPO, the reward and the network "
            "apart from recognising a goal.",
-           "", "| house | method | budget | training pairs (m) | training success, first → "
+           "", "| house | method | learning rate | budget | training pairs (m) | training "
+           "success, first → "
            "last 100 episodes | steps per training episode, first → last 100 (shortest path, in "
            "moves) | episode-set success (nearest bin) | random (nearest bin) |",
-           "|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|"]
     rand = {r["preset"]: _range_success(r) for r in navigate if r["method"] == "random"}
-    for r in sorted(sanity, key=lambda r: (r["preset"], r["method"], r["steps"])):
+    for r in sorted(sanity, key=lambda r: (r["preset"], r["method"], _ppo_lr(r), r["steps"])):
         near = _range_success(r)
         b = min(near, key=lambda k: float(k.split("-")[0])) if near else None
         rr = rand.get(r["preset"], {})
@@ -381,8 +393,10 @@ def sanity_table(sanity: list[dict[str, Any]], navigate: list[dict[str, Any]]) -
         ref = f"{rr[b]:.2f}" if b and b in rr else "–"
         bins = ", ".join(f"{x:g}" for x in r.get("train_distance_bins") or []) or \
             "the episode set's"
-        out.append(f"| {r['preset']} | {r['method']} | {r['steps']} | {bins} | {learned} | "
-                   f"{length} | {scored} | {ref} |")
+        lr = ("–" if r["method"] not in PPO_METHODS else
+              f"{_ppo_lr(r):g}" if _ppo_lr(r) > 0 else "the learner's (the paper's)")
+        out.append(f"| {r['preset']} | {r['method']} | {lr} | {r['steps']} | {bins} | "
+                   f"{learned} | {length} | {scored} | {ref} |")
     out.append("")
     return out
 
@@ -391,7 +405,8 @@ def render(results: Path, experiment: str | None = None) -> Path:
     """Write ``<results>/results.md`` (all three tables) and the plots; returns the path."""
     results = Path(results)
     explore, navigate, noise = (load_rows(results, e) for e in ("explore", "navigate", "noise"))
-    sanity = [r for r in navigate if r.get("train_distance_bins") or r["method"] in SANITY_ONLY]
+    sanity = [r for r in navigate if r.get("train_distance_bins") or r["method"] in SANITY_ONLY
+              or _other_lr(r)]
     navigate = [r for r in navigate if r not in sanity]
     noise = with_noise_free(noise, navigate)
     text = ["# The paper's experiments on dgmem's houses", "",

@@ -26,10 +26,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.config import Config, save_config, with_overrides
+from common.config import Config, default_config, save_config, with_overrides
 from common.errors import InvalidInput
 from deploy.experiments.explore import EXPLORE_METHODS, explore_cell
-from deploy.experiments.navigate import NAV_BASELINES, SANITY_ONLY
+from deploy.experiments.navigate import NAV_BASELINES, PPO_METHODS, SANITY_ONLY
 from services.learner.checkpoint import atomic_write
 
 EXPERIMENTS = ("explore", "navigate", "noise")
@@ -53,12 +53,15 @@ class Cell:
     model: str = ""          # noise: sim.odom_model
     tau: float = 0.0         # noise: sim.odom_noise_tau
     pairs: tuple[float, ...] = ()   # navigate baselines: experiment.train_distance_bins
+    lr: float | None = None  # PPO baselines: experiment.ppo_lr when not the default
 
     @property
     def name(self) -> str:
         base = f"{self.method}__{self.preset}__s{self.seed}__{self.steps}"
         if self.pairs:
             base += "__pairs" + "-".join(f"{b:g}" for b in self.pairs)
+        if self.lr is not None:
+            base += f"__lr{self.lr:g}"
         return base + (f"__{self.model}-t{self.tau:g}" if self.experiment == "noise" else "")
 
     def dgmem_key(self) -> str:
@@ -67,12 +70,22 @@ class Cell:
         return f"{self.preset}__s{self.seed}__{self.steps}{noise}"
 
 
+def ppo_lr_of(cfg: Config) -> float | None:
+    """``experiment.ppo_lr`` if it differs from the shipped default (common/default.toml),
+    else None: the PPO cells' names say only a rate other than the default's."""
+    lr = float(cfg.experiment.ppo_lr)
+    return None if lr == float(default_config().experiment.ppo_lr) else lr
+
+
 def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
           seeds: Sequence[int], steps: int, taus: Sequence[float] = (),
-          models: Sequence[str] = (), pairs: Sequence[float] = ()) -> list[Cell]:
+          models: Sequence[str] = (), pairs: Sequence[float] = (),
+          ppo_lr: float | None = None) -> list[Cell]:
     """The table's cells, house by house (every method of a house before the next house).
     ``pairs``: the baselines' own training ranges (``experiment.train_distance_bins``); only
-    navigation baselines train on start-goal pairs, so nothing else takes them."""
+    navigation baselines train on start-goal pairs, so nothing else takes them. ``ppo_lr``:
+    ``experiment.ppo_lr`` when it is not the default (:func:`ppo_lr_of`), which makes the PPO
+    baselines' cells other cells."""
     if pairs and (experiment != "navigate" or "dgmem" in methods):
         raise InvalidInput("experiment.train_distance_bins sets the navigation baselines' "
                            "training pairs: use it with `navigate --methods` of baselines only "
@@ -85,8 +98,8 @@ def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
                     for tau in taus:
                         out.append(Cell(experiment, "dgmem", preset, seed, steps, model, tau))
             else:
-                out += [Cell(experiment, m, preset, seed, steps, pairs=tuple(pairs))
-                        for m in methods]
+                out += [Cell(experiment, m, preset, seed, steps, pairs=tuple(pairs),
+                             lr=ppo_lr if m in PPO_METHODS else None) for m in methods]
     return out
 
 
@@ -159,6 +172,7 @@ class Runner:
         return {"method": cell.method, "preset": cell.preset, "seed": cell.seed,
                 "steps": cell.steps, **({"train_distance_bins": list(cell.pairs)}
                                         if cell.pairs else {}),
+                **({"ppo_lr": cfg.experiment.ppo_lr} if cell.method in PPO_METHODS else {}),
                 **run_baseline(cfg, cell.method, cell.steps, cell.seed, work,
                                self._episodes(cfg, cell.preset), self.log, self.progress)}
 
@@ -166,8 +180,11 @@ class Runner:
         sim: dict[str, object] = {"preset": cell.preset, "scene_file": ""}
         if cell.tau > 0:
             sim.update(odom_noise_tau=cell.tau, odom_model=cell.model)
-        return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed},
-                              experiment={"train_distance_bins": list(cell.pairs)})
+        x: dict[str, object] = {"train_distance_bins": list(cell.pairs)}
+        if cell.method in PPO_METHODS:
+            x["ppo_lr"] = cell.lr if cell.lr is not None else \
+                default_config().experiment.ppo_lr
+        return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed}, experiment=x)
 
     def _dgmem_dir(self, cell: Cell) -> Path:
         return self.runs / "dgmem" / cell.dgmem_key()

@@ -24,3 +24,14 @@ ex navigate --presets apartment,bungalow --methods dagger --steps 50000
 # lane D: exploration of two of the small houses (the apartment's DGMem cell reads the
 # navigation table's run of its key)
 ex explore --presets apartment,bungalow --steps 50000 --methods dgmem,straight,random,dp,rnd
+# lane E: the PPO machinery's own sanity check: dense PPO told where the goal is (PointGoal)
+ex navigate --presets studio --methods ppo_point --steps 50000 \
+  --set experiment.train_distance_bins=[1.0,2.0]
+# then: two more seeds of DGMem in a third house, and pose noise in a third house
+ex navigate --presets townhouse --steps 50000 --seeds 1,2 --methods dgmem
+ex noise --presets townhouse --steps 50000 --models reading --taus 0.3,0.1
+# diagnosis: PPO told where the goal is, at 10x the paper's learning rate
+"$PY" -m deploy.cli experiment navigate --presets studio --methods ppo_point --steps 50000 \
+  --set experiment.train_distance_bins=[1.0,2.0] --set learner.lr=1e-3 \
+  --set learner.lr_final=1e-3 --results "$R/diagnosis/ppo_lr1e-3" \
+  --runs "${W%/*}/diagnosis/ppo_lr1e-3"

@@ -154,8 +154,8 @@ def test_a_baseline_on_near_training_goals_is_its_own_cell_and_a_sanity_row(tmp_
     # every training pair was drawn from 1-2 m: 4 to 8 moves of 0.25 m at the least
     assert 4.0 <= row["train"]["train_shortest_moves_mean"] <= 8.0
     md = (tmp_path / "res" / "results.md").read_text()
-    assert "| studio | ppo_sparse | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
-    assert "| studio | ppo_point | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
+    assert "| studio | ppo_sparse | 0.001 | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
+    assert "| studio | ppo_point | 0.001 | 64 | 1, 2 |" in md.split("### Sanity checks")[1]
     assert "ppo_point" not in md.split("### Sanity checks")[0]
     assert_one_line_error(dgmem("experiment", "navigate", "--quick", *near, *_dirs(tmp_path)),
                           "baselines only")

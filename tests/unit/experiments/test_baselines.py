@@ -183,6 +183,9 @@ def test_a_cell_with_its_own_training_pairs_is_another_cell_and_dgmem_refuses_th
     near, = cells("navigate", ["ppo_dense"], ["studio"], [0], 2000, pairs=[1.0, 2.0])
     assert plain.name == "ppo_dense__studio__s0__2000"
     assert near.name == "ppo_dense__studio__s0__2000__pairs1-2"
+    # a PPO rate other than the default is another cell; nothing else is renamed by it
+    slow, bc = cells("navigate", ["ppo_dense", "bc"], ["studio"], [0], 2000, ppo_lr=0.0)
+    assert slow.name == "ppo_dense__studio__s0__2000__lr0" and bc.name == "bc__studio__s0__2000"
     with pytest.raises(InvalidInput, match="baselines"):
         cells("navigate", ["dgmem", "ppo_dense"], ["studio"], [0], 2000, pairs=[1.0, 2.0])
     with pytest.raises(InvalidInput):
@@ -252,3 +255,23 @@ def test_ppo_point_is_a_sanity_check_never_run_by_default():
     from deploy.experiments.runner import NAV_DEFAULT, NAV_METHODS
     assert "ppo_point" in NAV_METHODS and "ppo_point" not in NAV_DEFAULT
     assert {"dgmem", "bc", "dagger", "ppo_dense", "ppo_sparse", "random"} == set(NAV_DEFAULT)
+
+
+def test_the_ppo_baselines_learn_at_their_own_constant_rate_or_the_learners(studio):
+    from deploy.experiments.navigate import train_ppo
+    from deploy.experiments.runner import ppo_lr_of
+    assert ppo_lr_of(studio.cfg) is None                       # the default: plain names
+    orig = studio.cfg
+    own = with_overrides(orig, experiment={"ppo_lr": 0.005})
+    assert ppo_lr_of(own) == 0.005
+    studio.cfg = own
+    try:
+        net, stats = train_ppo(studio, [studio.robot], 1, seed=0, sparse=False,
+                               log=lambda m: None)
+        assert stats["lr"] == stats["lr_final"] == 0.005
+        studio.cfg = with_overrides(own, experiment={"ppo_lr": 0.0})
+        net, stats = train_ppo(studio, [studio.robot], 1, seed=0, sparse=False,
+                               log=lambda m: None)
+        assert (stats["lr"], stats["lr_final"]) == (own.learner.lr, own.learner.lr_final)
+    finally:
+        studio.cfg = orig

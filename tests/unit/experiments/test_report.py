@@ -5,7 +5,24 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from common.config import default_config
 from deploy.experiments.report import render
+
+PPO_LR = default_config().experiment.ppo_lr
+
+
+def test_a_ppo_row_at_another_learning_rate_is_a_sanity_row_not_a_table_cell(tmp_path: Path):
+    per = [{"episode": i, "success": True, "spl": 0.5, "dts": 0.5, "steps": 9} for i in range(4)]
+    for lr, s in ((PPO_LR, 0.55), (0.0, 0.35)):
+        _row(tmp_path, "navigate", f"ppo_dense__studio__lr{lr:g}", method="ppo_dense",
+             preset="studio", seed=0, steps=2000, success=s, spl=0.2, dts=2.0, ppo_lr=lr,
+             per_episode=per)
+    _row(tmp_path, "navigate", "dgmem__studio", method="dgmem", preset="studio", seed=0,
+         steps=2000, success=0.8, spl=0.5, dts=1.0, per_episode=per)
+    md = render(tmp_path).read_text()
+    main, sanity = md.split("### Sanity checks")[0], md.split("### Sanity checks")[1]
+    assert "0.55" in main and "0.35" not in main.split("## Navigation")[1].split("###")[0]
+    assert "| studio | ppo_dense | the learner's (the paper's) | 2000 |" in sanity
 
 
 def _row(tmp: Path, experiment: str, name: str, **row) -> None:
@@ -28,7 +45,8 @@ def test_tables_and_targets_from_rows(tmp_path: Path):
     for m, s in (("dgmem", 0.8), ("bc", 0.3), ("dagger", 0.82), ("ppo_dense", 0.1),
                  ("ppo_sparse", 0.0)):
         _row(tmp_path, "navigate", f"{m}__studio", method=m, preset="studio", seed=0,
-             steps=2000, success=s, spl=s / 2, dts=1.0, success_ci95=[0.1, 0.9])
+             steps=2000, success=s, spl=s / 2, dts=1.0, success_ci95=[0.1, 0.9],
+             **({"ppo_lr": PPO_LR} if m.startswith("ppo") else {}))
     for tau, s in ((0.0, 0.8), (0.3, 0.77)):
         _row(tmp_path, "noise", f"dgmem__studio__reading-t{tau}", method="dgmem",
              preset="studio", seed=0, steps=2000, model="reading", tau=tau, success=s,
@@ -81,12 +99,13 @@ def test_a_baseline_trained_on_near_goals_is_a_sanity_row_not_a_table_cell(tmp_p
     per = [{"episode": i, "success": i % 2 == 0, "spl": 0.0, "dts": 1.0, "steps": 9}
            for i in range(6)]
     _row(tmp_path, "navigate", "ppo_dense__studio", method="ppo_dense", preset="studio",
-         seed=0, steps=2000, success=0.2, spl=0.1, dts=2.0, per_episode=per)
+         seed=0, steps=2000, success=0.2, spl=0.1, dts=2.0, per_episode=per, ppo_lr=PPO_LR)
     _row(tmp_path, "navigate", "random__studio", method="random", preset="studio", seed=0,
          steps=2000, success=0.3, spl=0.1, dts=2.0, per_episode=per)
     _row(tmp_path, "navigate", "ppo_dense__studio__pairs1-2", method="ppo_dense",
          preset="studio", seed=0, steps=2000, success=0.6, spl=0.4, dts=1.0,
          train_distance_bins=[1.0, 2.0], per_episode=[{**e, "success": True} for e in per],
+         ppo_lr=PPO_LR,
          train={"train_success_first100": 0.3, "train_success_last100": 0.9,
                 "train_steps_first100": 180.0, "train_steps_last100": 12.4,
                 "train_shortest_moves_mean": 6.04})
@@ -94,7 +113,7 @@ def test_a_baseline_trained_on_near_goals_is_a_sanity_row_not_a_table_cell(tmp_p
     table = md.split("### Navigation success by start-goal distance")[0]
     assert "| studio | 2000 | 0.20" in table          # the main cell is the plain one
     sanity = md.split("### Sanity checks")[1].split("\n## ")[0]
-    assert "| studio | ppo_dense | 2000 | 1, 2 | 0.30 → 0.90 | 180 → 12 (6.0) | " \
+    assert f"| studio | ppo_dense | {PPO_LR:g} | 2000 | 1, 2 | 0.30 → 0.90 | 180 → 12 (6.0) | " \
            "0.60 (1-3m: 1.00) | 0.50 |" in sanity
 
 
@@ -116,4 +135,5 @@ def test_ppo_point_is_a_sanity_row_even_on_the_episode_sets_ranges(tmp_path: Pat
     md = render(tmp_path).read_text()
     assert "ppo_point" not in md.split("### Sanity checks")[0]
     sanity = md.split("### Sanity checks")[1].split("\n## ")[0]
-    assert "| studio | ppo_point | 2000 | the episode set's | 0.50 → 0.90 | – |" in sanity
+    assert "| studio | ppo_point | the learner's (the paper's) | 2000 | the episode set's | " \
+           "0.50 → 0.90 | – |" in sanity
