@@ -15,8 +15,9 @@ ex navigate --presets apartment,bungalow,townhouse,cottage,loft,villa,manor \
   --methods ppo_dense,ppo_sparse --steps 50000
 # lane C: DAgger beside the studio's
 ex navigate --presets apartment,bungalow --methods dagger --steps 50000
-# diagnosis (its own results directory, not a table cell): dense PPO on near goals at 10x
-# the paper's learning rate, held constant
+# diagnosis (its own results directory at first; both rows were then moved into navigate/cells
+# with a `ran_as` note, as experiment.ppo_lr = 1e-3 makes the same run): dense PPO on near
+# goals at 10x the paper's learning rate, held constant
 "$PY" -m deploy.cli experiment navigate --presets studio --methods ppo_dense --steps 50000 \
   --set experiment.train_distance_bins=[1.0,2.0] --set learner.lr=1e-3 \
   --set learner.lr_final=1e-3 --results "$R/diagnosis/ppo_lr1e-3" \
@@ -35,3 +36,10 @@ ex noise --presets townhouse --steps 50000 --models reading --taus 0.3,0.1
   --set experiment.train_distance_bins=[1.0,2.0] --set learner.lr=1e-3 \
   --set learner.lr_final=1e-3 --results "$R/diagnosis/ppo_lr1e-3" \
   --runs "${W%/*}/diagnosis/ppo_lr1e-3"
+# After experiment.ppo_lr (1e-3, the rate that passed the sanity check) became the PPO
+# baselines' default, the PPO rows run before it were renamed __lr0 and these ran again:
+ex navigate --presets studio --steps 20000 --methods ppo_dense,ppo_sparse
+ex navigate --presets apartment,bungalow,townhouse,cottage,loft,villa,manor --steps 50000 \
+  --methods ppo_dense,ppo_sparse
+# the exploration lane again (its first try died when its checkout was removed under it)
+ex explore --presets apartment,bungalow --steps 50000 --methods dgmem,straight,random,dp,rnd
