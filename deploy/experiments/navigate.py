@@ -358,9 +358,15 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
     episode = 0
     if ckpt is not None and ckpt.is_file():
         state = torch.load(ckpt, weights_only=True)
-        learner.load_state_dict(state["learner"])
-        episode = int(state["episode"])
-        log(f"resumed {ckpt} at {learner.c.env_steps} steps")
+        if float(state.get("lr", -1.0)) != lc.lr:
+            # a run at another learning rate (or before the rate was recorded): resuming it
+            # would score that run under this cell's rate
+            log(f"{ckpt}: trained at learning rate {state.get('lr', 'unrecorded')}, not "
+                f"{lc.lr:g}; starting again")
+        else:
+            learner.load_state_dict(state["learner"])
+            episode = int(state["episode"])
+            log(f"resumed {ckpt} at {learner.c.env_steps} steps")
     n = len(robots)
     rewards = [DenseReward(rc, ec.success_distance) for _ in range(n)]
     goals: list[Pose3] = [(0.0, 0.0, 0.0)] * n
@@ -440,14 +446,15 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
             learner.update(segs)
             bar.set(learner.c.env_steps)
             if ckpt is not None and learner.c.updates % max(1, cfg.train.checkpoint_every) == 0:
-                _save(ckpt, {"learner": learner.state_dict(), "episode": episode})
+                _save(ckpt, {"learner": learner.state_dict(), "episode": episode,
+                             "lr": lc.lr})
             if learner.c.updates % 20 == 0:
                 recent = successes[-100:]
                 log(f"{name}: {learner.c.env_steps} steps, "
                     f"training success {np.mean(recent) if recent else 0.0:.2f} "
                     f"({len(successes)} episodes)")
     if ckpt is not None:
-        _save(ckpt, {"learner": learner.state_dict(), "episode": episode})
+        _save(ckpt, {"learner": learner.state_dict(), "episode": episode, "lr": lc.lr})
     recent, first = successes[-100:], successes[:100]
     return learner.net, {"env_steps": learner.c.env_steps, "updates": learner.c.updates,
                          "lr": lc.lr, "lr_final": lc.lr_final,

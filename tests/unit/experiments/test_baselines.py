@@ -275,3 +275,21 @@ def test_the_ppo_baselines_learn_at_their_own_constant_rate_or_the_learners(stud
         assert (stats["lr"], stats["lr_final"]) == (own.learner.lr, own.learner.lr_final)
     finally:
         studio.cfg = orig
+
+
+def test_a_ppo_checkpoint_resumes_only_at_its_own_learning_rate(studio, tmp_path):
+    from deploy.experiments.navigate import train_ppo
+    orig, ckpt = studio.cfg, tmp_path / "checkpoint.pt"
+    logs: list[str] = []
+    try:
+        studio.cfg = with_overrides(orig, experiment={"ppo_lr": 0.005})
+        _, first = train_ppo(studio, [studio.robot], 1, 0, False, ckpt, logs.append)
+        one = first["env_steps"]
+        _, same = train_ppo(studio, [studio.robot], 2 * one, 0, False, ckpt, logs.append)
+        assert any(m.startswith("resumed") for m in logs) and same["updates"] == 2
+        studio.cfg = with_overrides(orig, experiment={"ppo_lr": 0.002})
+        _, other = train_ppo(studio, [studio.robot], 2 * one, 0, False, ckpt, logs.append)
+        assert any("starting again" in m for m in logs)
+        assert other["updates"] == 2 and other["lr"] == 0.002   # from zero, not from 2
+    finally:
+        studio.cfg = orig
