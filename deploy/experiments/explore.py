@@ -106,7 +106,7 @@ def explore_cell(cfg: Config, preset: str, method: str, steps: int, seed: int, r
                 log(f"{d}: trained already ({summary['env_steps']} steps), reading its log")
                 break
         else:
-            if (run_dir / "checkpoint.pt").is_file() or (run_dir / "summary.json").is_file():
+            if any((run_dir / f).exists() for f in ("checkpoint.pt", "summary.json", "graph.db")):
                 run_dir = own
                 if own.exists():
                     log(f"{own}: an interrupted coverage run, starting it again")
