@@ -205,6 +205,14 @@ def targets(explore: list[dict[str, Any]], navigate: list[dict[str, Any]],
         m_spl = _mean([spl[(p, "dgmem")] for p in nav_houses])
         out.append(f"- navigation mean over {len(nav_houses)} of 8 houses: success {m_s:.2f} "
                    f"(target >= 0.60), SPL {m_spl:.2f} (target >= 0.45)")
+        both = [p for p in nav_houses if (p, "dagger") in succ]
+        if both:
+            d_s = _mean([succ[(p, "dgmem")] for p in both])
+            g_s = _mean([succ[(p, "dagger")] for p in both])
+            verdict = "met" if d_s >= g_s - 0.05 else "NOT met"
+            out.append(f"- navigation against dagger, mean over the houses it ran "
+                       f"({', '.join(both)}): DGMem {d_s:.2f}, dagger {g_s:.2f} (target: "
+                       f"ahead or within 0.05: {verdict})")
     by = {(r["preset"], r.get("model", ""), float(r.get("tau", 0.0))): r["success"]
           for r in noise}
     for p in _preset_order({k[0] for k in by}):

@@ -61,6 +61,8 @@ def test_tables_and_targets_from_rows(tmp_path: Path):
            "ahead of dp 0.300, rnd 0.400" in md
     assert "navigation, studio: DGMem success 0.80 ahead of bc, ppo_dense, ppo_sparse; " \
            "dagger 0.82" in md
+    assert "against dagger, mean over the houses it ran (studio): DGMem 0.80, dagger 0.82 " \
+           "(target: ahead or within 0.05: met)" in md
     assert "noise, studio, reading: tau 0.3 costs 3 points" in md
     assert "0.58 / 0.54 / 2.07" in md                       # the paper's DGMem row
     assert (tmp_path / "plots" / "coverage.png").is_file()
