@@ -13,8 +13,8 @@ ex navigate --presets studio --methods ppo_dense --steps 100000 \
 # lane B: dense and sparse PPO in the seven houses besides the studio
 ex navigate --presets apartment,bungalow,townhouse,cottage,loft,villa,manor \
   --methods ppo_dense,ppo_sparse --steps 50000
-# lane C: DAgger beside the studio's
-ex navigate --presets apartment,bungalow --methods dagger --steps 50000
+# lane C: DAgger beside the studio's (the bungalow's cell was stopped unfinished: not in time)
+ex navigate --presets apartment --methods dagger --steps 50000
 # diagnosis (its own results directory at first; both rows were then moved into navigate/cells
 # with a `ran_as` note, as experiment.ppo_lr = 1e-3 makes the same run): dense PPO on near
 # goals at 10x the paper's learning rate, held constant
@@ -41,5 +41,7 @@ ex noise --presets townhouse --steps 50000 --models reading --taus 0.3,0.1
 ex navigate --presets studio --steps 20000 --methods ppo_dense,ppo_sparse
 ex navigate --presets apartment,bungalow,townhouse,cottage,loft,villa,manor --steps 50000 \
   --methods ppo_dense,ppo_sparse
+# (two lanes shared this list, apartment-first and manor-first; they were stopped at the
+# session's end after apartment, manor and the bungalow's dense PPO: rerun to go on)
 # the exploration lane again (its first try died when its checkout was removed under it)
 ex explore --presets apartment,bungalow --steps 50000 --methods dgmem,straight,random,dp,rnd
