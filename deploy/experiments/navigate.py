@@ -41,6 +41,7 @@ greedy end-to-end policies wedge against walls.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -51,7 +52,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from common.config import Config, learner_config, with_overrides
+from common.config import Config, default_config, learner_config, with_overrides
 from common.messages import Segment
 from deploy.progressbar import ProgressBar
 from services.actor.sim.expert import Expert, Unreachable
@@ -70,6 +71,13 @@ SANITY_ONLY = ("ppo_point",)
 """Methods that check a baseline's machinery, not ImageNav baselines: never in the main table
 nor run by default (``ppo_point`` is told where the goal is)."""
 Pose3 = tuple[float, float, float]
+
+
+@functools.cache
+def default_ppo_lr() -> float:
+    """The shipped ``experiment.ppo_lr`` (common/default.toml), read once: a PPO cell's name
+    and the report's main table mark only a rate other than this one."""
+    return float(default_config().experiment.ppo_lr)
 
 
 @dataclass

@@ -14,7 +14,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from deploy.experiments.navigate import PPO_METHODS, SANITY_ONLY
+from deploy.experiments.navigate import PPO_METHODS, SANITY_ONLY, default_ppo_lr
 from services.actor.sim.presets import PRESETS
 from services.learner.checkpoint import atomic_write
 
@@ -361,17 +361,16 @@ def _ppo_lr(r: dict[str, Any]) -> float:
 
 def _other_lr(r: dict[str, Any]) -> bool:
     """A PPO row at a learning rate other than the shipped default's: not a table cell."""
-    from common.config import default_config
-    return r["method"] in PPO_METHODS and _ppo_lr(r) != default_config().experiment.ppo_lr
+    return r["method"] in PPO_METHODS and _ppo_lr(r) != default_ppo_lr()
 
 
 def sanity_table(sanity: list[dict[str, Any]], navigate: list[dict[str, Any]]) -> list[str]:
     """Baselines trained on their own start-goal ranges (``experiment.train_distance_bins``,
-    cells named ``__pairs...``), and ``ppo_point`` (PPO told where the goal is): does the
-    learner learn at all where the task is easy? Beside
-    each: its training success and steps per episode over its first and last 100 episodes
-    (with the mean shortest path: the oracle stop makes success alone flatter than it is),
-    and its and the random reference's success in the episode set's nearest bin."""
+    cells named ``__pairs...``), ``ppo_point`` (PPO told where the goal is) and PPO rows at
+    another learning rate: does the learner learn at all where the task is easy? Beside each:
+    its training success and steps per episode over its first and last 100 episodes (with the
+    mean shortest path: the oracle stop makes success alone flatter than it is), and its and
+    the random reference's success in the episode set's nearest bin."""
     if not sanity:
         return []
     out = ["### Sanity checks: baselines on easier tasks", "",

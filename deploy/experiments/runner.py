@@ -26,10 +26,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.config import Config, default_config, save_config, with_overrides
+from common.config import Config, save_config, with_overrides
 from common.errors import InvalidInput
 from deploy.experiments.explore import EXPLORE_METHODS, explore_cell
-from deploy.experiments.navigate import NAV_BASELINES, PPO_METHODS, SANITY_ONLY
+from deploy.experiments.navigate import NAV_BASELINES, PPO_METHODS, SANITY_ONLY, default_ppo_lr
 from services.learner.checkpoint import atomic_write
 
 EXPERIMENTS = ("explore", "navigate", "noise")
@@ -74,7 +74,7 @@ def ppo_lr_of(cfg: Config) -> float | None:
     """``experiment.ppo_lr`` if it differs from the shipped default (common/default.toml),
     else None: the PPO cells' names say only a rate other than the default's."""
     lr = float(cfg.experiment.ppo_lr)
-    return None if lr == float(default_config().experiment.ppo_lr) else lr
+    return None if lr == default_ppo_lr() else lr
 
 
 def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
@@ -182,8 +182,7 @@ class Runner:
             sim.update(odom_noise_tau=cell.tau, odom_model=cell.model)
         x: dict[str, object] = {"train_distance_bins": list(cell.pairs)}
         if cell.method in PPO_METHODS:
-            x["ppo_lr"] = cell.lr if cell.lr is not None else \
-                default_config().experiment.ppo_lr
+            x["ppo_lr"] = cell.lr if cell.lr is not None else default_ppo_lr()
         return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed}, experiment=x)
 
     def _dgmem_dir(self, cell: Cell) -> Path:
