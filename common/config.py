@@ -287,9 +287,10 @@ class ExperimentConfig:
                               "in round i (round 0: the expert alone)")
     dagger_epochs: int = doc("dagger: passes over the aggregated data after each round")
     ppo_lr: float = doc(
-        "ppo_dense / ppo_sparse / ppo_point: Adam learning rate, held constant; 0 = the "
-        "learner's (learner.lr decaying to learner.lr_final, the paper's). A value other than "
-        "the default makes other cells, named __lr<value> (__lr0: the learner's)")
+        "ppo_dense / ppo_sparse / ppo_point, and the PPO of the curiosity baselines rnd / dp: "
+        "Adam learning rate, held constant; 0 = the learner's (learner.lr decaying to "
+        "learner.lr_final, the paper's). A value other than the default makes other cells, "
+        "named __lr<value> (__lr0: the learner's)")
     train_distance_bins: list[float] = doc(
         "geodesic ranges (metres, as eval.distance_bins) of the baselines' training start-goal "
         "pairs; [] = eval.distance_bins. Other ranges make other cells, named __pairs<bins> "

@@ -32,9 +32,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from common.config import Config, learner_config, with_overrides
+from common.config import Config, with_overrides
 from common.messages import Segment
 from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+from deploy.experiments.navigate import ppo_learner_config
 from deploy.progressbar import ProgressBar
 from deploy.train import World, make_world, train
 from services.learner.curiosity import ForwardDynamics
@@ -174,9 +175,10 @@ def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,
 def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, curve: Curve,
                bar: ProgressBar) -> int:
     """PPO on RND or DP rewards over DGMem's encoder and policy network (goal input zero),
-    one segment of ``learner.nsteps`` steps per robot per update."""
+    one segment of ``learner.nsteps`` steps per robot per update, at the PPO baselines' rate
+    (``experiment.ppo_lr``)."""
     torch.manual_seed(seed)
-    x, lc = cfg.experiment, learner_config(cfg, steps)
+    x, lc = cfg.experiment, ppo_learner_config(cfg, steps)
     enc = make_encoder(cfg.memory)
     n = len(world.robots)
     learner = Learner(lc, enc.dim, world.n_actions, lc.beta, seed)

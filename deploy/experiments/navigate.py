@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from common.config import Config, default_config, learner_config, with_overrides
+from common.config import Config, LearnerConfig, default_config, learner_config, with_overrides
 from common.messages import Segment
 from deploy.progressbar import ProgressBar
 from services.actor.sim.expert import Expert, Unreachable
@@ -67,6 +67,11 @@ from services.memory.encoders import make_encoder
 
 NAV_BASELINES = ("bc", "dagger", "ppo_dense", "ppo_sparse", "random", "ppo_point")
 PPO_METHODS = ("ppo_dense", "ppo_sparse", "ppo_point")
+CURIOSITY_METHODS = ("rnd", "dp")
+"""The exploration baselines whose policy PPO trains (on a curiosity reward)."""
+RATE_METHODS = PPO_METHODS + CURIOSITY_METHODS
+"""Every baseline whose PPO runs at ``experiment.ppo_lr``: a cell at another rate is another
+cell (``__lr<x>``)."""
 SANITY_ONLY = ("ppo_point",)
 """Methods that check a baseline's machinery, not ImageNav baselines: never in the main table
 nor run by default (``ppo_point`` is told where the goal is)."""
@@ -78,6 +83,17 @@ def default_ppo_lr() -> float:
     """The shipped ``experiment.ppo_lr`` (common/default.toml), read once: a PPO cell's name
     and the report's main table mark only a rate other than this one."""
     return float(default_config().experiment.ppo_lr)
+
+
+def ppo_learner_config(cfg: Config, steps: int) -> LearnerConfig:
+    """The learner's configuration for a baseline's PPO (:data:`RATE_METHODS`): the learner's
+    own, at ``experiment.ppo_lr`` held constant when it is set (0: the learner's schedule,
+    the paper's). DGMem's learner keeps the paper's rate; the baselines learned nothing at it
+    here (docs/experiments.md, "The PPO baselines' learning rate")."""
+    lc = learner_config(cfg, steps)
+    if cfg.experiment.ppo_lr > 0:
+        lc = dataclasses.replace(lc, lr=cfg.experiment.ppo_lr, lr_final=cfg.experiment.ppo_lr)
+    return lc
 
 
 @dataclass
@@ -358,9 +374,7 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
     cfg, ec = house.cfg, house.cfg.eval
     rc = cfg.reward if not sparse else with_overrides(cfg, reward={"progress": 0.0,
                                                                    "slack": 0.0}).reward
-    lc = learner_config(cfg, steps)
-    if cfg.experiment.ppo_lr > 0:           # the baselines' own rate, held constant
-        lc = dataclasses.replace(lc, lr=cfg.experiment.ppo_lr, lr_final=cfg.experiment.ppo_lr)
+    lc = ppo_learner_config(cfg, steps)
     n_actions = len(house.robot.action_names)
     learner = Learner(lc, house.enc.dim, n_actions, lc.beta, seed)
     episode = 0

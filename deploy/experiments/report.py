@@ -14,7 +14,12 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from deploy.experiments.navigate import PPO_METHODS, SANITY_ONLY, default_ppo_lr
+from deploy.experiments.navigate import (
+    CURIOSITY_METHODS,
+    PPO_METHODS,
+    SANITY_ONLY,
+    default_ppo_lr,
+)
 from services.actor.sim.presets import PRESETS
 from services.learner.checkpoint import atomic_write
 
@@ -55,7 +60,31 @@ def _fmt(x: float, nd: int = 2) -> str:
     return "–" if not math.isfinite(x) else f"{x:.{nd}f}"
 
 
-def explore_table(rows: list[dict[str, Any]]) -> list[str]:
+def explore_main(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], set[tuple[str, str]]]:
+    """The exploration rows the table, the targets and the curves use, and the (house,
+    method) pairs among them that ran at the learner's rate. A curiosity baseline's (RND,
+    DP) row is the one at the PPO baselines' rate (``experiment.ppo_lr``'s default) where it
+    ran at it; else its row at the learner's rate (the paper's, at which the curiosity PPO ran
+    before that rate applied to it: marked †, not yet rerun). Rows at any other rate are in
+    :func:`curiosity_rate_table` only."""
+    dflt = default_ppo_lr()
+    have = {(r["preset"], r["method"]) for r in rows
+            if r["method"] in CURIOSITY_METHODS and _ppo_lr(r) == dflt}
+    main, old = [], set()
+    for r in rows:
+        key = (r["preset"], r["method"])
+        if r["method"] not in CURIOSITY_METHODS or _ppo_lr(r) == dflt:
+            main.append(r)
+        elif _ppo_lr(r) == 0.0 and key not in have:
+            main.append(r)
+            old.add(key)
+    return main, old
+
+
+def explore_table(rows: list[dict[str, Any]], old: set[tuple[str, str]] | None = None
+                  ) -> list[str]:
+    """Coverage per house and method; ``old``: cells at the learner's rate (marked †)."""
+    old = old or set()
     if not rows:
         return []
     by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
@@ -66,7 +95,11 @@ def explore_table(rows: list[dict[str, Any]]) -> list[str]:
     out = ["## Exploration: coverage at equal steps", "",
            "Share of the house's reachable 0.25 m cells visited by any robot after the cell's "
            "budget (mean over seeds; seeds and steps per cell in brackets). Paper: DGMem "
-           "ahead of every baseline, \"especially in complicated scenarios\".", "",
+           "ahead of every baseline, \"especially in complicated scenarios\". RND and DP "
+           f"train their policy with PPO at the PPO baselines' rate ({default_ppo_lr():g}, "
+           "`experiment.ppo_lr`)"
+           + ("; † marks a cell that ran at the learner's rate (the paper's) before that, "
+              "not rerun yet" if old else "") + ".", "",
            "| house | " + " | ".join(methods) + " | budget |",
            "|---" * (len(methods) + 2) + "|"]
     for p in presets:
@@ -78,8 +111,34 @@ def explore_table(rows: list[dict[str, Any]]) -> list[str]:
             v = _mean([r["coverage"] for r in rs])
             budget |= {r["steps"] for r in rs}
             s = _fmt(v, 3) + (f" ({len(rs)})" if len(rs) > 1 else "")
-            cells.append(f"**{s}**" if rs and math.isclose(v, best) else s)
+            s = f"**{s}**" if rs and math.isclose(v, best) else s
+            cells.append(s + (" †" if (p, m) in old else ""))
         out.append(f"| {p} | " + " | ".join(cells) + f" | {', '.join(map(str, sorted(budget)))} |")
+    out.append("")
+    return out
+
+
+def curiosity_rate_table(rows: list[dict[str, Any]]) -> list[str]:
+    """RND and DP at each PPO learning rate they ran at, where they ran at more than one:
+    what the rate changed."""
+    by: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        if r["method"] in CURIOSITY_METHODS:
+            by[(r["preset"], r["method"])][_ppo_lr(r)].append(r["coverage"])
+    both = {k: v for k, v in by.items() if len(v) > 1}
+    if not both:
+        return []
+    rates = sorted({lr for v in both.values() for lr in v})
+    name = {0.0: "the learner's (the paper's)"}
+    out = ["### The curiosity baselines' PPO rate", "",
+           "Coverage of RND and DP where they ran at more than one PPO learning rate "
+           "(same house, seed and budget).", "",
+           "| house | method | " + " | ".join(name.get(lr, f"{lr:g}") for lr in rates) + " |",
+           "|---" * (len(rates) + 2) + "|"]
+    order = _preset_order({p for p, _ in both})
+    for (p, m) in sorted(both, key=lambda k: (order.index(k[0]), k[1])):
+        vals = [_fmt(_mean(both[(p, m)].get(lr, [])), 3) for lr in rates]
+        out.append(f"| {p} | {m} | " + " | ".join(vals) + " |")
     out.append("")
     return out
 
@@ -412,6 +471,8 @@ def render(results: Path, experiment: str | None = None) -> Path:
     """Write ``<results>/results.md`` (all three tables) and the plots; returns the path."""
     results = Path(results)
     explore, navigate, noise = (load_rows(results, e) for e in ("explore", "navigate", "noise"))
+    explore_all = explore
+    explore, old = explore_main(explore_all)
     sanity = [r for r in navigate if r.get("train_distance_bins") or r["method"] in SANITY_ONLY
               or _other_lr(r)]
     navigate = [r for r in navigate if r not in sanity]
@@ -420,7 +481,8 @@ def render(results: Path, experiment: str | None = None) -> Path:
             "Generated by `dgmem experiment` from the cell rows under this directory "
             "(`<experiment>/cells/*.json`); commands, budgets and wall times: "
             "docs/experiments.md.", ""]
-    for part in (explore_table(explore), navigate_table(navigate), range_table(navigate),
+    for part in (explore_table(explore, old), curiosity_rate_table(explore_all),
+                 navigate_table(navigate), range_table(navigate),
                  sanity_table(sanity, navigate), noise_table(noise),
                  targets(explore, navigate, noise)):
         text += part

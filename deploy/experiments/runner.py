@@ -29,7 +29,13 @@ from pathlib import Path
 from common.config import Config, save_config, with_overrides
 from common.errors import InvalidInput
 from deploy.experiments.explore import EXPLORE_METHODS, explore_cell
-from deploy.experiments.navigate import NAV_BASELINES, PPO_METHODS, SANITY_ONLY, default_ppo_lr
+from deploy.experiments.navigate import (
+    NAV_BASELINES,
+    PPO_METHODS,
+    RATE_METHODS,
+    SANITY_ONLY,
+    default_ppo_lr,
+)
 from services.learner.checkpoint import atomic_write
 
 EXPERIMENTS = ("explore", "navigate", "noise")
@@ -53,7 +59,7 @@ class Cell:
     model: str = ""          # noise: sim.odom_model
     tau: float = 0.0         # noise: sim.odom_noise_tau
     pairs: tuple[float, ...] = ()   # navigate baselines: experiment.train_distance_bins
-    lr: float | None = None  # PPO baselines: experiment.ppo_lr when not the default
+    lr: float | None = None  # PPO-trained baselines: experiment.ppo_lr when not the default
 
     @property
     def name(self) -> str:
@@ -84,8 +90,9 @@ def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
     """The table's cells, house by house (every method of a house before the next house).
     ``pairs``: the baselines' own training ranges (``experiment.train_distance_bins``); only
     navigation baselines train on start-goal pairs, so nothing else takes them. ``ppo_lr``:
-    ``experiment.ppo_lr`` when it is not the default (:func:`ppo_lr_of`), which makes the PPO
-    baselines' cells other cells."""
+    ``experiment.ppo_lr`` when it is not the default (:func:`ppo_lr_of`), which makes the
+    cells of the baselines PPO trains (``RATE_METHODS``: the PPO baselines, RND, DP) other
+    cells."""
     if pairs and (experiment != "navigate" or "dgmem" in methods):
         raise InvalidInput("experiment.train_distance_bins sets the navigation baselines' "
                            "training pairs: use it with `navigate --methods` of baselines only "
@@ -99,7 +106,7 @@ def cells(experiment: str, methods: Sequence[str], presets: Sequence[str],
                         out.append(Cell(experiment, "dgmem", preset, seed, steps, model, tau))
             else:
                 out += [Cell(experiment, m, preset, seed, steps, pairs=tuple(pairs),
-                             lr=ppo_lr if m in PPO_METHODS else None) for m in methods]
+                             lr=ppo_lr if m in RATE_METHODS else None) for m in methods]
     return out
 
 
@@ -163,8 +170,13 @@ class Runner:
         if cell.experiment == "explore":
             run_dir = self._dgmem_dir(cell) if cell.method == "dgmem" else work
             run_dir.mkdir(parents=True, exist_ok=True)
-            return explore_cell(self.cfg, cell.preset, cell.method, cell.steps, cell.seed,
-                                run_dir, self.progress, self.log)
+            if cell.method not in RATE_METHODS:
+                return explore_cell(self.cfg, cell.preset, cell.method, cell.steps, cell.seed,
+                                    run_dir, self.progress, self.log)
+            lr = cell.lr if cell.lr is not None else default_ppo_lr()
+            return {"ppo_lr": lr, **explore_cell(
+                with_overrides(self.cfg, experiment={"ppo_lr": lr}), cell.preset, cell.method,
+                cell.steps, cell.seed, run_dir, self.progress, self.log)}
         if cell.method == "dgmem":
             return self._dgmem_navigate(cell)
         from deploy.experiments.navigate import run_baseline
@@ -181,7 +193,7 @@ class Runner:
         if cell.tau > 0:
             sim.update(odom_noise_tau=cell.tau, odom_model=cell.model)
         x: dict[str, object] = {"train_distance_bins": list(cell.pairs)}
-        if cell.method in PPO_METHODS:
+        if cell.method in RATE_METHODS:
             x["ppo_lr"] = cell.lr if cell.lr is not None else default_ppo_lr()
         return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed}, experiment=x)
 

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from common.config import default_config
 from tests.smoke.test_cli import assert_one_line_error, dgmem
 from tests.wait import wait_until
 
@@ -33,6 +34,9 @@ def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_pa
         assert curve[0][0] == 0 and curve[-1][0] == row["steps"] == 256
         assert all(b[1] >= a[1] for a, b in zip(curve, curve[1:]))   # coverage only grows
         assert 0 < row["coverage"] <= 1
+    # the curiosity baseline's PPO ran at the PPO baselines' rate, and its row says so
+    assert json.loads(rows[0].read_text())["ppo_lr"] == default_config().experiment.ppo_lr
+    assert "ppo_lr" not in json.loads(rows[1].read_text())
     md = (tmp_path / "res" / "results.md").read_text()
     assert "| studio |" in md and "straight" in md
     assert (tmp_path / "res" / "plots" / "coverage.png").stat().st_size > 1000

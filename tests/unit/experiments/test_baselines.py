@@ -186,6 +186,10 @@ def test_a_cell_with_its_own_training_pairs_is_another_cell_and_dgmem_refuses_th
     # a PPO rate other than the default is another cell; nothing else is renamed by it
     slow, bc = cells("navigate", ["ppo_dense", "bc"], ["studio"], [0], 2000, ppo_lr=0.0)
     assert slow.name == "ppo_dense__studio__s0__2000__lr0" and bc.name == "bc__studio__s0__2000"
+    # the curiosity baselines' PPO runs at the same rate, so their cells are named by it too
+    rnd, straight = cells("explore", ["rnd", "straight"], ["studio"], [0], 2000, ppo_lr=0.0)
+    assert rnd.name == "rnd__studio__s0__2000__lr0"
+    assert straight.name == "straight__studio__s0__2000"
     with pytest.raises(InvalidInput, match="baselines"):
         cells("navigate", ["dgmem", "ppo_dense"], ["studio"], [0], 2000, pairs=[1.0, 2.0])
     with pytest.raises(InvalidInput):
@@ -293,3 +297,13 @@ def test_a_ppo_checkpoint_resumes_only_at_its_own_learning_rate(studio, tmp_path
         assert other["updates"] == 2 and other["lr"] == 0.002   # from zero, not from 2
     finally:
         studio.cfg = orig
+
+
+def test_the_baselines_ppo_runs_at_experiment_ppo_lr_held_constant_and_0_is_the_learners():
+    from common.config import default_config, learner_config
+    from deploy.experiments.navigate import ppo_learner_config
+    cfg = default_config()
+    lc = ppo_learner_config(cfg, 5000)
+    assert lc.lr == lc.lr_final == cfg.experiment.ppo_lr
+    paper = ppo_learner_config(with_overrides(cfg, experiment={"ppo_lr": 0.0}), 5000)
+    assert paper == learner_config(cfg, 5000) and paper.lr != paper.lr_final

@@ -34,14 +34,16 @@ def _row(tmp: Path, experiment: str, name: str, **row) -> None:
 def test_tables_and_targets_from_rows(tmp_path: Path):
     for m, c in (("dgmem", 0.9), ("random", 0.5), ("straight", 0.6), ("rnd", 0.7), ("dp", 0.4)):
         _row(tmp_path, "explore", f"{m}__villa", method=m, preset="villa", seed=0,
-             steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]])
+             steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]],
+             **({"ppo_lr": PPO_LR} if m in ("rnd", "dp") else {}))
     _row(tmp_path, "explore", "random__manor", method="random", preset="manor", seed=0,
          steps=1000, coverage=0.3, curve=[[0, 0.0], [1000, 0.3]])
     _row(tmp_path, "explore", "dgmem__manor", method="dgmem", preset="manor", seed=0,
          steps=1000, coverage=0.2, curve=[[0, 0.0], [1000, 0.2]])
     for m, c in (("dgmem", 0.5), ("random", 0.6), ("straight", 0.7), ("rnd", 0.4), ("dp", 0.3)):
         _row(tmp_path, "explore", f"{m}__loft", method=m, preset="loft", seed=0,
-             steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]])
+             steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]],
+             **({"ppo_lr": PPO_LR} if m in ("rnd", "dp") else {}))
     for m, s in (("dgmem", 0.8), ("bc", 0.3), ("dagger", 0.82), ("ppo_dense", 0.1),
                  ("ppo_sparse", 0.0)):
         _row(tmp_path, "navigate", f"{m}__studio", method=m, preset="studio", seed=0,
@@ -139,3 +141,27 @@ def test_ppo_point_is_a_sanity_row_even_on_the_episode_sets_ranges(tmp_path: Pat
     sanity = md.split("### Sanity checks")[1].split("\n## ")[0]
     assert "| studio | ppo_point | the learner's (the paper's) | 2000 | the episode set's | " \
            "0.50 → 0.90 | – |" in sanity
+
+
+def test_a_curiosity_row_at_the_ppo_rate_replaces_its_learner_rate_row_where_both_ran(
+        tmp_path: Path):
+    """RND / DP at the PPO baselines' rate are the table's cells; a house where only the
+    learner's-rate row exists shows it, marked; a table beside shows both rates."""
+    for name, m, p, lr, c in (("rnd__villa__lr0", "rnd", "villa", 0.0, 0.61),
+                              ("rnd__villa", "rnd", "villa", PPO_LR, 0.83),
+                              ("dp__villa__lr0", "dp", "villa", None, 0.52),
+                              ("rnd__manor__lr0", "rnd", "manor", 0.0, 0.44)):
+        _row(tmp_path, "explore", name, method=m, preset=p, seed=0, steps=1000, coverage=c,
+             curve=[[0, 0.0], [1000, c]], **({} if lr is None else {"ppo_lr": lr}))
+    for p, c in (("villa", 0.9), ("manor", 0.5)):
+        _row(tmp_path, "explore", f"dgmem__{p}", method="dgmem", preset=p, seed=0,
+             steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]])
+    md = render(tmp_path).read_text()
+    table = md.split("## Exploration")[1].split("###")[0]
+    assert "| villa | **0.900** | 0.830 | 0.520 † | 1000 |" in table
+    assert "| manor | **0.500** | 0.440 † | – | 1000 |" in table
+    assert "0.610" not in table and "† marks a cell" in table
+    rates = md.split("### The curiosity baselines' PPO rate")[1].split("##")[0]
+    assert "| villa | rnd | 0.610 | 0.830 |" in rates
+    assert "manor" not in rates and "| dp |" not in rates     # one rate only: nothing to compare
+    assert "exploration, villa: DGMem 0.900 ahead of dp 0.520, rnd 0.830" in md
