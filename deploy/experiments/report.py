@@ -62,21 +62,25 @@ def _fmt(x: float, nd: int = 2) -> str:
 
 def explore_main(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], set[tuple[str, str]]]:
     """The exploration rows the table, the targets and the curves use, and the (house,
-    method) pairs among them that ran at the learner's rate. A curiosity baseline's (RND,
-    DP) row is the one at the PPO baselines' rate (``experiment.ppo_lr``'s default) where it
-    ran at it; else its row at the learner's rate (the paper's, at which the curiosity PPO ran
-    before that rate applied to it: marked †, not yet rerun). Rows at any other rate are in
-    :func:`curiosity_rate_table` only."""
+    method) pairs among them that ran at the learner's rate. A curiosity baseline (RND, DP)
+    may have run at two PPO rates: the PPO baselines' (``experiment.ppo_lr``'s default) and
+    the learner's (the paper's, ``__lr0``; every curiosity row before 2026-12-23). Neither
+    explores more in every house, so each (house, method) gets the rate whose rows cover
+    more: the baselines' favour, since the claim is DGMem ahead of them. Rows at any other
+    rate are in :func:`curiosity_rate_table` only."""
     dflt = default_ppo_lr()
-    have = {(r["preset"], r["method"]) for r in rows
-            if r["method"] in CURIOSITY_METHODS and _ppo_lr(r) == dflt}
+    groups: dict[tuple[str, str], dict[float, list[dict[str, Any]]]] = defaultdict(
+        lambda: defaultdict(list))
     main, old = [], set()
     for r in rows:
-        key = (r["preset"], r["method"])
-        if r["method"] not in CURIOSITY_METHODS or _ppo_lr(r) == dflt:
+        if r["method"] not in CURIOSITY_METHODS:
             main.append(r)
-        elif _ppo_lr(r) == 0.0 and key not in have:
-            main.append(r)
+        elif _ppo_lr(r) in (dflt, 0.0):
+            groups[(r["preset"], r["method"])][_ppo_lr(r)].append(r)
+    for key, by_lr in groups.items():
+        lr = max(by_lr, key=lambda x: (_mean([r["coverage"] for r in by_lr[x]]), x))
+        main += by_lr[lr]
+        if lr == 0.0:
             old.add(key)
     return main, old
 
@@ -97,9 +101,9 @@ def explore_table(rows: list[dict[str, Any]], old: set[tuple[str, str]] | None =
            "budget (mean over seeds; seeds and steps per cell in brackets). Paper: DGMem "
            "ahead of every baseline, \"especially in complicated scenarios\". RND and DP "
            f"train their policy with PPO at the PPO baselines' rate ({default_ppo_lr():g}, "
-           "`experiment.ppo_lr`)"
-           + ("; † marks a cell that ran at the learner's rate (the paper's) before that, "
-              "not rerun yet" if old else "") + ".", "",
+           "`experiment.ppo_lr`) or the learner's (the paper's, marked †); where both ran, "
+           "the cell is the rate that covered more (the baselines' favour; both below, "
+           "\"The curiosity baselines' PPO rate\").", "",
            "| house | " + " | ".join(methods) + " | budget |",
            "|---" * (len(methods) + 2) + "|"]
     for p in presets:

@@ -143,13 +143,15 @@ def test_ppo_point_is_a_sanity_row_even_on_the_episode_sets_ranges(tmp_path: Pat
            "0.50 → 0.90 | – |" in sanity
 
 
-def test_a_curiosity_row_at_the_ppo_rate_replaces_its_learner_rate_row_where_both_ran(
-        tmp_path: Path):
-    """RND / DP at the PPO baselines' rate are the table's cells; a house where only the
-    learner's-rate row exists shows it, marked; a table beside shows both rates."""
+def test_a_curiosity_cell_is_its_better_rate_where_it_ran_at_two(tmp_path: Path):
+    """RND / DP ran at the PPO baselines' rate and at the learner's (__lr0): the table takes
+    the one that covered more (the baselines' favour), marks the learner's (†), and a table
+    beside shows both rates; a row at any other rate is not a table cell."""
     for name, m, p, lr, c in (("rnd__villa__lr0", "rnd", "villa", 0.0, 0.61),
                               ("rnd__villa", "rnd", "villa", PPO_LR, 0.83),
                               ("dp__villa__lr0", "dp", "villa", None, 0.52),
+                              ("dp__villa", "dp", "villa", PPO_LR, 0.40),
+                              ("dp__villa__lr0.5", "dp", "villa", 0.5, 0.99),
                               ("rnd__manor__lr0", "rnd", "manor", 0.0, 0.44)):
         _row(tmp_path, "explore", name, method=m, preset=p, seed=0, steps=1000, coverage=c,
              curve=[[0, 0.0], [1000, c]], **({} if lr is None else {"ppo_lr": lr}))
@@ -160,8 +162,9 @@ def test_a_curiosity_row_at_the_ppo_rate_replaces_its_learner_rate_row_where_bot
     table = md.split("## Exploration")[1].split("###")[0]
     assert "| villa | **0.900** | 0.830 | 0.520 † | 1000 |" in table
     assert "| manor | **0.500** | 0.440 † | – | 1000 |" in table
-    assert "0.610" not in table and "† marks a cell" in table
+    assert "0.610" not in table and "0.400" not in table and "0.990" not in table
     rates = md.split("### The curiosity baselines' PPO rate")[1].split("##")[0]
-    assert "| villa | rnd | 0.610 | 0.830 |" in rates
-    assert "manor" not in rates and "| dp |" not in rates     # one rate only: nothing to compare
+    assert "| villa | rnd | 0.610 | 0.830 | – |" in rates
+    assert "| villa | dp | 0.520 | 0.400 | 0.990 |" in rates
+    assert "manor" not in rates                   # one rate only: nothing to compare
     assert "exploration, villa: DGMem 0.900 ahead of dp 0.520, rnd 0.830" in md
