@@ -21,3 +21,5 @@ ex explore --presets villa,cottage,townhouse,loft,manor,apartment,bungalow --met
 # two more seeds of the baselines that need no env-step budget of their own beyond BC's
 ex navigate --presets studio --methods bc,random --steps 20000 --seeds 1,2
 ex navigate --presets townhouse,apartment --methods bc,random --steps 50000 --seeds 1,2
+# beside the final test run: the townhouse's missing noise level
+ex noise --presets townhouse --steps 50000 --models reading --taus 0.2
