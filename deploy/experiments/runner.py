@@ -173,7 +173,7 @@ class Runner:
             if cell.method not in RATE_METHODS:
                 return explore_cell(self.cfg, cell.preset, cell.method, cell.steps, cell.seed,
                                     run_dir, self.progress, self.log)
-            lr = cell.lr if cell.lr is not None else default_ppo_lr()
+            lr = self._ppo_lr(cell)
             return {"ppo_lr": lr, **explore_cell(
                 with_overrides(self.cfg, experiment={"ppo_lr": lr}), cell.preset, cell.method,
                 cell.steps, cell.seed, run_dir, self.progress, self.log)}
@@ -194,8 +194,13 @@ class Runner:
             sim.update(odom_noise_tau=cell.tau, odom_model=cell.model)
         x: dict[str, object] = {"train_distance_bins": list(cell.pairs)}
         if cell.method in RATE_METHODS:
-            x["ppo_lr"] = cell.lr if cell.lr is not None else default_ppo_lr()
+            x["ppo_lr"] = self._ppo_lr(cell)
         return with_overrides(self.cfg, sim=sim, train={"seed": cell.seed}, experiment=x)
+
+    @staticmethod
+    def _ppo_lr(cell: Cell) -> float:
+        """The PPO rate a cell of :data:`RATE_METHODS` runs at (its name says only another)."""
+        return cell.lr if cell.lr is not None else default_ppo_lr()
 
     def _dgmem_dir(self, cell: Cell) -> Path:
         return self.runs / "dgmem" / cell.dgmem_key()
