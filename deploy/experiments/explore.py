@@ -35,7 +35,7 @@ import torch
 from common.config import Config, with_overrides
 from common.messages import Segment
 from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
-from deploy.experiments.navigate import ppo_learner_config
+from deploy.experiments.navigate import ppo_learner_config, ran_lr
 from deploy.progressbar import ProgressBar
 from deploy.train import World, make_world, train
 from services.learner.curiosity import ForwardDynamics
@@ -126,12 +126,12 @@ def explore_cell(cfg: Config, preset: str, method: str, steps: int, seed: int, r
     else:
         world = make_world(cfg, preset, cfg.train.actors, seed)
         try:
-            points = _run_baseline(cfg, world, method, steps, seed, progress, preset)
+            points, stats = _run_baseline(cfg, world, method, steps, seed, progress, preset)
         finally:
             for r in world.robots:
                 r.close()
         final = points[-1][1]
-        extra = {}
+        extra = dict(stats)
     return {"method": method, "preset": preset, "seed": seed, "steps": steps,
             "actors": cfg.train.actors, "coverage": round(final, 4),
             "curve": points, "wall_s": round(time.time() - t0, 1), **extra}
@@ -143,14 +143,16 @@ def _summary(run_dir: Path) -> dict[str, Any]:
 
 
 def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,
-                  progress: bool, preset: str) -> list[list[float]]:
-    """Step every robot in turn (as ``dgmem train`` does) until ``steps`` are spent."""
+                  progress: bool, preset: str) -> tuple[list[list[float]], dict[str, float]]:
+    """Step every robot in turn (as ``dgmem train`` does) until ``steps`` are spent; the
+    curve, and for a curiosity baseline ``lr_ran`` (its policy's rate, :func:`ran_lr`)."""
     rng = np.random.default_rng(seed)
     robots = world.robots
     n = len(robots)
     curve = Curve(cfg.experiment.coverage_every, world.coverage)
     bar = ProgressBar(steps, f"explore {method} {preset}", "step", enabled=progress)
     done = 0
+    stats: dict[str, float] = {}
     with bar:
         if method in ("random", "straight"):
             turns = max(2, round(360.0 / cfg.sim.turn_deg))
@@ -167,16 +169,16 @@ def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,
                 curve.at(done)
                 bar.set(done)
         else:
-            done = _curiosity(cfg, world, method, steps, seed, curve, bar)
+            done, stats["lr_ran"] = _curiosity(cfg, world, method, steps, seed, curve, bar)
     curve.at(done, force=True)
-    return curve.points
+    return curve.points, stats
 
 
 def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, curve: Curve,
-               bar: ProgressBar) -> int:
+               bar: ProgressBar) -> tuple[int, float]:
     """PPO on RND or DP rewards over DGMem's encoder and policy network (goal input zero),
     one segment of ``learner.nsteps`` steps per robot per update, at the PPO baselines' rate
-    (``experiment.ppo_lr``)."""
+    (``experiment.ppo_lr``); the steps taken and the rate its optimizer ran at."""
     torch.manual_seed(seed)
     x, lc = cfg.experiment, ppo_learner_config(cfg, steps)
     enc = make_encoder(cfg.memory)
@@ -240,4 +242,4 @@ def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, cu
                           x.curiosity_epochs)
             bufs = [[] for _ in range(n)]
             h0s = [h.clone() for h in hs]
-    return done
+    return done, ran_lr(learner)

@@ -479,13 +479,19 @@ def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bo
         _save(ckpt, {"learner": learner.state_dict(), "episode": episode, "lr": lc.lr})
     recent, first = successes[-100:], successes[:100]
     return learner.net, {"env_steps": learner.c.env_steps, "updates": learner.c.updates,
-                         "lr": lc.lr, "lr_final": lc.lr_final,
+                         "lr": lc.lr, "lr_final": lc.lr_final, "lr_ran": ran_lr(learner),
                          "train_episodes": len(successes),
                          "train_success_first100": float(np.mean(first)) if first else 0.0,
                          "train_success_last100": float(np.mean(recent)) if recent else 0.0,
                          "train_steps_first100": _mean(lengths[:100]),
                          "train_steps_last100": _mean(lengths[-100:]),
                          "train_shortest_moves_mean": _mean(shortest)}
+
+
+def ran_lr(learner: Learner) -> float:
+    """The rate the policy's optimizer took its last step at: what the run did, read from the
+    optimizer itself, so a row cannot claim a rate its training did not use."""
+    return float(learner.opt.param_groups[0]["lr"])
 
 
 def _mean(xs: list[int] | list[float]) -> float:

@@ -35,7 +35,9 @@ def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_pa
         assert all(b[1] >= a[1] for a, b in zip(curve, curve[1:]))   # coverage only grows
         assert 0 < row["coverage"] <= 1
     # the curiosity baseline's PPO ran at the PPO baselines' rate, and its row says so
-    assert json.loads(rows[0].read_text())["ppo_lr"] == default_config().experiment.ppo_lr
+    # ... and its optimizer did run at that rate (read from the optimizer, not the config)
+    dp = json.loads(rows[0].read_text())
+    assert dp["ppo_lr"] == dp["lr_ran"] == default_config().experiment.ppo_lr
     assert "ppo_lr" not in json.loads(rows[1].read_text())
     md = (tmp_path / "res" / "results.md").read_text()
     assert "| studio |" in md and "straight" in md

@@ -272,11 +272,12 @@ def test_the_ppo_baselines_learn_at_their_own_constant_rate_or_the_learners(stud
     try:
         net, stats = train_ppo(studio, [studio.robot], 1, seed=0, sparse=False,
                                log=lambda m: None)
-        assert stats["lr"] == stats["lr_final"] == 0.005
+        assert stats["lr"] == stats["lr_final"] == stats["lr_ran"] == 0.005
         studio.cfg = with_overrides(own, experiment={"ppo_lr": 0.0})
         net, stats = train_ppo(studio, [studio.robot], 1, seed=0, sparse=False,
                                log=lambda m: None)
         assert (stats["lr"], stats["lr_final"]) == (own.learner.lr, own.learner.lr_final)
+        assert stats["lr_ran"] == pytest.approx(own.learner.lr_final)   # its schedule ran out
     finally:
         studio.cfg = orig
 
