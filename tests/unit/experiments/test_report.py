@@ -168,3 +168,21 @@ def test_a_curiosity_cell_is_its_better_rate_where_it_ran_at_two(tmp_path: Path)
     assert "| villa | dp | 0.520 | 0.400 | 0.990 |" in rates
     assert "manor" not in rates                   # one rate only: nothing to compare
     assert "exploration, villa: DGMem 0.900 ahead of dp 0.520, rnd 0.830" in md
+
+
+def test_coverage_along_the_run_is_read_off_each_curve_at_its_budgets_fractions(tmp_path: Path):
+    from deploy.experiments.report import ALONG, coverage_at
+    assert ALONG == (0.2, 0.5)
+    fast = [[0, 0.0], [1000, 0.5], [2000, 0.7], [5000, 0.8], [10000, 0.9]]
+    slow = [[0, 0.0], [1000, 0.1], [2000, 0.2], [5000, 0.6], [10000, 0.95]]
+    assert coverage_at(fast, 2000) == 0.7 and coverage_at(fast, 2500) == 0.7
+    assert coverage_at(fast, 999) == 0.0 and coverage_at(slow, 10000) == 0.95
+    for m, c in (("straight", fast), ("dgmem", slow)):
+        _row(tmp_path, "explore", f"{m}__loft", method=m, preset="loft", seed=0,
+             steps=10000, coverage=c[-1][1], curve=c)
+    md = render(tmp_path).read_text()
+    along = md.split("### Exploration along the run")[1].split("\n#")[0]
+    # DGMem ends ahead, but straight covered the house sooner: the table says both
+    assert "| loft | **0.950** | 0.900 | 10000 |" in md
+    assert "| loft | 2000 | 0.200 | **0.700** |" in along
+    assert "| loft | 5000 | 0.600 | **0.800** |" in along
