@@ -4,11 +4,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from common.config import load_config
 from common.errors import InvalidInput
-from deploy.cli.options import add_config_args
+from deploy.cli.options import EXIT_FAILURE, add_config_args
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -40,6 +41,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ex.add_argument("--render", action="store_true",
                     help="only render results.md and the plots from the rows present")
     ex.add_argument("--list", action="store_true", help="print the cells and whether done")
+    ex.add_argument("--jobs", type=int, default=1, metavar="N",
+                    help="cells run at a time, each in its own process with one torch thread "
+                         "(default 1: one after another in this process)")
+    ex.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     add_config_args(ex)
     ex.set_defaults(func=cmd_experiment)
 
@@ -98,12 +103,38 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         raise InvalidInput(f"--models: unknown model {', '.join(bad)} (known: drift, reading)")
     todo = cells(args.which, methods, presets, seeds, steps, taus, models,
                  x.train_distance_bins, ppo_lr_of(cfg))
-    runner = Runner(cfg, Path(args.results), Path(args.runs), progress=True)
+    if args.jobs < 1:
+        raise InvalidInput(f"--jobs must be >= 1, got {args.jobs}")
+    # a --child runs one cell for a parent's --jobs: no bar, and the parent renders
+    runner = Runner(cfg, Path(args.results), Path(args.runs), progress=not args.child,
+                    render=not args.child)
     if args.list:
         for c in todo:
             print(f"{'done' if runner.done(c) else 'todo'}  {c.name}")
         return 0
-    out = runner.run(todo)
-    print(f"{args.which}: {out['ran']} cells run, {out['kept']} kept; "
+    if args.jobs > 1:
+        out = runner.run_parallel(todo, args.jobs, lambda c: _child_argv(args, c))
+    else:
+        out = runner.run(todo)
+    busy = f", {out['busy']} busy elsewhere" if out["busy"] else ""
+    failed = f", {out['failed']} FAILED" if out["failed"] else ""
+    print(f"{args.which}: {out['ran']} cells run, {out['kept']} kept{busy}{failed}; "
           f"{Path(args.results) / 'results.md'}")
-    return 0
+    return EXIT_FAILURE if out["failed"] else 0
+
+
+def _child_argv(args: argparse.Namespace, cell) -> list[str]:  # noqa: ANN001 - a Cell
+    """The command that runs exactly ``cell`` under this command's config (``--jobs``)."""
+    argv = [sys.executable, "-m", "deploy.cli", "experiment", args.which,
+            "--presets", cell.preset, "--methods", cell.method, "--seeds", str(cell.seed),
+            "--steps", str(cell.steps), "--results", str(args.results),
+            "--runs", str(args.runs), "--child"]
+    if cell.experiment == "noise":
+        argv += ["--taus", repr(cell.tau), "--models", cell.model]
+    if args.quick:
+        argv.append("--quick")
+    if args.config:
+        argv += ["--config", str(args.config)]
+    for s in args.set:
+        argv += ["--set", s]
+    return argv

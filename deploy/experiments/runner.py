@@ -16,15 +16,27 @@ rerun. The working state lives under ``<runs>/`` (not committed: graphs, checkpo
 
 After every cell the tables (``results.md``) and the plots are rendered again from all rows
 present (:mod:`deploy.experiments.report`), so a table stopped half-way is still readable.
+
+A cell runs under an exclusive lock (``<runs>/locks/``), and a DGMem cell under its training
+run's as well, so two commands (or ``--jobs``) never train one cell or one run at once: the
+second finds it busy and leaves it. ``--jobs N`` runs N cells at a time, each in its own
+process (``python -m deploy.cli experiment ... --child``, one torch thread, its log at
+``<runs>/<experiment>/<cell>.log``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import os
+import signal
+import subprocess
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 from common.config import Config, save_config, with_overrides
 from common.errors import InvalidInput
@@ -120,13 +132,37 @@ def check_methods(experiment: str, methods: Sequence[str]) -> None:
                            f"(known: {', '.join(known[experiment])})")
 
 
+@contextlib.contextmanager
+def _locked(paths: list[Path]) -> Iterator[bool]:
+    """Exclusive ``flock``s on ``paths`` (created as needed), held for the block; yields False
+    (holding none) when another process holds any of them. A killed holder's lock goes with
+    its process, so nothing stale is ever left to clean up."""
+    held: list[IO[bytes]] = []
+    try:
+        for p in paths:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            fh = open(p, "ab")
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                fh.close()
+                yield False
+                return
+            held.append(fh)
+        yield True
+    finally:
+        for h in held:
+            h.close()
+
+
 class Runner:
-    """Runs the missing cells of one experiment, one at a time, writing each row at once."""
+    """Runs the missing cells of one experiment, writing each row at once: one at a time
+    (:meth:`run`), or several in their own processes (:meth:`run_parallel`)."""
 
     def __init__(self, cfg: Config, results: Path, runs: Path, log: Callable[[str], None] = print,
-                 progress: bool = False) -> None:
+                 progress: bool = False, render: bool = True) -> None:
         self.cfg, self.results, self.runs = cfg, Path(results), Path(runs)
-        self.log, self.progress = log, progress
+        self.log, self.progress, self.render = log, progress, render
 
     def row_path(self, cell: Cell) -> Path:
         return self.results / cell.experiment / "cells" / f"{cell.name}.json"
@@ -134,35 +170,117 @@ class Runner:
     def done(self, cell: Cell) -> bool:
         return self.row_path(cell).is_file()
 
+    def locks(self, cell: Cell) -> list[Path]:
+        """The cell's lock, and a DGMem cell's training run's (shared between tables)."""
+        d = self.runs / "locks"
+        out = [d / f"{cell.experiment}__{cell.name}.lock"]
+        if cell.method == "dgmem":
+            out.append(d / f"dgmem__{cell.dgmem_key()}.lock")
+        return out
+
     def run(self, todo: list[Cell]) -> dict[str, int]:
-        """Run every cell of ``todo`` without a row yet; renders the tables after each."""
+        """Run every cell of ``todo`` without a row yet (one another process is running is
+        left to it: ``busy``); renders the tables after each."""
         import torch
 
         from deploy.experiments.report import render
         torch.set_num_threads(1)     # one core per run, as dgmem train: intra-op threads on a
         #                              shared 2-core machine spin and slowed RND/DP ~5x
-        ran = skipped = 0
+        ran = skipped = busy = 0
         for k, cell in enumerate(todo):
             if self.done(cell):
                 skipped += 1
                 self.log(f"[{k + 1}/{len(todo)}] {cell.name}: done, kept")
                 continue
-            self.log(f"[{k + 1}/{len(todo)}] {cell.name}: running")
-            t0 = time.time()
-            row = self.run_cell(cell)
-            row.update({"cell": cell.name, "experiment": cell.experiment,
-                        "cell_wall_s": round(time.time() - t0, 1),
-                        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-            path = self.row_path(cell)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(path, (json.dumps(row, indent=1) + "\n").encode())
+            with _locked(self.locks(cell)) as mine:
+                if not mine:
+                    busy += 1
+                    self.log(f"[{k + 1}/{len(todo)}] {cell.name}: busy (another process runs "
+                             f"it or its training run), left to it")
+                    continue
+                if self.done(cell):            # finished while we waited for the lock
+                    skipped += 1
+                    continue
+                self.log(f"[{k + 1}/{len(todo)}] {cell.name}: running")
+                t0 = time.time()
+                row = self.run_cell(cell)
+                row.update({"cell": cell.name, "experiment": cell.experiment,
+                            "cell_wall_s": round(time.time() - t0, 1),
+                            "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+                path = self.row_path(cell)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write(path, (json.dumps(row, indent=1) + "\n").encode())
             ran += 1
-            render(self.results, cell.experiment)
+            if self.render:
+                render(self.results, cell.experiment)
             self.log(f"[{k + 1}/{len(todo)}] {cell.name}: {_brief(row)} "
                      f"({row['cell_wall_s']:.0f} s)")
-        if todo:
+        if todo and self.render:
             render(self.results, todo[0].experiment)
-        return {"ran": ran, "kept": skipped}
+        return {"ran": ran, "kept": skipped, "busy": busy, "failed": 0}
+
+    def run_parallel(self, todo: list[Cell], jobs: int, argv: Callable[[Cell], list[str]]
+                     ) -> dict[str, int]:
+        """Run the cells of ``todo`` without a row yet, ``jobs`` at a time, each as the
+        process ``argv(cell)`` (a ``dgmem experiment --child`` of that one cell), its output
+        in ``<runs>/<experiment>/<cell>.log``; renders the tables after each. A child that
+        fails is counted and logged, and the others go on. Stopping this process (Ctrl-C,
+        SIGTERM) stops the children; their cells resume as any killed cell does."""
+        from deploy.experiments.report import render
+        pending = [c for c in todo if not self.done(c)]
+        kept = len(todo) - len(pending)
+        out = {"ran": 0, "kept": kept, "busy": 0, "failed": 0}
+        running: dict[subprocess.Popen[bytes], tuple[Cell, float, IO[bytes]]] = {}
+        n = len(pending)
+
+        def stop(signum: int, frame: object) -> None:
+            raise SystemExit(128 + signum)
+
+        old = signal.signal(signal.SIGTERM, stop)
+        try:
+            while pending or running:
+                while pending and len(running) < jobs:
+                    cell = pending.pop(0)
+                    log_path = self.runs / cell.experiment / f"{cell.name}.log"
+                    log_path.parent.mkdir(parents=True, exist_ok=True)
+                    fh = open(log_path, "ab")
+                    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+                    running[subprocess.Popen(argv(cell), stdout=fh, stderr=subprocess.STDOUT,
+                                             stdin=subprocess.DEVNULL, env=env)] = (
+                        cell, time.time(), fh)
+                    self.log(f"[{n - len(pending)}/{n}] {cell.name}: running (log {log_path})")
+                for proc in [p for p in running if p.poll() is not None]:
+                    cell, t0, out_fh = running.pop(proc)
+                    out_fh.close()
+                    if proc.returncode == 0 and self.done(cell):
+                        out["ran"] += 1
+                        row = json.loads(self.row_path(cell).read_text())
+                        if self.render:
+                            render(self.results, cell.experiment)
+                        self.log(f"{cell.name}: {_brief(row)} ({time.time() - t0:.0f} s)")
+                    elif proc.returncode == 0:
+                        out["busy"] += 1
+                        self.log(f"{cell.name}: busy (another process runs it), left to it")
+                    else:
+                        out["failed"] += 1
+                        self.log(f"{cell.name}: FAILED (exit {proc.returncode}; log "
+                                 f"{self.runs / cell.experiment / f'{cell.name}.log'})")
+                if running:
+                    time.sleep(0.5)
+        finally:
+            signal.signal(signal.SIGTERM, old)
+            for proc in running:
+                proc.terminate()
+            for proc, (_, _, out_fh) in running.items():
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+                out_fh.close()
+        if todo and self.render:
+            render(self.results, todo[0].experiment)
+        return out
 
     # -- one cell -------------------------------------------------------------------------
     def run_cell(self, cell: Cell) -> dict[str, object]:

@@ -3,6 +3,7 @@ resumed from its checkpoint, the tables rendered, bad input refused in one line.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -178,4 +179,80 @@ def test_bad_experiment_input_is_one_line_and_exit_2(tmp_path: Path):
                           "--seeds")
     assert_one_line_error(dgmem("experiment", "explore", "--steps", "0", *_dirs(tmp_path)),
                           "--steps")
+    assert_one_line_error(dgmem("experiment", "explore", "--jobs", "0", *_dirs(tmp_path)),
+                          "--jobs")
+
+
+def test_jobs_run_cells_side_by_side_each_in_its_own_process_with_the_same_rows(tmp_path: Path):
+    args = ["experiment", "explore", "--quick", "--methods", "random,straight,dp"]
+    res = dgmem(*args, "--jobs", "2", *_dirs(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "3 cells run, 0 kept" in res.stdout
+    cells = tmp_path / "res" / "explore" / "cells"
+    names = sorted(p.stem for p in cells.glob("*.json"))
+    assert names == ["dp__studio__s0__256", "random__studio__s0__256",
+                     "straight__studio__s0__256"]
+    for n in names:       # each cell ran in a child of its own, which logged to its own file
+        log = (tmp_path / "runs" / "explore" / f"{n}.log").read_text()
+        assert f"{n}: running" in log and f"{n}: coverage" in log
+    assert "| studio |" in (tmp_path / "res" / "results.md").read_text()
+    # a child runs the very cell a serial run does: the same rows
+    serial = dgmem(*args[:3], "--methods", "random,straight", "--results",
+                   str(tmp_path / "serial"), "--runs", str(tmp_path / "serial_runs"))
+    assert serial.returncode == 0, serial.stderr
+    for n in ("random__studio__s0__256", "straight__studio__s0__256"):
+        a = json.loads((cells / f"{n}.json").read_text())
+        b = json.loads((tmp_path / "serial" / "explore" / "cells" / f"{n}.json").read_text())
+        assert a["curve"] == b["curve"] and a["coverage"] == b["coverage"]
+    again = dgmem(*args, "--jobs", "2", *_dirs(tmp_path))
+    assert again.returncode == 0 and "0 cells run, 3 kept" in again.stdout, again.stdout
+
+
+def test_a_cell_another_process_is_running_is_left_to_it(tmp_path: Path):
+    import fcntl
+    lock = tmp_path / "runs" / "locks" / "explore__random__studio__s0__256.lock"
+    lock.parent.mkdir(parents=True)
+    args = ["experiment", "explore", "--quick", "--methods", "random,straight",
+            *_dirs(tmp_path)]
+    with open(lock, "ab") as held:
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)   # "another process"
+        res = dgmem(*args)
+        assert res.returncode == 0, res.stderr
+        assert "random__studio__s0__256: busy" in res.stdout
+        assert "1 cells run, 0 kept, 1 busy elsewhere" in res.stdout
+        rows = [p.stem for p in (tmp_path / "res" / "explore" / "cells").glob("*.json")]
+        assert rows == ["straight__studio__s0__256"]
+    res = dgmem(*args)                        # released: now it runs, the other is kept
+    assert res.returncode == 0 and "1 cells run, 1 kept" in res.stdout, res.stdout
+
+
+def _children(tag: str) -> list[int]:
+    """Pids of ``dgmem experiment --child`` processes whose command line names ``tag``."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"--child" in cmd and any(tag.encode() in c for c in cmd):
+            out.append(int(d.name))
+    return out
+
+
+def test_stopping_a_jobs_run_stops_its_children(tmp_path: Path):
+    args = ["experiment", "navigate", "--quick", "--methods", "ppo_dense,ppo_sparse",
+            "--steps", "50000", "--jobs", "2", *_dirs(tmp_path)]   # minutes: still running
+    proc = _start(args, tmp_path / "first.log")
+    try:
+        wait_until(lambda: len(_children(str(tmp_path))) == 2, 120, "two child processes")
+        proc.terminate()                      # SIGTERM to the parent alone
+        assert proc.wait(timeout=60) != 0
+        wait_until(lambda: not _children(str(tmp_path)), 60, "the children to stop")
+    finally:
+        with contextlib.suppress(ProcessLookupError):    # the whole group has exited
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not list((tmp_path / "res" / "navigate" / "cells").glob("*.json"))
 
