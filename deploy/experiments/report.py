@@ -63,6 +63,15 @@ def _fmt(x: float, nd: int = 2) -> str:
     return "–" if not math.isfinite(x) else f"{x:.{nd}f}"
 
 
+def _grouped(rows: list[dict[str, Any]], order: tuple[str, ...]
+             ) -> tuple[dict[tuple[str, str], list[dict[str, Any]]], list[str]]:
+    """The rows by (house, method), and the methods of ``order`` that have any."""
+    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by[(r["preset"], r["method"])].append(r)
+    return by, [m for m in order if any(k[1] == m for k in by)]
+
+
 def explore_main(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], set[tuple[str, str]]]:
     """The exploration rows the table, the targets and the curves use, and the (house,
     method) pairs among them that ran at the learner's rate. A curiosity baseline (RND, DP)
@@ -94,10 +103,7 @@ def explore_table(rows: list[dict[str, Any]], old: set[tuple[str, str]] | None =
     old = old or set()
     if not rows:
         return []
-    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        by[(r["preset"], r["method"])].append(r)
-    methods = [m for m in EXPLORE_ORDER if any(k[1] == m for k in by)]
+    by, methods = _grouped(rows, EXPLORE_ORDER)
     presets = _preset_order({k[0] for k in by})
     out = ["## Exploration: coverage at equal steps", "",
            "Share of the house's reachable 0.25 m cells visited by any robot after the cell's "
@@ -144,10 +150,7 @@ def along_table(rows: list[dict[str, Any]], old: set[tuple[str, str]] | None = N
     old = old or set()
     if not rows:
         return []
-    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        by[(r["preset"], r["method"])].append(r)
-    methods = [m for m in EXPLORE_ORDER if any(k[1] == m for k in by)]
+    by, methods = _grouped(rows, EXPLORE_ORDER)
     out = ["### Exploration along the run", "",
            "Coverage at " + " and ".join(f"{f:.0%}" for f in ALONG) + " of each cell's budget "
            "(the same cells as above, read off their curves; mean over seeds).", "",
@@ -195,10 +198,7 @@ def curiosity_rate_table(rows: list[dict[str, Any]]) -> list[str]:
 def navigate_table(rows: list[dict[str, Any]]) -> list[str]:
     if not rows:
         return []
-    by: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        by[(r["preset"], r["method"])].append(r)
-    methods = [m for m in NAV_ORDER if any(k[1] == m for k in by)]
+    by, methods = _grouped(rows, NAV_ORDER)
     presets = _preset_order({k[0] for k in by})
     out = ["## Navigation: success / SPL / DTS (m)", "",
            "Each cell: the house's shipped episode set (`deploy/episodes/<house>.json`, seed 1, "

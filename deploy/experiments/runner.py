@@ -198,7 +198,7 @@ class Runner:
                     self.log(f"[{k + 1}/{len(todo)}] {cell.name}: busy (another process runs "
                              f"it or its training run), left to it")
                     continue
-                if self.done(cell):            # finished while we waited for the lock
+                if self.done(cell):            # another process finished it since the check
                     skipped += 1
                     continue
                 self.log(f"[{k + 1}/{len(todo)}] {cell.name}: running")
