@@ -143,16 +143,17 @@ def _summary(run_dir: Path) -> dict[str, Any]:
 
 
 def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,
-                  progress: bool, preset: str) -> tuple[list[list[float]], dict[str, float]]:
+                  progress: bool, preset: str) -> tuple[list[list[float]], dict[str, Any]]:
     """Step every robot in turn (as ``dgmem train`` does) until ``steps`` are spent; the
-    curve, and for a curiosity baseline ``lr_ran`` (its policy's rate, :func:`ran_lr`)."""
+    curve, and for a curiosity baseline ``lr_ran`` (its policy's rate, :func:`ran_lr`) and
+    ``policy`` (what its policy did along the run, :func:`_curiosity`)."""
     rng = np.random.default_rng(seed)
     robots = world.robots
     n = len(robots)
     curve = Curve(cfg.experiment.coverage_every, world.coverage)
     bar = ProgressBar(steps, f"explore {method} {preset}", "step", enabled=progress)
     done = 0
-    stats: dict[str, float] = {}
+    stats: dict[str, Any] = {}
     with bar:
         if method in ("random", "straight"):
             turns = max(2, round(360.0 / cfg.sim.turn_deg))
@@ -169,16 +170,20 @@ def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,
                 curve.at(done)
                 bar.set(done)
         else:
-            done, stats["lr_ran"] = _curiosity(cfg, world, method, steps, seed, curve, bar)
+            done, stats["lr_ran"], stats["policy"] = _curiosity(cfg, world, method, steps,
+                                                                seed, curve, bar)
     curve.at(done, force=True)
     return curve.points, stats
 
 
 def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, curve: Curve,
-               bar: ProgressBar) -> tuple[int, float]:
+               bar: ProgressBar) -> tuple[int, float, list[dict[str, Any]]]:
     """PPO on RND or DP rewards over DGMem's encoder and policy network (goal input zero),
     one segment of ``learner.nsteps`` steps per robot per update, at the PPO baselines' rate
-    (``experiment.ppo_lr``); the steps taken and the rate its optimizer ran at."""
+    (``experiment.ppo_lr``); the steps taken, the rate its optimizer ran at, and per update
+    the share of each action its robots took, the policy's entropy and the mean intrinsic
+    reward: a curiosity policy that stops covering new ground shows why there (a policy that
+    learned to turn in place, say), where the coverage curve only shows that it stopped."""
     torch.manual_seed(seed)
     x, lc = cfg.experiment, ppo_learner_config(cfg, steps)
     enc = make_encoder(cfg.memory)
@@ -195,6 +200,7 @@ def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, cu
     bufs: list[list[tuple]] = [[] for _ in range(n)]
     starts = [True] * n
     done = 0
+    policy: list[dict[str, Any]] = []
     while done < steps:
         acts = []
         for i in range(n):
@@ -231,7 +237,15 @@ def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, cu
                     truncs=np.zeros(T, bool), versions=np.full(T, learner.c.version, np.int64),
                     h0=h0s[i][0].numpy().copy(), bootstrap=float(boot[0]),
                     actor=f"{method}{i}"))
-            learner.update(segs)
+            up = learner.update(segs)
+            acts_run = np.concatenate([s.actions for s in segs])
+            policy.append({
+                "steps": done,
+                "actions": np.round(np.bincount(acts_run, minlength=world.n_actions)
+                                    / len(acts_run), 4).tolist(),
+                "entropy": round(float(up["entropy"]), 4) if "entropy" in up else None,
+                "reward_mean": round(float(np.concatenate([s.rewards for s in segs]).mean()),
+                                     5)})
             obs = np.concatenate([s.obs for s in segs])
             if isinstance(model, RND):
                 model.fit(np.concatenate([np.stack([s[6] for s in b]) for b in bufs]),
@@ -242,4 +256,4 @@ def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, cu
                           x.curiosity_epochs)
             bufs = [[] for _ in range(n)]
             h0s = [h.clone() for h in hs]
-    return done, ran_lr(learner)
+    return done, ran_lr(learner), policy

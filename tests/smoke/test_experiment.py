@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from common.config import default_config
 from tests.smoke.test_cli import assert_one_line_error, dgmem
@@ -39,6 +42,11 @@ def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_pa
     # ... and its optimizer did run at that rate (read from the optimizer, not the config)
     dp = json.loads(rows[0].read_text())
     assert dp["ppo_lr"] == dp["lr_ran"] == default_config().experiment.ppo_lr
+    # ... and it says what its policy did after each update: action shares, entropy, reward
+    assert dp["policy"] and [p["steps"] for p in dp["policy"]][-1] == 256
+    for p in dp["policy"]:
+        assert len(p["actions"]) == 3 and sum(p["actions"]) == pytest.approx(1, abs=1e-3)
+        assert 0 < p["entropy"] <= math.log(3) + 1e-6 and p["reward_mean"] >= 0
     assert "ppo_lr" not in json.loads(rows[1].read_text())
     md = (tmp_path / "res" / "results.md").read_text()
     assert "| studio |" in md and "straight" in md
