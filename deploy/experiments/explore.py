@@ -176,6 +176,20 @@ def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,
     return curve.points, stats
 
 
+def _policy_point(steps: int, actions: np.ndarray, rewards: np.ndarray, n_actions: int,
+                  update: dict[str, float]) -> dict[str, Any]:
+    """What a curiosity policy did in one update's segments: each action's share, the mean
+    intrinsic reward of each action (None where it was not taken: which actions the
+    curiosity model pays for), and the policy's entropy after the update."""
+    counts = np.bincount(actions, minlength=n_actions)
+    return {"steps": steps,
+            "actions": np.round(counts / max(1, len(actions)), 4).tolist(),
+            "reward_by_action": [round(float(rewards[actions == a].mean()), 5) if counts[a]
+                                 else None for a in range(n_actions)],
+            "reward_mean": round(float(rewards.mean()), 5) if len(rewards) else None,
+            "entropy": round(float(update["entropy"]), 4) if "entropy" in update else None}
+
+
 def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, curve: Curve,
                bar: ProgressBar) -> tuple[int, float, list[dict[str, Any]]]:
     """PPO on RND or DP rewards over DGMem's encoder and policy network (goal input zero),
@@ -238,14 +252,9 @@ def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, cu
                     h0=h0s[i][0].numpy().copy(), bootstrap=float(boot[0]),
                     actor=f"{method}{i}"))
             up = learner.update(segs)
-            acts_run = np.concatenate([s.actions for s in segs])
-            policy.append({
-                "steps": done,
-                "actions": np.round(np.bincount(acts_run, minlength=world.n_actions)
-                                    / len(acts_run), 4).tolist(),
-                "entropy": round(float(up["entropy"]), 4) if "entropy" in up else None,
-                "reward_mean": round(float(np.concatenate([s.rewards for s in segs]).mean()),
-                                     5)})
+            policy.append(_policy_point(done, np.concatenate([s.actions for s in segs]),
+                                        np.concatenate([s.rewards for s in segs]),
+                                        world.n_actions, up))
             obs = np.concatenate([s.obs for s in segs])
             if isinstance(model, RND):
                 model.fit(np.concatenate([np.stack([s[6] for s in b]) for b in bufs]),

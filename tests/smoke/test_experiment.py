@@ -47,6 +47,9 @@ def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_pa
     for p in dp["policy"]:
         assert len(p["actions"]) == 3 and sum(p["actions"]) == pytest.approx(1, abs=1e-3)
         assert 0 < p["entropy"] <= math.log(3) + 1e-6 and p["reward_mean"] >= 0
+        paid = [(s, r) for s, r in zip(p["actions"], p["reward_by_action"]) if s > 0]
+        assert paid and all(r >= 0 for _, r in paid)
+        assert p["reward_mean"] == pytest.approx(sum(s * r for s, r in paid), abs=1e-4)
     assert "ppo_lr" not in json.loads(rows[1].read_text())
     md = (tmp_path / "res" / "results.md").read_text()
     assert "| studio |" in md and "straight" in md

@@ -11,7 +11,7 @@ import torch
 
 from common.config import load_config, with_overrides
 from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
-from deploy.experiments.explore import Curve, Straight
+from deploy.experiments.explore import Curve, Straight, _policy_point
 from services.actor.sim.odometry import Odometry, PoseReadings, make_odometry
 from services.learner.curiosity import ForwardDynamics, ReturnScale
 
@@ -308,3 +308,17 @@ def test_the_baselines_ppo_runs_at_experiment_ppo_lr_held_constant_and_0_is_the_
     assert lc.lr == lc.lr_final == cfg.experiment.ppo_lr
     paper = ppo_learner_config(with_overrides(cfg, experiment={"ppo_lr": 0.0}), 5000)
     assert paper == learner_config(cfg, 5000) and paper.lr != paper.lr_final
+
+
+def test_a_curiosity_policy_point_says_what_each_action_was_paid():
+    """The row's ``policy`` entries: each action's share and mean intrinsic reward (None for
+    an action not taken), the mean reward and the entropy after the update."""
+    p = _policy_point(300, np.array([MOVE_AHEAD, MOVE_AHEAD, TURN_RIGHT]),
+                      np.array([1.0, 3.0, 5.0], np.float32), 3, {"entropy": 0.5})
+    assert p["steps"] == 300 and p["entropy"] == 0.5
+    assert p["actions"] == pytest.approx([2 / 3, 0.0, 1 / 3], abs=1e-4)
+    assert p["reward_by_action"][TURN_LEFT] is None
+    assert p["reward_by_action"][MOVE_AHEAD] == 2.0 and p["reward_by_action"][TURN_RIGHT] == 5.0
+    assert p["reward_mean"] == 3.0
+    assert _policy_point(0, np.array([], np.int64), np.array([], np.float32), 3, {})[
+        "entropy"] is None   # an update that dropped every segment still gives a point
