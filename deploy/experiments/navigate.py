@@ -311,10 +311,14 @@ def train_bc(house: House, seed: int, log: Callable[[str], None] = print,
 
 
 def train_dagger(house: House, steps: int, seed: int, log: Callable[[str], None] = print,
-                 progress: bool = False, trace: list[tuple] | None = None
-                 ) -> tuple[PolicyNet, dict[str, object]]:
+                 progress: bool = False, trace: list[tuple] | None = None,
+                 ckpt: Path | None = None) -> tuple[PolicyNet, dict[str, object]]:
     """DAgger with a beta-mixture: ``steps`` env steps in ``dagger_iterations`` rounds.
-    ``trace`` (tests): gets (round, pose, expert label, policy's action, executed) per step."""
+    ``trace`` (tests): gets (round, pose, expert label, policy's action, executed) per step.
+    ``ckpt``: written after every round (the policy, its optimizer, every label so far and
+    both generators' states) and resumed from, so a killed cell loses at most the round it
+    was in, and its resumed run is the run it would have been (every episode starts afresh
+    from a sampled pair, so a round boundary holds no robot state)."""
     cfg, x, ec = house.cfg, house.cfg.experiment, house.cfg.eval
     n_actions = len(house.robot.action_names)
     net = _new_policy(cfg, house.enc.dim, n_actions, seed)
@@ -322,12 +326,27 @@ def train_dagger(house: House, steps: int, seed: int, log: Callable[[str], None]
     rng = _cell_seed(seed, 3)
     act_gen = torch.Generator().manual_seed(seed)
     data: list[Trajectory] = []
-    done = 0
+    done = first = 0
     per_round = max(1, steps // x.dagger_iterations)
     stats: dict[str, object] = {}
+    plan = {"steps": steps, "iterations": x.dagger_iterations, "decay": x.dagger_decay,
+            "epochs": x.dagger_epochs, "lr": x.bc_lr, "batch": x.bc_batch}
+    if ckpt is not None and ckpt.is_file():
+        state = torch.load(ckpt, weights_only=True)
+        if state.get("plan") != plan:
+            log(f"{ckpt}: a DAgger run of another plan ({state.get('plan')}); starting again")
+        else:
+            net.load_state_dict(state["model"])
+            opt.load_state_dict(state["optimizer"])
+            rng.bit_generator.state = state["rng"]
+            act_gen.set_state(state["act_gen"])
+            data = _unpack_trajectories(state["data"])
+            done, first, stats = int(state["done"]), int(state["rounds"]), dict(state["stats"])
+            log(f"resumed {ckpt} after {first} rounds at {done} steps")
     bar = ProgressBar(steps, "dagger", "step", enabled=progress)
     with bar:
-        for i in range(x.dagger_iterations):
+        bar.set(done)
+        for i in range(first, x.dagger_iterations):
             beta = x.dagger_decay ** i
             end = steps if i == x.dagger_iterations - 1 else min(steps, done + per_round)
             labelled = 0
@@ -357,9 +376,34 @@ def train_dagger(house: House, steps: int, seed: int, log: Callable[[str], None]
                     labelled += len(labels)
             fit = fit_clone(net, opt, data, x.dagger_epochs, x.bc_batch, rng)
             stats = {"rounds": i + 1, "labels": sum(len(t.actions) for t in data), **fit}
+            if ckpt is not None:
+                _save(ckpt, {"plan": plan, "model": net.state_dict(),
+                             "optimizer": opt.state_dict(), "rng": rng.bit_generator.state,
+                             "act_gen": act_gen.get_state(), "data": _pack_trajectories(data),
+                             "done": done, "rounds": i + 1, "stats": stats})
             log(f"dagger round {i}: beta {beta:.3f}, {labelled} labels, {done} steps, "
                 f"CE {fit['train_ce']:.3f}")
     return net, {**stats, "env_steps": done}
+
+
+def _pack_trajectories(trajs: list[Trajectory]) -> dict[str, torch.Tensor]:
+    """Trajectories as four tensors (a checkpoint that ``torch.load(weights_only=True)``
+    reads back)."""
+    if not trajs:
+        return {}
+    return {"obs": torch.from_numpy(np.concatenate([t.obs for t in trajs])),
+            "lengths": torch.tensor([len(t.actions) for t in trajs], dtype=torch.int64),
+            "goals": torch.from_numpy(np.stack([t.goal for t in trajs])),
+            "actions": torch.from_numpy(np.concatenate([t.actions for t in trajs]))}
+
+
+def _unpack_trajectories(packed: dict[str, torch.Tensor]) -> list[Trajectory]:
+    if not packed:
+        return []
+    obs, actions = packed["obs"].numpy(), packed["actions"].numpy()
+    ends = np.cumsum(packed["lengths"].numpy())
+    return [Trajectory(obs[e - n:e], g, actions[e - n:e])
+            for n, e, g in zip(packed["lengths"].numpy(), ends, packed["goals"].numpy())]
 
 
 def train_ppo(house: House, robots: list[Any], steps: int, seed: int, sparse: bool,
@@ -587,7 +631,8 @@ def run_baseline(cfg: Config, method: str, steps: int, seed: int, cell_dir: Path
         elif method == "bc":
             net, stats = train_bc(house, seed, log, progress)
         elif method == "dagger":
-            net, stats = train_dagger(house, steps, seed, log, progress)
+            net, stats = train_dagger(house, steps, seed, log, progress,
+                                      ckpt=cell_dir / "checkpoint.pt")
         else:
             for i in range(1, cfg.train.actors):
                 extra.append(make_robot(cfg.sim, seed=seed + i))

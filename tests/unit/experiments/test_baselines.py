@@ -322,3 +322,35 @@ def test_a_curiosity_policy_point_says_what_each_action_was_paid():
     assert p["reward_mean"] == 3.0
     assert _policy_point(0, np.array([], np.int64), np.array([], np.float32), 3, {})[
         "entropy"] is None   # an update that dropped every segment still gives a point
+
+
+class _Killed(Exception):
+    pass
+
+
+def test_a_dagger_run_killed_after_a_round_resumes_to_the_run_it_would_have_been(studio,
+                                                                                tmp_path):
+    """The checkpoint after each round holds the policy, its optimizer, the labels and both
+    generators: resumed, the run ends on the weights and stats of an uninterrupted one."""
+    from deploy.experiments.navigate import train_dagger
+    whole, w_stats = train_dagger(studio, 60, seed=0, log=lambda m: None,
+                                  ckpt=tmp_path / "whole.pt")
+
+    def kill_after_round_0(msg: str) -> None:
+        if msg.startswith("dagger round 0"):
+            raise _Killed(msg)
+
+    ckpt = tmp_path / "killed.pt"
+    with pytest.raises(_Killed):
+        train_dagger(studio, 60, seed=0, log=kill_after_round_0, ckpt=ckpt)
+    said: list[str] = []
+    resumed, r_stats = train_dagger(studio, 60, seed=0, log=said.append, ckpt=ckpt)
+    assert any(m.startswith("resumed") and "after 1 rounds" in m for m in said)
+    assert not any(m.startswith("dagger round 0") for m in said)   # round 0 was not redone
+    assert r_stats == w_stats and r_stats["rounds"] == 2
+    for (k, a), (_, b) in zip(whole.state_dict().items(), resumed.state_dict().items()):
+        assert torch.equal(a, b), k
+    # a checkpoint of another plan (here another budget) is not resumed
+    said.clear()
+    train_dagger(studio, 40, seed=0, log=said.append, ckpt=ckpt)
+    assert any("another plan" in m for m in said) and not any("resumed" in m for m in said)
