@@ -12,3 +12,8 @@ ex navigate --presets villa,manor --methods dagger --steps 50000 --jobs 2 &
 # beside it, one cell at a time: the exploration table's seeds 1 and 2 in the three seeded houses
 ex explore --presets townhouse,studio,apartment --steps 50000 --seeds 1,2 &
 wait
+# after them (DAgger now checkpoints every round, so these resume across sessions): DAgger's
+# seed 1 in the apartment and the townhouse
+ex navigate --presets apartment,townhouse --methods dagger --steps 50000 --seeds 1 --jobs 2
+# and the loft's DP cell again (its row removed first), to record its policy
+ex explore --presets loft --methods dp --steps 50000
