@@ -17,3 +17,5 @@ wait
 ex navigate --presets apartment,townhouse --methods dagger --steps 50000 --seeds 1 --jobs 2
 # and the loft's DP cell again (its row removed first), to record its policy
 ex explore --presets loft --methods dp --steps 50000
+# and seed 2 (started at the end of the session; it resumes from its last round)
+ex navigate --presets apartment,townhouse --methods dagger --steps 50000 --seeds 2 --jobs 2
