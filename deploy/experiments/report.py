@@ -357,8 +357,22 @@ def with_noise_free(noise: list[dict[str, Any]], navigate: list[dict[str, Any]]
     return out
 
 
-def _plots(results: Path, explore: list[dict[str, Any]], navigate: list[dict[str, Any]]
-           ) -> list[str]:
+def _noise_curves(noise: list[dict[str, Any]]
+                  ) -> dict[tuple[str, str], list[tuple[float, float]]]:
+    """Mean success at each tau, per (house, model), in tau order: the noise plot's lines."""
+    by: dict[tuple[str, str, float], list[float]] = defaultdict(list)
+    for r in noise:
+        by[(r["preset"], r.get("model", ""), float(r.get("tau", 0.0)))].append(r["success"])
+    out: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    for p in _preset_order({k[0] for k in by}):
+        for model in sorted({k[1] for k in by if k[0] == p}):
+            out[(p, model)] = sorted((t, _mean(v)) for (q, m, t), v in by.items()
+                                     if q == p and m == model)
+    return out
+
+
+def _plots(results: Path, explore: list[dict[str, Any]], navigate: list[dict[str, Any]],
+           noise: list[dict[str, Any]] | None = None) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -408,6 +422,27 @@ def _plots(results: Path, explore: list[dict[str, Any]], navigate: list[dict[str
         fig.savefig(out_dir / "navigate.png", dpi=110)
         plt.close(fig)
         lines.append("![success and SPL](plots/navigate.png)")
+    curves = _noise_curves(noise or [])
+    if curves:
+        fig, ax = plt.subplots(figsize=(6, 3.6))
+        for (p, model), pts in curves.items():
+            ts, ss = zip(*pts)
+            ax.plot(ts, ss, marker="o", ls="-" if model == "reading" else "--",
+                    label=f"{p} ({model})")
+        # the paper's means over its 8 scenes: tau = 0 is its Table II DGMem row, the rest
+        # its noise ablation
+        pt = [0.0, *sorted(PAPER_NOISE)]
+        ax.plot(pt, [PAPER_NAV["dgmem"][0]] + [PAPER_NOISE[t][0] / 100 for t in pt[1:]],
+                color="k", marker="s", lw=2, label="paper (mean of 8 scenes)")
+        ax.set_xlabel("pose noise tau (m, rad)")
+        ax.set_ylabel("success")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out_dir / "noise.png", dpi=110)
+        plt.close(fig)
+        lines.append("![success against pose noise](plots/noise.png)")
     return lines
 
 
@@ -537,7 +572,7 @@ def render(results: Path, experiment: str | None = None) -> Path:
                  targets(explore, navigate, noise)):
         text += part
     try:
-        text += _plots(results, explore, navigate)
+        text += _plots(results, explore, navigate, noise)
     except (ImportError, OSError) as exc:      # the tables matter more than the figures
         text.append(f"(plots not drawn: {exc})")
     path = results / "results.md"

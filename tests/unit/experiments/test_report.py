@@ -69,6 +69,7 @@ def test_tables_and_targets_from_rows(tmp_path: Path):
     assert "0.58 / 0.54 / 2.07" in md                       # the paper's DGMem row
     assert (tmp_path / "plots" / "coverage.png").is_file()
     assert (tmp_path / "plots" / "navigate.png").is_file()
+    assert (tmp_path / "plots" / "noise.png").is_file()
 
 
 def test_the_noise_table_takes_tau_0_from_the_navigation_run_of_the_same_key(tmp_path: Path):
@@ -186,3 +187,14 @@ def test_coverage_along_the_run_is_read_off_each_curve_at_its_budgets_fractions(
     assert "| loft | **0.950** | 0.900 | 10000 |" in md
     assert "| loft | 2000 | 0.200 | **0.700** |" in along
     assert "| loft | 5000 | 0.600 | **0.800** |" in along
+
+
+def test_the_noise_plot_has_a_line_per_house_and_model_in_tau_order(tmp_path: Path):
+    from deploy.experiments.report import _noise_curves
+    rows = [{"preset": "studio", "model": "reading", "tau": t, "success": s}
+            for t, s in ((0.3, 0.5), (0.0, 0.9), (0.1, 0.8), (0.1, 0.6))]
+    rows.append({"preset": "studio", "model": "drift", "tau": 0.3, "success": 0.1})
+    curves = _noise_curves(rows)
+    assert curves[("studio", "reading")] == [(0.0, 0.9), (0.1, 0.7), (0.3, 0.5)]
+    assert curves[("studio", "drift")] == [(0.3, 0.1)]
+    assert _noise_curves([]) == {}

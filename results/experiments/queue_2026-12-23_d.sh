@@ -1,0 +1,16 @@
+# The cells of the fourth session of 2026-12-23: the last seeds of issue 13's tables, two
+# commands side by side on the 2-core machine (three cells at a time); resumable: rerun it and
+# finished cells are kept, DAgger resumes from its last finished round (dgmem experiment).
+# Run from a checkout: bash results/experiments/queue_2026-12-23_d.sh
+set -euo pipefail
+PY=${PY:-python}
+R=${RESULTS:-results/experiments}
+W=${RUNS:-runs/experiments}
+ex() { "$PY" -m deploy.cli experiment "$@" --results "$R" --runs "$W"; }
+# DAgger's seed 2 in the apartment and the townhouse (resumed after round 4 of 10)
+ex navigate --presets apartment,townhouse --methods dagger --steps 50000 --seeds 2 --jobs 2 &
+# beside it, one cell at a time: the exploration table's seed 2 in the studio and the apartment
+ex explore --presets townhouse,studio,apartment --steps 50000 --seeds 1,2 &
+wait
+# then the drift model's row in the studio (its tau 0.3 ran on 2026-12-16)
+ex noise --presets studio --steps 20000 --models drift --taus 0.1,0.2 --jobs 2
