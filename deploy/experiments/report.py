@@ -237,6 +237,66 @@ def navigate_table(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _per_episode(rows: list[dict[str, Any]], key: str) -> dict[int, float]:
+    """One house's episodes -> ``key`` averaged over the seeds that ran it (a cell's seeds
+    share the house's episode set, so an episode id names the same start and goal)."""
+    acc: dict[int, list[float]] = defaultdict(list)
+    for r in rows:
+        for e in r.get("per_episode") or []:
+            acc[int(e["episode"])].append(float(e[key]))
+    return {k: _mean(v) for k, v in acc.items()}
+
+
+def paired_difference(rows: list[dict[str, Any]], method: str, key: str = "success"
+                      ) -> tuple[float, float, int, int] | None:
+    """DGMem minus ``method`` on the same episodes: (difference, 95 % half-width, houses,
+    episodes), or None where no house has both with per-episode results.
+
+    Each house weighs the same, as in the table's mean: the difference is the mean of the
+    houses' mean paired differences, its variance the sum of their variances over the
+    houses' count squared (a stratified estimate; normal interval). Pairing removes the
+    episodes' own difficulty from the comparison, which two independent intervals do not."""
+    by, _ = _grouped(rows, NAV_ORDER)
+    means, var = [], 0.0
+    n_eps = 0
+    for p in sorted({k[0] for k in by}):
+        a = _per_episode(by.get((p, "dgmem"), []), key)
+        b = _per_episode(by.get((p, method), []), key)
+        common = sorted(set(a) & set(b))
+        if len(common) < 2:
+            continue
+        d = [a[e] - b[e] for e in common]
+        m = sum(d) / len(d)
+        means.append(m)
+        var += sum((x - m) ** 2 for x in d) / (len(d) - 1) / len(d)
+        n_eps += len(d)
+    if not means:
+        return None
+    h = len(means)
+    return sum(means) / h, 1.96 * math.sqrt(var) / h, h, n_eps
+
+
+def paired_table(rows: list[dict[str, Any]]) -> list[str]:
+    found = [(m, paired_difference(rows, m, "success"), paired_difference(rows, m, "spl"))
+             for m in NAV_ORDER[1:]]
+    pairs = [(m, s, p) for m, s, p in found if s is not None and p is not None]
+    if not pairs:
+        return []
+    out = ["### DGMem against each baseline on the same episodes", "",
+           "DGMem's success (SPL) minus the baseline's, episode by episode on the episode sets "
+           "both ran (each episode's result averaged over the seeds that ran it), houses "
+           "weighted equally; 95 % normal interval of the paired difference, over episodes "
+           "(it treats each trained policy as given, not the spread between training seeds, "
+           "which the table above shows).", "",
+           "| baseline | houses | episodes | success difference [95 % CI] | "
+           "SPL difference [95 % CI] |", "|---|---|---|---|---|"]
+    for m, (ds, hs, h, n), (dp, hp, _, _) in pairs:
+        out.append(f"| {m} | {h} | {n} | {ds:+.2f} [{ds - hs:+.2f}, {ds + hs:+.2f}] | "
+                   f"{dp:+.2f} [{dp - hp:+.2f}, {dp + hp:+.2f}] |")
+    out.append("")
+    return out
+
+
 def noise_table(rows: list[dict[str, Any]]) -> list[str]:
     if not rows:
         return []
@@ -567,7 +627,7 @@ def render(results: Path, experiment: str | None = None) -> Path:
             "docs/experiments.md.", ""]
     for part in (explore_table(explore, old), along_table(explore, old),
                  curiosity_rate_table(explore_all),
-                 navigate_table(navigate), range_table(navigate),
+                 navigate_table(navigate), paired_table(navigate), range_table(navigate),
                  sanity_table(sanity, navigate), noise_table(noise),
                  targets(explore, navigate, noise)):
         text += part

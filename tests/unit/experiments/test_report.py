@@ -198,3 +198,34 @@ def test_the_noise_plot_has_a_line_per_house_and_model_in_tau_order(tmp_path: Pa
     assert curves[("studio", "reading")] == [(0.0, 0.9), (0.1, 0.7), (0.3, 0.5)]
     assert curves[("studio", "drift")] == [(0.3, 0.1)]
     assert _noise_curves([]) == {}
+
+
+def _eps(successes: list[int], first: int = 0) -> list[dict]:
+    return [{"episode": first + i, "success": bool(x), "spl": 0.5 * x, "dts": 1.0, "steps": 9}
+            for i, x in enumerate(successes)]
+
+
+def test_dgmem_against_a_baseline_is_paired_by_episode_and_weighs_houses_equally(tmp_path):
+    from deploy.experiments.report import paired_difference
+    rows = [
+        # house A: DGMem's episode 4 has no partner and is left out
+        {"method": "dgmem", "preset": "studio", "seed": 0, "per_episode": _eps([1, 1, 0, 1, 1])},
+        {"method": "dagger", "preset": "studio", "seed": 0, "per_episode": _eps([0, 1, 0, 1])},
+        # house B: two DAgger seeds, averaged per episode (0.5, 0)
+        {"method": "dgmem", "preset": "loft", "seed": 0, "per_episode": _eps([1, 1])},
+        {"method": "dagger", "preset": "loft", "seed": 0, "per_episode": _eps([1, 0])},
+        {"method": "dagger", "preset": "loft", "seed": 1, "per_episode": _eps([0, 0])},
+        # a house DGMem did not run is not compared
+        {"method": "dagger", "preset": "manor", "seed": 0, "per_episode": _eps([1, 1])},
+    ]
+    d, half, houses, episodes = paired_difference(rows, "dagger")
+    # houses: mean differences 0.25 and 0.75; variances of the means 0.25/4 and 0.125/2
+    assert (houses, episodes) == (2, 6)
+    assert abs(d - 0.5) < 1e-12
+    assert abs(half - 1.96 * (0.0625 + 0.0625) ** 0.5 / 2) < 1e-12
+    assert paired_difference(rows, "bc") is None
+    for r in rows:
+        name = f"{r['method']}__{r['preset']}__s{r['seed']}"
+        _row(tmp_path, "navigate", name, steps=2000, success=0.5, spl=0.2, dts=1.0, **r)
+    md = render(tmp_path).read_text()
+    assert "| dagger | 2 | 6 | +0.50 [+0.15, +0.85] |" in md
