@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -26,12 +27,12 @@ def _dirs(tmp: Path) -> list[str]:
 
 
 def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_path: Path):
-    args = ["experiment", "explore", "--quick", "--methods", "random,straight,dp",
+    args = ["experiment", "explore", "--quick", "--methods", "random,straight,dp,rnd",
             *_dirs(tmp_path)]
     res = dgmem(*args)
     assert res.returncode == 0, res.stderr
     rows = sorted((tmp_path / "res" / "explore" / "cells").glob("*.json"))
-    assert [p.name.split("__")[0] for p in rows] == ["dp", "random", "straight"]
+    assert [p.name.split("__")[0] for p in rows] == ["dp", "random", "rnd", "straight"]
     for p in rows:
         row = json.loads(p.read_text())
         curve = row["curve"]
@@ -51,14 +52,41 @@ def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_pa
         assert paid and all(r >= 0 for _, r in paid)
         assert p["reward_mean"] == pytest.approx(sum(s * r for s, r in paid), abs=1e-4)
     assert "ppo_lr" not in json.loads(rows[1].read_text())
+    # RND in a house: the same PPO rate, and a policy point for every update
+    rnd = json.loads(rows[2].read_text())
+    assert rnd["ppo_lr"] == rnd["lr_ran"] and rnd["policy"][-1]["steps"] == 256
     md = (tmp_path / "res" / "results.md").read_text()
     assert "| studio |" in md and "straight" in md
     assert (tmp_path / "res" / "plots" / "coverage.png").stat().st_size > 1000
     mtimes = [p.stat().st_mtime_ns for p in rows]
     again = dgmem(*args)
     assert again.returncode == 0, again.stderr
-    assert "3 cells run" not in again.stdout and "0 cells run, 3 kept" in again.stdout
+    assert "4 cells run" not in again.stdout and "0 cells run, 4 kept" in again.stdout
     assert [p.stat().st_mtime_ns for p in rows] == mtimes
+
+
+def test_noise_quick_runs_a_cell_per_model_and_tau_and_renders_the_table(tmp_path: Path):
+    args = ["experiment", "noise", "--quick", "--models", "reading,drift", "--taus", "0.2",
+            *_dirs(tmp_path)]
+    res = dgmem(*args)
+    assert res.returncode == 0, res.stderr
+    rows = {p.name: json.loads(p.read_text())
+            for p in (tmp_path / "res" / "noise" / "cells").glob("*.json")}
+    assert sorted(rows) == ["dgmem__studio__s0__256__drift-t0.2.json",
+                            "dgmem__studio__s0__256__reading-t0.2.json"]
+    for name, row in rows.items():
+        assert (row["model"], row["tau"]) == (name.split("__")[-1].split("-t")[0], 0.2)
+        assert row["episodes"] == 3 and 0 <= row["success"] <= 1 and row["nodes"] > 0
+        # each (model, tau) trains its own run, under its own noise
+        assert Path(row["run_dir"]).name == f"studio__s0__256__{row['model']}-t0.2"
+        sim = tomllib.loads((Path(row["run_dir"]) / "config.toml").read_text())["sim"]
+        assert (sim["odom_model"], sim["odom_noise_tau"]) == (row["model"], 0.2)
+    md = (tmp_path / "res" / "results.md").read_text()
+    table = md.split("## Pose-noise ablation")[1].split("##")[0]
+    assert "| studio | drift |" in table and "| studio | reading |" in table
+    assert (tmp_path / "res" / "plots" / "noise.png").stat().st_size > 1000
+    again = dgmem(*args)
+    assert again.returncode == 0 and "0 cells run, 2 kept" in again.stdout
 
 
 def test_the_exploration_dgmem_cell_reuses_a_finished_navigation_run(tmp_path: Path):
