@@ -14,3 +14,9 @@ ex explore --presets townhouse,studio,apartment --steps 50000 --seeds 1,2 &
 wait
 # then the drift model's row in the studio (its tau 0.3 ran on 2026-12-16)
 ex noise --presets studio --steps 20000 --models drift --taus 0.1,0.2 --jobs 2
+# started beside the test run: the drift model in a second house (trained; its evaluation was
+# stopped at the end of the session: rerunning this evaluates the finished run)
+ex noise --presets apartment --steps 50000 --models drift --taus 0.3
+# and the four seed-1 curiosity rows written before their policy was recorded (rows moved aside
+# first; the reruns reproduce their curves exactly)
+ex explore --presets studio,apartment --methods rnd,dp --steps 50000 --seeds 1
