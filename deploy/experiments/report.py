@@ -78,8 +78,9 @@ def explore_main(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], set[
     may have run at two PPO rates: the PPO baselines' (``experiment.ppo_lr``'s default) and
     the learner's (the paper's, ``__lr0``; every curiosity row before 2026-12-23). Neither
     explores more in every house, so each (house, method) gets the rate whose rows cover
-    more: the baselines' favour, since the claim is DGMem ahead of them. Rows at any other
-    rate are in :func:`curiosity_rate_table` only."""
+    more on the seeds both ran: the baselines' favour, since the claim is DGMem ahead of them.
+    The table then shows that rate's mean over all its seeds. Rows at any other rate are in
+    :func:`curiosity_rate_table` only."""
     dflt = default_ppo_lr()
     groups: dict[tuple[str, str], dict[float, list[dict[str, Any]]]] = defaultdict(
         lambda: defaultdict(list))
@@ -90,7 +91,13 @@ def explore_main(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], set[
         elif _ppo_lr(r) in (dflt, 0.0):
             groups[(r["preset"], r["method"])][_ppo_lr(r)].append(r)
     for key, by_lr in groups.items():
-        lr = max(by_lr, key=lambda x: (_mean([r["coverage"] for r in by_lr[x]]), x))
+        # judged on the seeds both rates ran, so one rate's extra seeds do not decide it
+        shared = set.intersection(*({r["seed"] for r in rs} for rs in by_lr.values()))
+
+        score = {x: _mean([r["coverage"] for r in
+                           ([r for r in rs if r["seed"] in shared] or rs)])
+                 for x, rs in by_lr.items()}
+        lr = max(by_lr, key=lambda x: (score[x], x))
         main += by_lr[lr]
         if lr == 0.0:
             old.add(key)
@@ -172,25 +179,35 @@ def along_table(rows: list[dict[str, Any]], old: set[tuple[str, str]] | None = N
 
 def curiosity_rate_table(rows: list[dict[str, Any]]) -> list[str]:
     """RND and DP at each PPO learning rate they ran at, where they ran at more than one:
-    what the rate changed."""
-    by: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    what the rate changed. Only the seeds (and budgets) that ran at more than one rate are
+    compared, so a column's extra seeds do not stand against another column's one."""
+    runs: dict[tuple[str, str, int, int], dict[float, list[float]]] = defaultdict(
+        lambda: defaultdict(list))
     for r in rows:
         if r["method"] in CURIOSITY_METHODS:
-            by[(r["preset"], r["method"])][_ppo_lr(r)].append(r["coverage"])
-    both = {k: v for k, v in by.items() if len(v) > 1}
+            runs[(r["preset"], r["method"], r["seed"], r["steps"])][_ppo_lr(r)].append(
+                r["coverage"])
+    both: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    seeds: dict[tuple[str, str], set[int]] = defaultdict(set)
+    for (p, m, seed, _), v in runs.items():
+        if len(v) > 1:
+            seeds[(p, m)].add(seed)
+            for lr, cs in v.items():
+                both[(p, m)][lr] += cs
     if not both:
         return []
     rates = sorted({lr for v in both.values() for lr in v})
     name = {0.0: "the learner's (the paper's)"}
     out = ["### The curiosity baselines' PPO rate", "",
            "Coverage of RND and DP where they ran at more than one PPO learning rate "
-           "(same house, seed and budget).", "",
-           "| house | method | " + " | ".join(name.get(lr, f"{lr:g}") for lr in rates) + " |",
-           "|---" * (len(rates) + 2) + "|"]
+           "(same house, seed and budget; the seeds that ran at both).", "",
+           "| house | method | seeds | " + " | ".join(name.get(lr, f"{lr:g}") for lr in rates)
+           + " |", "|---" * (len(rates) + 3) + "|"]
     order = _preset_order({p for p, _ in both})
     for (p, m) in sorted(both, key=lambda k: (order.index(k[0]), k[1])):
         vals = [_fmt(_mean(both[(p, m)].get(lr, [])), 3) for lr in rates]
-        out.append(f"| {p} | {m} | " + " | ".join(vals) + " |")
+        out.append(f"| {p} | {m} | {', '.join(map(str, sorted(seeds[(p, m)])))} | "
+                   + " | ".join(vals) + " |")
     out.append("")
     return out
 

@@ -156,19 +156,23 @@ def test_a_curiosity_cell_is_its_better_rate_where_it_ran_at_two(tmp_path: Path)
                               ("rnd__manor__lr0", "rnd", "manor", 0.0, 0.44)):
         _row(tmp_path, "explore", name, method=m, preset=p, seed=0, steps=1000, coverage=c,
              curve=[[0, 0.0], [1000, c]], **({} if lr is None else {"ppo_lr": lr}))
+    # a second seed at the baselines' rate only: the rate is chosen on seed 0, which both ran
+    # (0.83 against 0.61), and the cell is then that rate's mean over its two seeds
+    _row(tmp_path, "explore", "rnd__villa__s1", method="rnd", preset="villa", seed=1,
+         steps=1000, coverage=0.21, curve=[[0, 0.0], [1000, 0.21]], ppo_lr=PPO_LR)
     for p, c in (("villa", 0.9), ("manor", 0.5)):
         _row(tmp_path, "explore", f"dgmem__{p}", method="dgmem", preset=p, seed=0,
              steps=1000, coverage=c, curve=[[0, 0.0], [1000, c]])
     md = render(tmp_path).read_text()
     table = md.split("## Exploration")[1].split("###")[0]
-    assert "| villa | **0.900** | 0.830 | 0.520 † | 1000 |" in table
+    assert "| villa | **0.900** | 0.520 (2) | 0.520 † | 1000 |" in table
     assert "| manor | **0.500** | 0.440 † | – | 1000 |" in table
     assert "0.610" not in table and "0.400" not in table and "0.990" not in table
     rates = md.split("### The curiosity baselines' PPO rate")[1].split("##")[0]
-    assert "| villa | rnd | 0.610 | 0.830 | – |" in rates
-    assert "| villa | dp | 0.520 | 0.400 | 0.990 |" in rates
+    assert "| villa | rnd | 0 | 0.610 | 0.830 | – |" in rates
+    assert "| villa | dp | 0 | 0.520 | 0.400 | 0.990 |" in rates
     assert "manor" not in rates                   # one rate only: nothing to compare
-    assert "exploration, villa: DGMem 0.900 ahead of dp 0.520, rnd 0.830" in md
+    assert "exploration, villa: DGMem 0.900 ahead of dp 0.520, rnd 0.520" in md
 
 
 def test_coverage_along_the_run_is_read_off_each_curve_at_its_budgets_fractions(tmp_path: Path):
