@@ -233,13 +233,21 @@ class Runner:
         running: dict[subprocess.Popen[bytes], tuple[Cell, float, IO[bytes]]] = {}
         n = len(pending)
 
+        # The handler only records the signal; the loop acts on it between starts. Raising
+        # from the handler could land inside Popen after the child exec'd but before it was
+        # registered, leaving a child that nobody stops.
+        stopping: list[int] = []
+
         def stop(signum: int, frame: object) -> None:
-            raise SystemExit(128 + signum)
+            stopping.append(signum)
 
         old = signal.signal(signal.SIGTERM, stop)
+        old_int = signal.signal(signal.SIGINT, stop)
         try:
             while pending or running:
-                while pending and len(running) < jobs:
+                if stopping:
+                    raise SystemExit(128 + stopping[0])
+                while pending and len(running) < jobs and not stopping:
                     cell = pending.pop(0)
                     log_path = self.runs / cell.experiment / f"{cell.name}.log"
                     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -269,6 +277,7 @@ class Runner:
                     time.sleep(0.5)
         finally:
             signal.signal(signal.SIGTERM, old)
+            signal.signal(signal.SIGINT, old_int)
             for proc in running:
                 proc.terminate()
             for proc, (_, _, out_fh) in running.items():
