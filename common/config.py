@@ -164,6 +164,14 @@ class LearnerConfig:
     il_every: int = doc("run one imitation phase after every this many PPO updates (PPG-style)")
     il_epochs: int = doc("passes over the imitation batches in one phase")
     il_batch_size: int = doc("edge trajectories per imitation batch")
+    il_weighting: str = doc("how the imitation loss weighs its steps: 'step' (every step alike) "
+                            "or 'row' (every demonstration alike, a hindsight step as much "
+                            "as a whole edge walk)")
+    il_max_pending: int = doc("imitation batches held for the next phase at most (received "
+                              "between phases; the oldest beyond this are dropped)")
+    input_norm: bool = doc("standardise each o and g feature vector inside the policy (no "
+                           "learned weights): unit-norm features then reach the first layer "
+                           "at unit scale")
     beta: float = doc("imitation KL-regulariser weight (paper §III-D, Eq. 8)")
     total_steps: int = doc("environment steps over which lr decays to lr_final; 0: the run's "
                            "own length (train.steps; an open-ended run keeps lr constant)")
@@ -371,6 +379,11 @@ class StackConfig:
                                      "cannot end a run)")
     max_metrics_senders: int = doc("distinct (role, id) metrics senders the supervisor tracks; "
                                    "further ones are ignored (counted)")
+    stop_deadline_s: float = doc("after its first SIGINT/SIGTERM a child has this long to stop "
+                                 "cleanly (commit, checkpoint); then it ends itself, and the "
+                                 "supervisor kills it with SIGKILL (counted in the summary)")
+    stop_kill_grace_s: float = doc("how much longer than stop_deadline_s the supervisor waits "
+                                   "before SIGKILL, so a child's own deadline acts first")
 
 
 @dataclass(frozen=True)
@@ -921,6 +934,9 @@ def _validate_learner(lc: LearnerConfig) -> list[str]:
         c.fail(f"learner.discount must be in (0, 1], got {lc.discount}")
     c.within(0.0, 1.0, "gae_lambda")
     c.at_least(0.0, "entropy_coef", "value_coef", "beta")
+    c.at_least(1, "il_max_pending")
+    if lc.il_weighting not in ("step", "row"):
+        c.fail(f"learner.il_weighting must be 'step' or 'row', got {lc.il_weighting!r}")
     return c.errs
 
 
@@ -1034,6 +1050,8 @@ def _validate_stack(s: StackConfig) -> list[str]:
                f"every 0.5 s), got {s.heartbeat_deadline_s}")
     c.positive("max_actor_step_rate")
     c.at_least(1, "max_metrics_senders")
+    c.positive("stop_deadline_s")
+    c.at_least(0.0, "stop_kill_grace_s")
     return c.errs
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
 import time
@@ -40,14 +39,6 @@ def setup(args: argparse.Namespace) -> Config:
     Path(args.run_dir).mkdir(parents=True, exist_ok=True)
     heartbeat.beat(force=True)            # alive from the start (a supervisor may be watching)
     return cfg
-
-
-def stop_on_signals(stop: threading.Event) -> threading.Event:
-    """Set ``stop`` on SIGINT/SIGTERM (a process's main thread only; never blocks in the
-    handler). Kept out of the services so that they run in tests and threads too."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    return stop
 
 
 class Service(Protocol):

@@ -61,7 +61,8 @@ from common import heartbeat, keys, wire
 from common.config import Config, load_config
 from common.errors import InvalidInput
 from common.messages import MESSAGES, Message, Obs, ObsBatch, describe, env_owner
-from common.service import BadInput, run_main, stop_on_signals
+from common.service import BadInput, run_main
+from common.signals import stop_on_signals
 from deploy.live.scene import GraphModel, marker_update, pose_in_frame, stamp, transforms
 
 log = logging.getLogger("dgmem.recorder")
@@ -344,7 +345,8 @@ def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str
 
     ns = namespace or cfg.transport.namespace
     keys.check_name(ns, "namespace")
-    stop = stop if stop is not None else stop_on_signals(threading.Event())
+    if stop is None:
+        stop = stop_on_signals(threading.Event(), cfg.stack.stop_deadline_s)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with open_client(cfg.transport, connect, identity="recorder") as session:

@@ -17,7 +17,7 @@ from common import heartbeat
 from common.config import load_config
 from common.errors import DgmemError
 from common.security import check_listen, endpoint_for
-from common.service import stop_on_signals
+from common.signals import stop_on_signals
 from common.transport import port_in_use, router_config
 
 
@@ -36,7 +36,7 @@ def main() -> int:
         endpoint = endpoint_for(cfg.transport, endpoint)
         if port_in_use(endpoint):
             raise DgmemError(f"cannot listen on {endpoint}: the port is in use")
-        stop = stop_on_signals(threading.Event())
+        stop = stop_on_signals(threading.Event(), cfg.stack.stop_deadline_s)
         try:
             session = zenoh.open(router_config(cfg.transport, endpoint))
         except zenoh.ZError as exc:

@@ -133,7 +133,8 @@ def cmd_actor(args: argparse.Namespace) -> int:
     check_name(args.id, "actor id")
     import threading
 
-    from common.service import stop_on_signals
+    from common.signals import stop_on_signals
     from services.actor.run import run_actor
+    stop = stop_on_signals(threading.Event(), cfg.stack.stop_deadline_s)
     return run_actor(cfg, Path(args.run_dir), args.connect, args.id, args.robot, args.robot_key,
-                     args.seed, args.steps, stop_on_signals(threading.Event()))
+                     args.seed, args.steps, stop)

@@ -80,7 +80,8 @@ from common.messages import (
     ObsBatch,
     env_ids,
 )
-from common.service import BadInput, run_main, stop_on_signals
+from common.service import BadInput, run_main
+from common.signals import stop_on_signals
 from deploy.live.housemap import MapBuilder
 from deploy.live.scene import GraphModel, marker_update, pose_in_frame, stamp, transforms
 
@@ -569,7 +570,8 @@ def run(cfg: Config, connect: str | None = None, port: int | None = None,
     one JSON line on exit."""
     from common.errors import TransportError
     from common.transport import ZenohBus
-    stop = stop if stop is not None else stop_on_signals(threading.Event())
+    if stop is None:
+        stop = stop_on_signals(threading.Event(), cfg.stack.stop_deadline_s)
     with ZenohBus.open(cfg.transport, connect) as bus:
         try:
             view = LiveView(cfg, bus, port, actors=actors, robots=robots)

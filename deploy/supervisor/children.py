@@ -24,6 +24,7 @@ from typing import Callable
 from common.config import Config
 from common.heartbeat import ENV as HEARTBEAT_ENV
 from common.heartbeat import read as read_heartbeat
+from common.signals import DEADLINE_EXIT
 from common.transport import local_endpoint
 from deploy.supervisor.options import ROLES, UpOptions
 
@@ -83,6 +84,10 @@ class Child:
     """When it was last started (wall clock): a heartbeat is never older than that."""
     stuck_kills: int = 0
     """Times it was killed for a stale heartbeat."""
+    stop_kills: int = 0
+    """Times it missed its stop deadline and the supervisor killed it with SIGKILL."""
+    stop_overruns: int = 0
+    """Times its own stop deadline ended it (exit status ``common.signals.DEADLINE_EXIT``)."""
 
     def heartbeat_age(self, now: float) -> float | None:
         """Seconds since its last beat (or its start, before the first); None: not watched."""
@@ -120,17 +125,25 @@ class Child:
         return self.proc is not None and self.proc.poll() is None
 
     def stop(self, wait: float) -> None:
-        """SIGTERM, then SIGKILL if it has not exited within ``wait`` seconds."""
+        """SIGTERM, then SIGKILL if it has not exited within ``wait`` seconds (logged and
+        counted in :attr:`stop_kills`; a child that its own deadline ended is counted in
+        :attr:`stop_overruns`)."""
         if not self.alive():
             return
         assert self.proc is not None
         self.proc.send_signal(signal.SIGTERM)
         try:
-            self.proc.wait(wait)
+            rc = self.proc.wait(wait)
         except subprocess.TimeoutExpired:
-            log.warning("%s did not stop in %.0f s; killing it", self.name, wait)
+            log.warning("%s did not stop within its deadline (%.1f s); killing it with SIGKILL",
+                        self.name, wait)
+            self.stop_kills += 1
             self.proc.kill()
             self.proc.wait(5)
+            return
+        if rc == DEADLINE_EXIT:
+            log.warning("%s was ended by its own stop deadline", self.name)
+            self.stop_overruns += 1
 
 
 def host_prefix() -> str:

@@ -69,6 +69,7 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
     kids = build_children(cfg, opts, endpoint, roles)
     check_identities(cfg, kids, roles)
     stop = _Stop()
+    stop_wait = cfg.stack.stop_deadline_s + cfg.stack.stop_kill_grace_s
     progress = Progress(own=frozenset(k.name for k in kids if k.role == "actor"),
                         max_step_rate=cfg.stack.max_actor_step_rate,
                         max_senders=cfg.stack.max_metrics_senders)
@@ -100,15 +101,16 @@ def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
             failed = _supervise(kids, metrics, alive, progress, restarter, status, stop,
                                 opts.steps, scalars)
             status.close()
-            stop_in_order(groups)
+            stop_in_order(groups, stop_wait)
             time.sleep(FINAL_METRICS_S)
             progress.drain(metrics)
             take_verified_counts(kids, progress)
             scalars.update(progress, time.time(), restarter.restarts, force=True)
     finally:
-        stop_all(kids)
+        stop_all(kids, stop_wait)
         scalars.close()
-    summary = write_outputs(run_dir, progress, restarter.restarts, time.time() - t0)
+    summary = write_outputs(run_dir, progress, restarter.restarts, time.time() - t0,
+                            stop_counts(kids))
     if failed:
         raise StackFailed(failed)
     return summary
@@ -143,6 +145,13 @@ def _supervise(kids: list[Child], metrics: zenoh.Subscriber, alive: zenoh.Subscr
             break
         time.sleep(TICK_S)
     return failed
+
+
+def stop_counts(kids: list[Child]) -> dict[str, int]:
+    """How many stops missed their deadline: children the supervisor killed with SIGKILL,
+    and children their own deadline ended (the summary's ``stop_kills`` / ``stop_overruns``)."""
+    return {"stop_kills": sum(k.stop_kills for k in kids),
+            "stop_overruns": sum(k.stop_overruns for k in kids)}
 
 
 def take_verified_counts(kids: list[Child], progress: Progress) -> None:

@@ -16,8 +16,8 @@ WIDTH = 150
 def status_text(progress: Progress, steps: int, elapsed: float, restarts: int,
                 total: int = 0) -> str:
     """One status line: steps (of ``total`` with the time left at the rate so far, when the
-    run has a budget) and their rate, graph size, coverage, policy version, goal success
-    rate, restarts."""
+    run has a budget) and their rate, graph size, coverage, policy version, the policy's
+    entropy and imitation accuracy, goal success rate, restarts."""
     rate = steps / max(1e-9, elapsed)
     if total > 0:
         left = f", {duration((total - steps) / rate)} left" if 0 < rate and steps < total \
@@ -29,7 +29,9 @@ def status_text(progress: Progress, steps: int, elapsed: float, restarts: int,
             f"{progress.get('memory', 'nodes'):.0f}  edges "
             f"{progress.get('memory', 'edges'):.0f}  coverage "
             f"{progress.get('actor', 'coverage'):.3f}  policy v"
-            f"{progress.get('learner', 'version'):.0f}  success "
+            f"{progress.get('learner', 'version'):.0f}  entropy "
+            f"{progress.get('learner', 'entropy'):.2f}  IL acc "
+            f"{progress.get('learner', 'il_accuracy'):.2f}  success "
             f"{progress.get('memory', 'success_rate'):.2f}  restarts {restarts}")
 
 

@@ -27,10 +27,12 @@ def steady_steps_per_s(history: list[dict[str, float]]) -> float | None:
 
 
 def write_outputs(run_dir: Path, progress: Progress, restarts: int,
-                  wall: float) -> dict[str, object]:
-    """Write ``summary.json`` and the plots; return the summary. Plots are a convenience:
-    a failure there is logged and never costs the summary."""
+                  wall: float, stops: dict[str, int] | None = None) -> dict[str, object]:
+    """Write ``summary.json`` and the plots; return the summary. ``stops``: the missed stop
+    deadlines (``stop_kills``, ``stop_overruns``). Plots are a convenience: a failure there is
+    logged and never costs the summary."""
     summary = summarize(run_dir, progress, restarts, wall)
+    summary.update(stops or {"stop_kills": 0, "stop_overruns": 0})
     steady = steady_steps_per_s(progress.history)
     if steady is not None:
         summary["steady_steps_per_s"] = steady

@@ -3,7 +3,8 @@
 import threading
 from pathlib import Path
 
-from common.service import base_parser, run_main, setup, stop_on_signals
+from common.service import base_parser, run_main, setup
+from common.signals import stop_on_signals
 
 
 def main() -> int:
@@ -16,8 +17,9 @@ def main() -> int:
     args = p.parse_args()
     cfg = setup(args)
     from services.actor.run import run_actor
+    stop = stop_on_signals(threading.Event(), cfg.stack.stop_deadline_s)
     return run_actor(cfg, Path(args.run_dir), args.connect, args.id, args.robot, args.robot_key,
-                     args.seed, args.steps, stop_on_signals(threading.Event()))
+                     args.seed, args.steps, stop)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@ import threading
 from pathlib import Path
 
 from common.robot import ACTION_NAMES
-from common.service import base_parser, run_main, run_service, setup, stop_on_signals
+from common.service import base_parser, run_main, run_service, setup
+from common.signals import stop_on_signals
 
 
 def main() -> int:
@@ -22,7 +23,7 @@ def main() -> int:
     torch.set_num_threads(1)
     run_dir = Path(args.run_dir)
     feature_dim = make_encoder(memory_config(cfg, run_scene(cfg, run_dir))).dim
-    stop = stop_on_signals(threading.Event())
+    stop = stop_on_signals(threading.Event(), cfg.stack.stop_deadline_s)
     with ZenohBus.open(cfg.transport, args.connect, identity="learner") as bus:
         return run_service(LearnerService(cfg, bus, run_dir, args.id, feature_dim=feature_dim,
                                           n_actions=args.n_actions), stop, idle_s=0.005)

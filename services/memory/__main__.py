@@ -4,7 +4,8 @@ import threading
 from pathlib import Path
 
 from common.robot import ACTION_NAMES
-from common.service import base_parser, run_main, run_service, setup, stop_on_signals
+from common.service import base_parser, run_main, run_service, setup
+from common.signals import stop_on_signals
 
 
 def main() -> int:
@@ -15,7 +16,7 @@ def main() -> int:
     cfg = setup(args)
     from common.transport import ZenohBus
     from services.memory.service import MemoryService
-    stop = stop_on_signals(threading.Event())
+    stop = stop_on_signals(threading.Event(), cfg.stack.stop_deadline_s)
     with ZenohBus.open(cfg.transport, args.connect, identity="memory") as bus:
         return run_service(MemoryService(cfg, bus, Path(args.run_dir), args.id,
                                          n_actions=args.n_actions), stop)

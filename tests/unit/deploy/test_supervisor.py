@@ -136,11 +136,12 @@ def test_status_line_on_a_log_and_its_history_sample():
     p = Progress()
     p.add("actor", "a0", {"env_steps": 100, "coverage": 0.25})
     p.add("memory", "main", {"nodes": 12, "edges": 30, "success_rate": 0.5})
+    p.add("learner", "main", {"version": 3, "entropy": 1.0986, "il_accuracy": 0.4})
     line = StatusLine(t0=0.0, out=out, tty=False)
     line.update(p, 10.0, restarts=1)
     line.update(p, 12.0, restarts=1)                     # within 5 s: not shown again
-    assert out.getvalue() == ("steps 100 (10/s)  nodes 12  edges 30  coverage 0.250  policy v0  "
-                              "success 0.50  restarts 1\n")
+    assert out.getvalue() == ("steps 100 (10/s)  nodes 12  edges 30  coverage 0.250  policy v3  "
+                              "entropy 1.10  IL acc 0.40  success 0.50  restarts 1\n")
     assert p.history == [{"t": 10.0, "steps": 100, "coverage": 0.25, "reward": 0.0,
                           "nodes": 12}]
 

@@ -1,0 +1,148 @@
+"""Stopping never hangs: bursts of stop signals against every kind of stack process, a real
+``dgmem up`` stopped the way a terminal stops it, and one whose supervisor is SIGKILLed.
+
+Sized for CI with ``DGMEM_SIGNAL_TRIALS`` (bursts per process kind) and ``DGMEM_STOP_RUNS``
+(stacks per stop test); ``python -m tests.signal_burst`` runs the bursts at any size.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from common.transport import free_port
+from tests import signal_burst
+from tests.wait import wait_until
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+TRIALS = int(os.environ.get("DGMEM_SIGNAL_TRIALS", "100"))
+RUNS = int(os.environ.get("DGMEM_STOP_RUNS", "20"))
+WORKERS = 4
+STOP_DEADLINE_S = 10.0
+"""The stacks' ``stack.stop_deadline_s`` here; the supervisor's SIGKILL comes 2 s later."""
+
+
+@pytest.fixture(scope="module")
+def router():
+    r = signal_burst.Router()
+    try:
+        yield r
+    finally:
+        r.close()
+
+
+@pytest.mark.parametrize("kind", signal_burst.KINDS)
+def test_a_burst_of_stop_signals_never_hangs_a_process(kind, router, tmp_path):
+    got = signal_burst.run_trials(kind, TRIALS, WORKERS, tmp_path, router.endpoint)
+    counts = Counter(t.outcome for t in got)
+    logs = sorted(tmp_path.glob(f"{kind}*/log"))
+    assert counts["failed"] == 0, (counts, logs[0].read_text()[-2000:] if logs else "")
+    assert counts == Counter(clean=TRIALS), counts
+    assert all(t.rc == 0 for t in got), [t.rc for t in got]
+
+
+def _pids(run_dir: Path) -> list[int]:
+    """Every live process whose command line names the run directory (the supervisor, and
+    each child: they all take the run's config or run dir)."""
+    out = subprocess.run(["pgrep", "-f", str(run_dir)], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split() if int(p) != os.getpid()]
+
+
+def _kill(run_dir: Path) -> None:
+    for pid in _pids(run_dir):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def _start_stack(run_dir: Path) -> subprocess.Popen:
+    port = free_port()
+    sets = ["--set", f"transport.router=tcp/127.0.0.1:{port}",
+            "--set", f"transport.namespace=s{port}", "--set", "sim.envs_per_actor=1",
+            "--set", f"stack.stop_deadline_s={STOP_DEADLINE_S}"]
+    return subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
+                             "--run-dir", str(run_dir), *sets], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+class _Loops:
+    """Whether every child's loop runs: each heartbeat file was rewritten after its first beat
+    (the first is forced at start-up, the later ones come from the loop)."""
+
+    NAMES = ("router", "memory", "learner", "actor0")
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir = run_dir
+        self.first: dict[str, float] = {}
+
+    def __call__(self) -> bool:
+        ok = True
+        for name in self.NAMES:
+            try:
+                t = json.loads((self.run_dir / "heartbeat" / name).read_text())["t"]
+            except (OSError, ValueError, KeyError):
+                return False
+            ok = self.first.setdefault(name, t) != t and ok
+        return ok
+
+
+def _one_stop(tmp: Path, i: int, how: str) -> str:
+    """One stack, stopped ``how``; returns "ok" or what went wrong."""
+    run_dir = tmp / f"{how}{i}"
+    proc = _start_stack(run_dir)
+    try:
+        try:
+            loops = _Loops(run_dir)
+            wait_until(lambda: proc.poll() is not None or loops(), 180,
+                       "the stack's loops to run")
+        except AssertionError:
+            return "never came up"
+        if proc.poll() is not None:
+            return f"supervisor exited {proc.returncode} before the stop"
+        if how == "terminal":
+            # Ctrl-C: SIGINT to the terminal's process group (twice, an impatient user); the
+            # supervisor then sends each child its SIGTERM
+            os.killpg(proc.pid, signal.SIGINT)
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(8 * (STOP_DEADLINE_S + 2) + 10)
+            except subprocess.TimeoutExpired:
+                return "the supervisor did not exit"
+            left = _pids(run_dir)
+            if left:
+                return f"left running: {left}"
+            summary = json.loads((run_dir / "summary.json").read_text())
+            if summary["stop_kills"] or summary["stop_overruns"]:
+                return f"missed stop deadlines: {summary['stop_kills']} killed"
+            return "ok"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        try:
+            wait_until(lambda: not _pids(run_dir), 5.0, "every child to exit")
+        except AssertionError:
+            return f"alive 5 s after the supervisor died: {_pids(run_dir)}"
+        return "ok"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+        _kill(run_dir)
+
+
+@pytest.mark.parametrize("how", ["terminal", "sigkill"])
+def test_a_stack_never_outlives_its_stop(how, tmp_path):
+    with ThreadPoolExecutor(3) as pool:
+        got = list(pool.map(lambda i: _one_stop(tmp_path, i, how), range(RUNS)))
+    assert got == ["ok"] * RUNS, Counter(got)
