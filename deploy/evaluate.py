@@ -26,7 +26,7 @@ from common.config import Config, load_config, with_overrides
 from common.errors import InvalidInput
 from services.learner.metrics import EpisodeResult, intervals, summarize
 from services.learner.navigator import Navigator
-from services.learner.policy import PolicyNet
+from services.learner.policy import PolicyNet, policy_for
 from services.learner.weights import apply_weights, read_metadata
 from services.memory.dgmem import DGMem
 
@@ -98,7 +98,7 @@ def load_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()
         mem.close()
         raise RunDirError(f"the graph in {run_dir / 'graph.db'} has no nodes")
     lc = cfg.learner
-    policy = PolicyNet(encoder.dim, n_actions, lc.fc_sizes, lc.gru_size)
+    policy = policy_for(lc, encoder.dim, n_actions)
     try:
         apply_weights(blob, policy)
     except InvalidInput:

@@ -37,7 +37,7 @@ from common.scalars import Scalars, tb_dir
 from services.actor.core import ActorCore
 from services.actor.service import ActorService
 from services.learner.checkpoint import atomic_write
-from services.learner.policy import build_policy
+from services.learner.policy import policy_for
 from services.learner.service import LearnerService
 from services.memory.runs import GRIDWORLD, open_memory
 from services.memory.service import MemoryService
@@ -122,8 +122,8 @@ class Trainer:
             # actors before the learner: they receive its first broadcast like every later one
             self.envs = K = cfg.sim.envs_per_actor
             for i in range(len(world.robots) // K):
-                core = ActorCore(enc, build_policy(enc.dim, world.n_actions, lc.fc_sizes,
-                                                   lc.gru_size), seed=seed + i, envs=K)
+                core = ActorCore(enc, policy_for(lc, enc.dim, world.n_actions),
+                                 seed=seed + i, envs=K)
                 self.actors.append(ActorService(
                     cfg, self.bus, world.robots[i * K:(i + 1) * K], f"actor{i}", core,
                     after_step=functools.partial(self._visit, i * K)))
@@ -394,11 +394,14 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
                          "bad_messages": sum(bad.values()),
                          **{f"bad_messages/{k}": v for k, v in bad.items()}},
                         tr.env_steps, "train")
+            recent = tr.learner.recent
+            learning = (f"entropy {recent.get('entropy', 0.0):.2f} IL acc "
+                        f"{recent.get('il_accuracy', 0.0):.2f}")
             bar.set(tr.env_steps, note=f"v{lr.c.version} nodes {row['nodes']} coverage "
-                                       f"{row['coverage']:.3f}")
+                                       f"{row['coverage']:.3f} {learning}")
             log(f"step {tr.env_steps}: v{lr.c.version} nodes {row['nodes']} edges "
                 f"{row['edges']} coverage {row['coverage']:.3f} success "
-                f"{row['success_rate']:.2f}")
+                f"{row['success_rate']:.2f} {learning}")
     mem.flush()
     if eval_every:
         curve()                                  # the end of the run is always on the curve

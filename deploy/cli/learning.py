@@ -39,6 +39,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                          "allows; docs/learning.md)")
     ev.add_argument("--episodes-file", default=None, metavar="JSON",
                     help="an episode set (dgmem episodes) instead of episodes from --seed")
+    ev.add_argument("--probe", default=None, metavar="NAME",
+                    help="instead of episodes, a probe of the learned policy: 'edges' (walk "
+                         "sampled stored edges both ways from the source node's true pose)")
+    ev.add_argument("--probe-edges", type=int, default=100, metavar="N",
+                    help="undirected edges the edge probe samples (0: all); default 100")
     ev.add_argument("--json", action="store_true", help="last line only: one JSON object")
     ev.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                     help="override one config value of the run (e.g. eval.max_steps=300)")
@@ -93,6 +98,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise InvalidInput(f"--episodes must be >= 1, got {args.episodes}")
+    if args.probe is not None:
+        return _cmd_probe(args)
     if args.scene is not None and args.scene != "gridworld":
         scene_config(load_config(), args.scene, None)     # one-line error for a bad name
     from deploy.eval_oracle import parse_oracles
@@ -112,6 +119,26 @@ def cmd_eval(args: argparse.Namespace) -> int:
             print(f"  {rng}: success {m['success']:.3f} SPL {m['spl']:.3f} DTS {m['dts']:.2f} "
                   f"({int(m['episodes'])} episodes)")
     print(json.dumps(r))
+    return 0
+
+
+def _cmd_probe(args: argparse.Namespace) -> int:
+    from deploy.probe import check_probe, probe_edges
+    check_probe(args.probe)                           # a bad name: one line, exit 2
+    from deploy.progressbar import ProgressBar
+    with ProgressBar(None, "probe", "trial") as bar:
+        r = probe_edges(Path(args.run_dir), args.probe_edges, args.seed, args.set,
+                        progress=bar.callback())
+    if not args.json:
+        ci: list[float] = r["arrival_ci95"]  # type: ignore[assignment]
+        lo, hi = ci
+        print(f"edge probe in {r['scene']}: {r['arrived']} of {r['directed_trials']} directed "
+              f"trials arrived ({r['undirected_edges']} edges both ways): "
+              f"{r['arrival_rate']:.3f} (95 % CI {lo:.3f}-{hi:.3f}); at the position "
+              f"whatever the heading: {r['position']['arrival_rate']:.3f}")  # type: ignore[index]
+        for rng, m in r["by_length"].items():  # type: ignore[attr-defined]
+            print(f"  length {rng}: {m['arrival_rate']:.3f} ({m['trials']} trials)")
+    print(json.dumps({k: v for k, v in r.items() if k != "per_trial"}))
     return 0
 
 

@@ -62,7 +62,7 @@ from services.actor.sim.world import make_robot
 from services.learner.checkpoint import atomic_write
 from services.learner.learner import Learner
 from services.learner.metrics import EpisodeResult, intervals, summarize
-from services.learner.policy import PolicyNet, build_policy
+from services.learner.policy import PolicyNet, policy_for
 from services.memory.encoders import make_encoder
 
 NAV_BASELINES = ("bc", "dagger", "ppo_dense", "ppo_sparse", "random", "ppo_point")
@@ -289,7 +289,7 @@ def fit_clone(net: PolicyNet, opt: torch.optim.Optimizer, trajs: list[Trajectory
 def _new_policy(cfg: Config, dim: int, n_actions: int, seed: int) -> PolicyNet:
     torch.manual_seed(seed)
     lc = cfg.learner
-    return build_policy(dim, n_actions, lc.fc_sizes, lc.gru_size)
+    return policy_for(lc, dim, n_actions)
 
 
 def train_bc(house: House, seed: int, log: Callable[[str], None] = print,

@@ -14,7 +14,7 @@ from common.errors import InvalidInput
 from common.service import run_service
 from services.actor.core import ActorCore
 from services.actor.service import ActorService
-from services.learner.policy import build_policy
+from services.learner.policy import policy_for
 from services.memory.encoders import make_encoder
 
 
@@ -64,8 +64,8 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
                 robots.append(make_robot_for(cfg, robot_kind, robot_key, connect,
                                              env_seed(seed, k), ident))
         robot = robots[0]
-        core = ActorCore(enc, build_policy(enc.dim, len(robot.action_names), cfg.learner.fc_sizes,
-                                           cfg.learner.gru_size), seed=seed, envs=envs)
+        core = ActorCore(enc, policy_for(cfg.learner, enc.dim, len(robot.action_names)),
+                         seed=seed, envs=envs)
         coverage = None
         if robot_kind == "sim":   # ground truth for the run's metrics only, never for learning
             from services.actor.sim.groundtruth import Coverage, GroundTruth

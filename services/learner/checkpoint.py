@@ -67,6 +67,8 @@ def restore_learner(learner, path: str | Path) -> None:
     state = load_checkpoint(path)
     want = learner.state_dict()["shape"]
     got = state.get("shape")
+    if isinstance(got, dict):       # checkpoints from before the input standardisation
+        got = {**got, "input_norm": bool(got.get("input_norm", False))}
     if got != want:
         raise CheckpointError(f"checkpoint {path} is for a network {got}, this learner is {want}")
     try:

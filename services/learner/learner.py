@@ -20,9 +20,25 @@ import torch
 
 from common.config import LearnerConfig
 from common.messages import ImitationBatch, Segment
-from services.learner.imitation import batch_tensors, il_logits, il_loss
-from services.learner.policy import PolicyNet, build_policy
-from services.learner.ppo import make_batch, ppo_loss
+from services.learner.imitation import batch_tensors, il_accuracy, il_logits, il_loss
+from services.learner.policy import PolicyNet, policy_for
+from services.learner.ppo import PPOBatch, goal_sensitivity, make_batch, ppo_loss
+
+
+class _Means:
+    """Running means of a loop's stats (every minibatch or imitation step counts once)."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, float] = {}
+        self.n: dict[str, int] = {}
+
+    def add(self, stats: dict[str, float]) -> None:
+        for k, v in stats.items():
+            self.sums[k] = self.sums.get(k, 0.0) + float(v)
+            self.n[k] = self.n.get(k, 0) + 1
+
+    def means(self) -> dict[str, float]:
+        return {k: self.sums[k] / self.n[k] for k in self.sums}
 
 
 @dataclass
@@ -49,10 +65,12 @@ class Learner:
         self.feature_dim = int(feature_dim)
         self.n_actions = int(n_actions)
         self.device = cfg.device
-        self.net: PolicyNet = build_policy(feature_dim, n_actions, cfg.fc_sizes, cfg.gru_size,
-                                           cfg.device)
+        self.net: PolicyNet = policy_for(cfg, feature_dim, n_actions, cfg.device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, eps=1e-5)
         self.c = Counters()
+        self.pending_il: list[ImitationBatch] = []
+        """Imitation batches received since the last phase: all of them train at the next
+        phase (none is dropped between phases), the oldest beyond the bound first out."""
 
     # -- schedule -------------------------------------------------------------------------
     def lr_now(self) -> float:
@@ -93,39 +111,49 @@ class Learner:
                            self.cfg.discount, self.cfg.gae_lambda, self.device)
         self.c.env_steps += batch.steps
         self.c.dropped_stale += batch.dropped
-        stats: dict[str, float] = {}
+        means = _Means()
         if batch.mask.any():
             self._set_lr()
             B = batch.obs.shape[0]
             for _ in range(self.cfg.epochs):
                 order = torch.randperm(B)
                 for idx in order.chunk(max(1, min(self.cfg.minibatches, B))):
-                    sub = type(batch)(batch.obs[idx], batch.goal[idx], batch.actions[idx],
-                                      batch.logp[idx], batch.adv[idx], batch.returns[idx],
-                                      batch.starts[idx], batch.h0[idx], batch.mask[idx], 0, 0)
-                    loss, stats = ppo_loss(self.net, sub, self.cfg.clip, self.cfg.value_coef,
-                                           self.cfg.entropy_coef)
+                    sub = PPOBatch(batch.obs[idx], batch.goal[idx], batch.actions[idx],
+                                   batch.logp[idx], batch.adv[idx], batch.returns[idx],
+                                   batch.starts[idx], batch.h0[idx], batch.mask[idx], 0, 0)
+                    loss, got = ppo_loss(self.net, sub, self.cfg.clip, self.cfg.value_coef,
+                                         self.cfg.entropy_coef)
+                    means.add(got)
                     self._step(loss)
+        stats = means.means()
+        if batch.mask.any():
+            stats["goal_sensitivity"] = goal_sensitivity(self.net, batch)
         stats.update({"dropped_stale": float(batch.dropped), "lr": self.lr_now()})
         return stats
 
     # -- imitation ------------------------------------------------------------------------
     def il_phase(self, batches: list[ImitationBatch]) -> dict[str, float]:
-        """One PPG-style imitation phase over ``batches`` (paper §III-D)."""
+        """One PPG-style imitation phase over ``batches`` (paper §III-D). Reports the means
+        over its steps, and ``il_accuracy_heldout``: the accuracy of the policy *before* the
+        phase on these batches, which it has never trained on (a fresh draw from the graph:
+        an edge may have been drawn before, a batch never)."""
         if not batches:
             return {}
         self._set_lr()
-        tensors = [batch_tensors(b, self.device) for b in batches]
+        tensors = [batch_tensors(b, self.device, self.cfg.il_weighting) for b in batches]
         old = copy.deepcopy(self.net).eval()
         with torch.no_grad():
             old_logits = [il_logits(old, t) for t in tensors]
-        stats: dict[str, float] = {}
+        held = sum(il_accuracy(ol, t) for t, ol in zip(tensors, old_logits)) / len(tensors)
+        means = _Means()
         for _ in range(self.cfg.il_epochs):
             for t, ol in zip(tensors, old_logits):
-                loss, stats = il_loss(self.net, t, ol, self.beta)
+                loss, got = il_loss(self.net, t, ol, self.beta)
+                means.add(got)
                 self._step(loss)
         self.c.il_phases += 1
-        return stats
+        return {**means.means(), "il_accuracy_heldout": held,
+                "il_batches_trained": float(len(batches))}
 
     # -- the cadence ----------------------------------------------------------------------
     def update(self, segments: list[Segment], imitation: list[ImitationBatch] | None = None
@@ -133,8 +161,13 @@ class Learner:
         """One PPO update, then an imitation phase when the cadence says so; new version."""
         stats = self.ppo_update(segments)
         self.c.updates += 1
-        if imitation and self.c.updates % max(1, self.cfg.il_every) == 0:
-            stats.update(self.il_phase(imitation))
+        if imitation:
+            self.pending_il.extend(imitation)
+            del self.pending_il[:-max(1, self.cfg.il_max_pending)]
+        stats["il_batches_trained"] = 0.0
+        if self.pending_il and self.c.updates % max(1, self.cfg.il_every) == 0:
+            stats.update(self.il_phase(self.pending_il))
+            self.pending_il = []
         self.c.version += 1
         stats["version"] = float(self.c.version)
         self.c.last_stats = stats
@@ -146,7 +179,8 @@ class Learner:
                 "counters": {k: v for k, v in vars(self.c).items() if k != "last_stats"},
                 "torch_rng": torch.get_rng_state(),
                 "shape": {"feature_dim": self.feature_dim, "n_actions": self.n_actions,
-                          "gru_size": self.net.gru_size, "fc_sizes": list(self.cfg.fc_sizes)}}
+                          "gru_size": self.net.gru_size, "fc_sizes": list(self.cfg.fc_sizes),
+                          "input_norm": bool(self.net.input_norm)}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.net.load_state_dict(state["model"])

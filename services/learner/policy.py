@@ -16,8 +16,10 @@ class PolicyNet(nn.Module):
     """pi_theta(a | o, g) and V(o, g) over frozen visual features."""
 
     def __init__(self, feature_dim: int, n_actions: int = 3,
-                 fc_sizes: tuple[int, ...] | list[int] = (512, 256), gru_size: int = 256) -> None:
+                 fc_sizes: tuple[int, ...] | list[int] = (512, 256), gru_size: int = 256,
+                 input_norm: bool = False) -> None:
         super().__init__()
+        self.input_norm = bool(input_norm)
         self.feature_dim = int(feature_dim)
         self.n_actions = int(n_actions)
         self.gru_size = int(gru_size)
@@ -45,6 +47,12 @@ class PolicyNet(nn.Module):
 
         Returns logits [B, T, A], values [B, T] and the final state [B, H].
         """
+        if self.input_norm:
+            # the encoders' features are unit rows (|x| ~ 1/sqrt(D) each): standardise each
+            # feature vector so the first layer sees inputs of unit scale (no learned weights,
+            # so the state dict and the weights format are unchanged)
+            obs = nn.functional.layer_norm(obs, obs.shape[-1:])
+            goal = nn.functional.layer_norm(goal, goal.shape[-1:])
         x = self.fusion(torch.cat([obs, goal], dim=-1))
         B, T, _ = x.shape
         if T == 1:      # acting: one step, no search for reset stretches (~0.1 ms of 0.4)
@@ -85,9 +93,18 @@ class PolicyNet(nn.Module):
 
 
 def build_policy(feature_dim: int, n_actions: int, fc_sizes, gru_size: int,
-                 device: str = "cpu") -> PolicyNet:
+                 device: str = "cpu", input_norm: bool = False) -> PolicyNet:
     """A :class:`PolicyNet` on ``device``; ``cuda`` is refused clearly when unavailable."""
     if device.startswith("cuda") and not torch.cuda.is_available():
         from common.errors import ConfigError
         raise ConfigError(f"learner.device={device!r} but CUDA is not available here")
-    return PolicyNet(feature_dim, n_actions, tuple(fc_sizes), gru_size).to(device)
+    return PolicyNet(feature_dim, n_actions, tuple(fc_sizes), gru_size, input_norm).to(device)
+
+
+def policy_for(lc, feature_dim: int, n_actions: int,  # noqa: ANN001 - a LearnerConfig
+               device: str = "cpu") -> PolicyNet:
+    """The policy network a ``[learner]`` config describes (``common.config.LearnerConfig``):
+    the one constructor of the actors', the learner's and the evaluators' networks, so that
+    they never disagree on a shape or on ``input_norm``."""
+    return build_policy(feature_dim, n_actions, lc.fc_sizes, lc.gru_size, device,
+                        lc.input_norm)

@@ -92,3 +92,20 @@ def ppo_loss(net: PolicyNet, batch: PPOBatch, clip: float, value_coef: float,
                   "value_loss": float(value_loss.detach()),
                   "entropy": float(entropy.detach()), "clipfrac": float(clipfrac),
                   "approx_kl": float(approx_kl)}
+
+
+@torch.no_grad()
+def goal_sensitivity(net: PolicyNet, batch: PPOBatch, seed: int = 0) -> float:
+    """How much the policy listens to its goal: the mean total variation between
+    pi(. | o, g) and pi(. | o, g') over the batch's real steps, g' the goals of the same steps
+    shuffled (a fixed permutation, so the figure is comparable update to update). 0: the goal
+    is ignored; 1: every shuffled goal flips the action."""
+    B, T, D = batch.goal.shape
+    flat = batch.goal.reshape(B * T, D)
+    gen = torch.Generator().manual_seed(seed)
+    other = flat[torch.randperm(B * T, generator=gen)].reshape(B, T, D)
+    p, _, _ = net(batch.obs, batch.goal, batch.h0, batch.starts)
+    q, _, _ = net(batch.obs, other, batch.h0, batch.starts)
+    tv = 0.5 * (torch.softmax(p, -1) - torch.softmax(q, -1)).abs().sum(-1)
+    m = batch.mask.to(tv.dtype)
+    return float((tv * m).sum() / m.sum().clamp(min=1.0))

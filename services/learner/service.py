@@ -13,10 +13,12 @@ by default (``transport.weights_dtype``; the learner and ``policy.safetensors`` 
 The ``weights/fetch`` queryable serves the latest version's chunks to late joiners and to
 actors that missed a chunk. A checkpoint is written every ``train.checkpoint_every`` updates
 and on close; on start the learner resumes from it. ``learner_log.jsonl`` in the run directory
-gets one row per update (version, env steps, segments and imitation batches trained on), and
-``tensorboard/learner/`` the same update's scalars against env steps (``common/scalars.py``):
-losses, KL, entropy, clip fraction, learning rate, the behaviour value and DGMem reward of the
-segments, policy lag, dropped stale steps and bad messages by reason.
+gets one row per update (version, env steps, segments, imitation batches received and trained
+on, and :data:`LOGGED_STATS`: entropy, KL, clip fraction, losses, imitation accuracy on the
+trained and on unseen batches, goal sensitivity, learning rate, each a mean over the update),
+and ``tensorboard/learner/`` the same update's scalars against env steps
+(``common/scalars.py``), with the behaviour value and DGMem reward of the segments, policy lag,
+dropped stale steps and bad messages by reason.
 
 A full disk (or any I/O error) under the run directory never stops the learner: updates and
 broadcasts go on, a write that fails leaves the previous file whole (checkpoints and
@@ -159,6 +161,9 @@ class LearnerService:
             maxlen=max(1, 4 * self.imitation_batches * cfg.sim.envs_per_actor))
         self.imitation_per_update: list[int] = []    # batches each update trained on
         self.last_stats: dict[str, float] | None = None
+        self.recent: dict[str, float] = {}
+        """The latest value of each progress figure (entropy, imitation accuracy, goal
+        sensitivity): the imitation ones come from the last update that had a phase."""
         self.nonfinite_updates = 0
         self.write_failures: Counter[str] = Counter()     # by file: a full disk, an I/O error
         self._write_logged = -float("inf")
@@ -244,7 +249,8 @@ class LearnerService:
                 values={"version": c.version, "updates": c.updates, "env_steps": c.env_steps,
                         "dropped_stale": c.dropped_stale, "bad_messages": self.bad.total,
                         "nonfinite_updates": self.nonfinite_updates,
-                        "write_failures": sum(self.write_failures.values())})))
+                        "write_failures": sum(self.write_failures.values()),
+                        **self.recent})))
         return busy
 
     def _drain_imitation(self) -> bool:
@@ -294,13 +300,19 @@ class LearnerService:
             log.error("version %d: the update made the weights non-finite; kept the previous "
                       "weights (%d such updates)", version, self.nonfinite_updates)
         self.last_stats = stats
+        self.recent.update({k: float(stats[k]) for k in ("entropy", "il_accuracy",
+                                                         "il_accuracy_heldout",
+                                                         "goal_sensitivity") if k in stats})
         c = self.learner.c
         row = json.dumps({"version": c.version, "updates": c.updates, "env_steps": c.env_steps,
                           "segments": len(segments), "imitation_batches": len(il),
+                          "imitation_trained": int(stats.get("il_batches_trained", 0)),
                           "dropped_stale": c.dropped_stale,
                           **{k: round(behaviour[k], 3) for k in ("policy_lag_mean",
                                                                  "policy_lag_max")
-                             if k in behaviour}}) + "\n"
+                             if k in behaviour},
+                          **{k: round(float(stats[k]), 6) for k in LOGGED_STATS
+                             if k in stats}}) + "\n"
         self._write("log", lambda: _append(self.run_dir / "learner_log.jsonl", row))
         self.scalars.add({**stats, **behaviour, "segments": len(segments),
                           "imitation_batches": len(il), "dropped_stale_total": c.dropped_stale,
@@ -346,6 +358,13 @@ class LearnerService:
         self._il_sub.undeclare()
         self._token.undeclare()
         log.info("learner stopped at version %d", self.learner.c.version)
+
+
+LOGGED_STATS = ("entropy", "approx_kl", "clipfrac", "policy_loss", "value_loss", "il_ce",
+                "il_kl", "il_accuracy", "il_accuracy_heldout", "goal_sensitivity", "lr")
+"""What each ``learner_log.jsonl`` row carries of an update's statistics: means over the
+update's minibatches and imitation steps (``services.learner.learner``), absent where that
+part did not run (no imitation phase in this update: no ``il_*``)."""
 
 
 def _append(path: Path, text: str) -> None:

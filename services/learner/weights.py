@@ -1,9 +1,9 @@
 """Policy weights on the wire and on disk: plain tensors + a version, never pickle.
 
 The format is safetensors (a header of names, dtypes and shapes, then raw bytes) with our
-metadata: ``format``, ``version``, ``feature_dim``, ``n_actions``, ``gru_size``. Loading checks
-every name, shape and dtype against the receiving network and refuses a mismatch with a message
-that names it.
+metadata: ``format``, ``version``, ``input_norm``, ``feature_dim``, ``n_actions``,
+``gru_size``. Loading checks every name, shape and dtype against the receiving network and
+refuses a mismatch with a message that names it.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ def encode_weights(net: torch.nn.Module, version: int, half: bool = False, **met
         state = {k: v.half() if v.dtype == torch.float32 and
                  (v.numel() == 0 or float(v.abs().max()) <= HALF_MAX) else v
                  for k, v in state.items()}
-    md = {"format": FORMAT, "version": str(int(version))}
+    md = {"format": FORMAT, "version": str(int(version)),
+          "input_norm": str(int(bool(getattr(net, "input_norm", False))))}
     md.update({k: str(v) for k, v in meta.items()})
     return st_save(state, metadata=md)
 
@@ -67,6 +68,13 @@ def decode_weights(data: bytes, net: torch.nn.Module) -> tuple[dict[str, torch.T
         version = int(md["version"])
     except (KeyError, ValueError):
         raise WeightsError("weights carry no integer version") from None
+    # the input standardisation has no tensors, so only the metadata tells it: weights of a
+    # network with it are wrong for one without it (and back). Older weights had none.
+    theirs = md.get("input_norm", "0") == "1"
+    ours = bool(getattr(net, "input_norm", False))
+    if theirs != ours:
+        raise WeightsError(f"weights of a policy with learner.input_norm = {str(theirs).lower()}"
+                           f", this network has input_norm = {str(ours).lower()}")
     try:
         state = st_load(bytes(data))
     except (SafetensorError, Exception) as exc:  # safetensors raises several kinds

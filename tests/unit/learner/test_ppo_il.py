@@ -193,3 +193,67 @@ def test_the_lag_bound_scales_with_the_envs_per_actor(cfg):
         learner.c.version = 10
         learner.update([_segment(version=3)])
         assert learner.c.dropped_stale == dropped
+
+
+def test_imitation_batches_between_phases_are_all_trained_on(cfg):
+    """With a phase every 2nd update, the batch of the update without a phase waits for the
+    next phase instead of being dropped, and the log counts what was trained."""
+    learner = _learner(cfg, il_every=2)
+    a, b = _expert_batch(seed=0, rows=8), _expert_batch(seed=1, rows=8)
+    first = learner.update([_segment()], [a])
+    assert first["il_batches_trained"] == 0 and len(learner.pending_il) == 1
+    second = learner.update([_segment()], [b])
+    assert second["il_batches_trained"] == 2 and learner.pending_il == []
+    assert learner.c.il_phases == 1
+
+
+def test_pending_imitation_is_bounded(cfg):
+    learner = _learner(cfg, il_every=1000, il_max_pending=3)
+    for i in range(5):
+        learner.update([_segment()], [_expert_batch(seed=i, rows=4)])
+    assert len(learner.pending_il) == 3
+
+
+def test_update_stats_are_means_over_the_update_and_measure_goal_sensitivity(cfg):
+    learner = _learner(cfg, epochs=3, minibatches=2, il_every=1)
+    segs = [_segment(), _segment()]
+    stats = learner.update(segs, [_expert_batch(rows=8)])
+    for k in ("entropy", "approx_kl", "clipfrac", "policy_loss", "value_loss", "il_ce",
+              "il_accuracy", "il_accuracy_heldout", "goal_sensitivity", "lr"):
+        assert k in stats and np.isfinite(stats[k]), k
+    # a fresh network barely listens to its goal; one taught to go left or right by goal does
+    assert stats["goal_sensitivity"] < 0.05, stats
+    taught = _learner(cfg, lr=1e-3, il_epochs=20)
+    for _ in range(10):
+        taught.il_phase([_expert_batch()])
+    from services.learner.ppo import goal_sensitivity, make_batch
+    envs = LineEnvs(8, seed=3)
+    got, _ = collect(taught.net, envs, taught.net.initial_state(8), 32, 0)
+    batch = make_batch(got, 0, 4, 0.99, 0.95)
+    assert goal_sensitivity(taught.net, batch) > 0.3
+
+
+def test_row_weighting_gives_every_demonstration_one_share(cfg):
+    from services.learner.imitation import batch_tensors
+    b = _expert_batch(rows=16)
+    w = batch_tensors(b, weighting="row")["weight"]
+    lengths = b.mask.sum(1)
+    assert torch.allclose(w.sum(1), torch.as_tensor((lengths > 0).astype(np.float32)))
+    assert torch.equal(batch_tensors(b)["weight"], torch.as_tensor(b.mask, dtype=torch.float32))
+
+
+def test_input_norm_is_part_of_the_weights_and_the_checkpoint(cfg, tmp_path):
+    from services.learner.weights import WeightsError, apply_weights, encode_weights
+    plain, normed = _learner(cfg), _learner(cfg, input_norm=True)
+    with pytest.raises(WeightsError, match="input_norm"):
+        apply_weights(encode_weights(plain.net, 1), normed.net)
+    apply_weights(encode_weights(normed.net, 1), _learner(cfg, input_norm=True).net)
+    save_checkpoint(tmp_path / "c.pt", plain.state_dict())
+    from services.learner.checkpoint import CheckpointError
+    with pytest.raises(CheckpointError, match="network"):
+        restore_learner(normed, tmp_path / "c.pt")
+    # a checkpoint from before the option existed resumes a network without it
+    old = plain.state_dict()
+    del old["shape"]["input_norm"]
+    save_checkpoint(tmp_path / "old.pt", old)
+    restore_learner(_learner(cfg), tmp_path / "old.pt")
