@@ -201,6 +201,12 @@ class CoachConfig:
     betweenness_sources: int = doc("sampled BFS sources of the edge betweenness that weights "
                                    "the edge demonstrations")
     betweenness_every: int = doc("imitation batches between betweenness recomputations, at least")
+    loop_erase: bool = doc("erase loops from each directed demonstration before keeping it: a "
+                           "step whose view was seen earlier in the walk (a blocked move, a "
+                           "left-right reversal, a wander back) cuts the walk back to it")
+    demo_rank: str = doc("which walk a directed edge keeps: 'distance' (the one ending closest "
+                         "to the node, then the shortest) or 'length' (the shortest, then the "
+                         "closest)")
 
 
 @dataclass(frozen=True)
@@ -946,6 +952,8 @@ def _validate_coach(co: CoachConfig) -> list[str]:
     c.at_least(0, "step_demos")
     c.at_least(1, "hindsight_k", "betweenness_sources", "betweenness_every")
     c.within(0.0, 1.0, "step_share")
+    if co.demo_rank not in ("distance", "length"):
+        c.fail(f"coach.demo_rank must be 'distance' or 'length', got {co.demo_rank!r}")
     return c.errs
 
 

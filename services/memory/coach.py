@@ -80,6 +80,27 @@ class CoachOutput:
     segments: list[Segment]
 
 
+SAME_VIEW_COS = 0.999
+"""Two features this alike are the same view: the robot stood on the same pose (renders are
+deterministic), e.g. before and after a blocked move."""
+
+
+def erase_loops(steps: list[tuple[np.ndarray, int]]) -> list[tuple[np.ndarray, int]]:
+    """The walk with its loops cut out: (feature, action taken there) pairs, where a view
+    seen earlier in the walk cuts it back to that point and takes the action chosen this
+    time. A blocked move (the view unchanged), a turn undone by the opposite turn, or a wander
+    back to a view already passed were not progress toward the walk's end; what remains is
+    a walk of the same start and end whose every step changed the view to a new one."""
+    out: list[tuple[np.ndarray, int]] = []
+    for f, a in steps:
+        for i in range(len(out)):
+            if float(out[i][0] @ f) >= SAME_VIEW_COS:
+                del out[i:]
+                break
+        out.append((f, a))
+    return out
+
+
 class Coach:
     """Goal episodes, rewards and training data for every actor of one DGMem."""
 
@@ -87,12 +108,15 @@ class Coach:
                  seed: int = 0, *, step_demos: int | None = None,
                  hindsight_k: int | None = None, step_share: float | None = None,
                  betweenness_sources: int | None = None,
-                 betweenness_every: int | None = None) -> None:
+                 betweenness_every: int | None = None, loop_erase: bool | None = None,
+                 demo_rank: str | None = None) -> None:
         """``nsteps`` (learner.nsteps), ``goal_timeout`` (train.goal_timeout) and ``hidden``
         (learner.gru_size) shape the segments; the keyword parameters are the ``[coach]``
         section's fields, each taken from the default config when not given.
         :meth:`from_config` passes them all from one config."""
         co = default_config().coach
+        self.loop_erase = bool(co.loop_erase if loop_erase is None else loop_erase)
+        self.demo_rank = str(co.demo_rank if demo_rank is None else demo_rank)
         self.step_demos = int(co.step_demos if step_demos is None else step_demos)
         self.hindsight_k = int(co.hindsight_k if hindsight_k is None else hindsight_k)
         self.step_share = float(co.step_share if step_share is None else step_share)
@@ -133,7 +157,8 @@ class Coach:
                    cfg.train.seed if seed is None else seed, step_demos=co.step_demos,
                    hindsight_k=co.hindsight_k, step_share=co.step_share,
                    betweenness_sources=co.betweenness_sources,
-                   betweenness_every=co.betweenness_every)
+                   betweenness_every=co.betweenness_every, loop_erase=co.loop_erase,
+                   demo_rank=co.demo_rank)
 
     # -- goals --------------------------------------------------------------------------
     def _feature(self, node: int) -> np.ndarray:
@@ -341,7 +366,10 @@ class Coach:
 
     def _keep_demo(self, key: tuple[int, int], steps: list[tuple[np.ndarray, int]],
                    end_d: float) -> None:
-        rank = (round(float(end_d), 4), len(steps))
+        if self.loop_erase:
+            steps = erase_loops(steps)
+        d = round(float(end_d), 4)
+        rank = (len(steps), d) if self.demo_rank == "length" else (d, len(steps))
         old = self.demos.get(key)
         if old is None or rank < old[2]:
             self.demos[key] = (np.stack([x[0] for x in steps]),

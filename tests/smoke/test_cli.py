@@ -154,7 +154,9 @@ def test_bench_stack_rows_carry_both_rates_and_cpu_per_step():
     for k in ("bare", "inproc", "stack"):
         assert row[f"{k}_steps_per_s"] > 0 and row[f"{k}_cpu_ms_per_step"] > 0
     assert row["window_steps"]["stack"] % 32 == 0 and row["window_steps"]["inproc"] % 32 == 0
+    # the ratios are rounded to 3 decimals from unrounded rates: allow that rounding (a
+    # small ratio, 0.0287 -> 0.029, is 1 % off relatively) beside the rates' own rounding
     assert row["ratio_bare"] == pytest.approx(row["stack_trained_steps_per_s"] /
-                                              row["bare_steps_per_s"], rel=0.01)
+                                              row["bare_steps_per_s"], rel=0.01, abs=6e-4)
     assert row["ratio_inproc"] == pytest.approx(row["inproc_cpu_ms_per_step"] /
-                                                row["stack_cpu_ms_per_step"], rel=0.01)
+                                                row["stack_cpu_ms_per_step"], rel=0.01, abs=6e-4)

@@ -53,3 +53,29 @@ def test_step_demos_bounds_the_ring_of_hindsight_demonstrations(cfg):
     coach = Coach.from_config(feature_mem(cfg), with_overrides(cfg, coach={"step_demos": 2}))
     _walk(coach, 4)
     assert len(coach.steps) == 2
+
+
+def test_loop_erasure_cuts_blocked_moves_reversals_and_wanders():
+    from services.memory.coach import erase_loops
+    F = orthogonal_features(6, 16)
+    # views 0 -> 1, a blocked move at 1 (view 1 again), a left-right reversal 1 -> 2 -> 1,
+    # then on 1 -> 3 -> 4; and a wander 4 -> 5 -> 3 -> 4 back to view 3
+    walk = [(F[0], 0), (F[1], 0), (F[1], 1), (F[2], 2), (F[1], 0), (F[3], 0), (F[4], 1),
+            (F[5], 0), (F[3], 0)]
+    out = erase_loops(walk)
+    views = [int(np.argmax(F @ f)) for f, _ in out]
+    assert views == [0, 1, 3]
+    assert [a for _, a in out] == [0, 0, 0]      # each view keeps the action taken last there
+    kept = erase_loops([(F[0], 1), (F[1], 2)])
+    assert [a for _, a in kept] == [1, 2] and np.array_equal(kept[1][0], F[1])
+
+
+def test_demo_rank_length_keeps_the_shortest_walk(cfg):
+    from services.memory.coach import Coach
+    mem = feature_mem(cfg)
+    F = orthogonal_features(8, 16)
+    for rank, want in (("distance", 5), ("length", 2)):
+        coach = Coach.from_config(mem, with_overrides(cfg, coach={"demo_rank": rank}))
+        coach._keep_demo((0, 1), [(F[k], 0) for k in range(5)], 0.1)   # long, ends closer
+        coach._keep_demo((0, 1), [(F[k], 0) for k in range(2)], 0.3)   # short, ends farther
+        assert len(coach.demos[(0, 1)][1]) == want, rank

@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The local-policy ablations (docs/learning.md, "The local policy in houses"): one variant a
+# call, each a `dgmem train` run (resumable: re-running continues from its checkpoint), then
+# the edge probe and the images-only navigator with the learned policy on tuning episodes
+# (seed 0), results as JSON under results/local_policy/<variant>/.
+#
+#   deploy/experiments/ablations/local_policy.sh VARIANT STEPS [SEED] [--set k=v ...]
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../../.." && pwd)
+DGMEM=${DGMEM:-$ROOT/.venv/bin/dgmem}
+variant=$1 steps=$2 seed=${3:-0}
+shift 3 || shift $#
+run=${RUNS:-$ROOT/runs/ablate}/$variant-s$seed
+out=$ROOT/results/local_policy/$variant-s$seed
+mkdir -p "$out"
+"$DGMEM" train --scene studio --steps "$steps" --run-dir "$run" --seed "$seed" --json "$@" \
+  > "$out/train.json" 2> "$run.log"
+"$DGMEM" eval --run-dir "$run" --probe edges --probe-edges 100 --json > "$out/probe.json" 2>/dev/null
+"$DGMEM" eval --run-dir "$run" --episodes "${EPISODES:-50}" --seed 0 --json \
+  --set eval.odometry=false --set eval.controller=policy > "$out/nav_images.json" 2>/dev/null
+python3 - "$out" "$run" <<'PY'
+import json, sys, pathlib
+out, run = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
+last = lambda p: json.loads(p.read_text().strip().splitlines()[-1])
+rows = [json.loads(x) for x in (run / "learner_log.jsonl").read_text().splitlines()]
+tail = rows[-5:]
+mean = lambda k: round(sum(r.get(k, 0) for r in tail) / max(1, len(tail)), 4)
+probe, nav, tr = last(out / "probe.json"), last(out / "nav_images.json"), last(out / "train.json")
+row = {"variant": out.name, "env_steps": tr["env_steps"], "nodes": tr["nodes"],
+       "coverage": tr["coverage"], "steps_per_s": tr["steps_per_s"],
+       "entropy": mean("entropy"), "goal_sensitivity": mean("goal_sensitivity"),
+       "il_accuracy": mean("il_accuracy"), "il_accuracy_heldout": mean("il_accuracy_heldout"),
+       "probe": probe["arrival_rate"], "probe_position": probe["position"]["arrival_rate"],
+       "nav_success": nav["success"], "nav_spl": nav["spl"], "episodes": nav["episodes"]}
+(out / "summary.json").write_text(json.dumps(row, indent=1) + "\n")
+print(json.dumps(row))
+PY
