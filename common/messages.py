@@ -71,6 +71,10 @@ def F(doc: str, lo: float = -FMAX, hi: float = FMAX) -> Any:
     return Annotated[float, msgspec.Meta(ge=max(lo, -FMAX), le=min(hi, FMAX), description=doc)]
 
 
+MAX_EXACT_INT = 2 ** 53
+"""The largest integer every JSON reader keeps exactly (JavaScript numbers are doubles)."""
+
+
 def I(doc: str, lo: int | None = None, hi: int | None = None) -> Any:  # noqa: E743
     """A bounded int with a description."""
     meta: dict[str, Any] = {"description": doc}
@@ -184,7 +188,8 @@ class Obs(Message, tag="obs"):
 
     actor: ActorId("actor id (one key chunk: letters, digits, '-', '_'); in an `obs_batch`, "
                    "the env id `<actor>-<k>`")
-    seq: I("step number of this actor (env), from 0, +1 per step", lo=0)
+    seq: I("step number of this actor (env), from 0, +1 per step; at most 2^53 so that JSON "
+           "readers (JavaScript's doubles) keep it exact", lo=0, hi=MAX_EXACT_INT)
     t: F("time of the observation, seconds since the epoch")
     image: B("the camera image, JPEG (or PNG)", 8 << 20)
     width: I("image width in pixels", lo=1, hi=8192)

@@ -1,8 +1,12 @@
 """Stopping never hangs: bursts of stop signals against every kind of stack process, a real
 ``dgmem up`` stopped the way a terminal stops it, and one whose supervisor is SIGKILLed.
 
-Sized for CI with ``DGMEM_SIGNAL_TRIALS`` (bursts per process kind) and ``DGMEM_STOP_RUNS``
-(stacks per stop test); ``python -m tests.signal_burst`` runs the bursts at any size.
+Sized for CI with ``DGMEM_SIGNAL_TRIALS`` (bursts per process kind, default 30) and
+``DGMEM_STOP_RUNS`` (stacks per stop test, default 6); ``python -m tests.signal_burst`` runs the
+bursts at any size. Before stop handlers only set a flag, 100 bursts hung 31 routers, 16 memory
+services, 14 learners, 14 recorders and 5 actors (``results/stop_signals/``): at 30 trials the
+test fails on that code with probability 0.99 or more for the router, memory, learner and
+recorder, 0.79 for the actor.
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ from tests.wait import wait_until
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-TRIALS = int(os.environ.get("DGMEM_SIGNAL_TRIALS", "100"))
-RUNS = int(os.environ.get("DGMEM_STOP_RUNS", "20"))
+TRIALS = int(os.environ.get("DGMEM_SIGNAL_TRIALS", "30"))
+RUNS = int(os.environ.get("DGMEM_STOP_RUNS", "6"))
 WORKERS = 4
 STOP_DEADLINE_S = 10.0
 """The stacks' ``stack.stop_deadline_s`` here; the supervisor's SIGKILL comes 2 s later."""

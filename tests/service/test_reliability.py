@@ -94,11 +94,15 @@ def test_observations_that_never_arrived_are_counted_once_even_across_a_forgotte
     assert mem.coach.obs_gaps == 2 + 34
     send(0, 1)                                # a restarted actor
     assert mem.coach.obs_gaps == 36
-    # a forged seq near 2^64 is no gap: it once overflowed the metrics counter (found by the
-    # fuzz tier when its metrics tick fell after such a message) and crashed the service
-    pub.put(wire.encode(_obs("a0", 2**64 - 1, [0.03, 0.0, 0.0, 0.0], _unit(dim, 3))))
+    # a forged seq far ahead is no gap and never overflows the metrics counter; seq stops at
+    # 2^53, the largest integer JSON readers keep exact: beyond it the message is dropped
+    pub.put(wire.encode(_obs("a0", 2**53, [0.03, 0.0, 0.0, 0.0], _unit(dim, 3))))
     _drain(mem)
     assert mem.coach.obs_gaps == 36
+    bad = mem.bad.total
+    pub.put(wire.encode(_obs("a0", 2**53 + 1, [0.03, 0.0, 0.0, 0.0], _unit(dim, 4))))
+    _drain(mem)
+    assert mem.bad.total == bad + 1 and mem.coach.obs_gaps == 36
     mem._publish_metrics()                    # encodes: no OverflowError
     token.undeclare()
 
