@@ -150,3 +150,29 @@ def test_a_stack_never_outlives_its_stop(how, tmp_path):
     with ThreadPoolExecutor(3) as pool:
         got = list(pool.map(lambda i: _one_stop(tmp_path, i, how), range(RUNS)))
     assert got == ["ok"] * RUNS, Counter(got)
+
+
+STUCK = """
+import sys, threading, time
+from common.signals import stop_on_signals
+stop = stop_on_signals(threading.Event(), deadline_s=float(sys.argv[1]))
+print("ready", flush=True)
+while True:          # a loop that never looks at the stop event: stuck, as far as stopping goes
+    time.sleep(0.01)
+"""
+
+
+def test_a_process_that_ignores_its_stop_ends_at_its_deadline():
+    proc = subprocess.Popen([sys.executable, "-c", STUCK, "1.0"], cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(30)
+        from common.signals import DEADLINE_EXIT
+        assert rc == DEADLINE_EXIT
+        assert "stop deadline of 1 s passed" in proc.stderr.read()   # type: ignore[union-attr]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
