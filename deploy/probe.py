@@ -10,7 +10,10 @@ destination's true position *facing its view* (heading within half a turn, ``sim
 / 2) within the edge's stored trajectory length + ``SLACK`` steps (the same budget both
 ways). A node is a view, not a place: many edges join two headings at one spot (a turn), and
 by position alone the robot would arrive on them whatever it did. The position-only rate is
-reported beside it (``position``). Houses take the node truth the simulator recorded at admission;
+reported beside it (``position``). So are the two kinds of edge apart: ``turns``, whose
+destination stands within ``eval.reach_m`` of the source (a change of heading only, which a
+policy that spins in place solves within the slack whatever its goal), and ``moves``, the
+edges where the robot has to go somewhere. Houses take the node truth the simulator recorded at admission;
 the GridWorld's pose estimates are exact, so its cells are the truth.
 
 Evaluation only: it reads ground truth, and nothing in memory or learner imports it.
@@ -68,12 +71,14 @@ def summarize_trials(trials: list[dict[str, object]]) -> dict[str, object]:
                 "arrival_rate": round(k / n, 4), "arrival_ci95": [round(lo, 4), round(hi, 4)],
                 "position": {"arrived": kp, "arrival_rate": round(kp / n, 4),
                              "arrival_ci95": [round(plo, 4), round(phi, 4)]}}
-    by_len = {}
+    by_len: dict[str, object] = {}
     for lo, hi in LENGTH_BINS:
         sel = [t for t in trials if lo <= int(t["length"]) <= hi]  # type: ignore[call-overload]
         if sel:
             by_len[f"{lo}-{hi}" if hi < 10**9 else f"{lo}+"] = rate(sel)
-    return {**rate(trials), "by_length": by_len}
+    return {**rate(trials), "by_length": by_len,
+            "moves": rate([t for t in trials if not t["turn"]]),
+            "turns": rate([t for t in trials if t["turn"]])}
 
 
 def _greedy(policy, obs_f: np.ndarray, goal_f: np.ndarray, h: torch.Tensor,
@@ -103,6 +108,7 @@ def probe_edges(run_dir: Path, edges: int = 100, seed: int = 0,
         try:
             for k, (src, dst, n) in enumerate(legs):
                 obs_f = world.start(src)
+                turn = world.distance(dst) <= reach
                 h = policy.initial_state(1)
                 arrived = at_position = False
                 steps = 0
@@ -114,7 +120,8 @@ def probe_edges(run_dir: Path, edges: int = 100, seed: int = 0,
                         if world.heading_error(dst) <= yaw_tol:
                             arrived = True
                             break
-                trials.append({"src": src, "dst": dst, "length": n, "arrived": arrived,
+                trials.append({"src": src, "dst": dst, "length": n, "turn": turn,
+                               "arrived": arrived,
                                "at_position": at_position, "steps": steps,
                                "final_m": round(world.distance(dst), 3)})
                 if progress is not None:

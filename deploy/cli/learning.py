@@ -138,6 +138,9 @@ def _cmd_probe(args: argparse.Namespace) -> int:
               f"whatever the heading: {r['position']['arrival_rate']:.3f}")  # type: ignore[index]
         for rng, m in r["by_length"].items():  # type: ignore[attr-defined]
             print(f"  length {rng}: {m['arrival_rate']:.3f} ({m['trials']} trials)")
+        for kind in ("moves", "turns"):
+            m = r[kind]  # type: ignore[assignment]
+            print(f"  {kind}: {m['arrival_rate']:.3f} ({m['trials']} trials)")
     print(json.dumps({k: v for k, v in r.items() if k != "per_trial"}))
     return 0
 

@@ -23,14 +23,16 @@ import json, sys, pathlib
 out, run = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
 last = lambda p: json.loads(p.read_text().strip().splitlines()[-1])
 rows = [json.loads(x) for x in (run / "learner_log.jsonl").read_text().splitlines()]
-tail = rows[-5:]
-mean = lambda k: round(sum(r.get(k, 0) for r in tail) / max(1, len(tail)), 4)
+def mean(k, n=5):      # over the last n updates that report k (imitation: those with a phase)
+    got = [r[k] for r in rows if k in r][-n:]
+    return round(sum(got) / len(got), 4) if got else None
 probe, nav, tr = last(out / "probe.json"), last(out / "nav_images.json"), last(out / "train.json")
 row = {"variant": out.name, "env_steps": tr["env_steps"], "nodes": tr["nodes"],
        "coverage": tr["coverage"], "steps_per_s": tr["steps_per_s"],
        "entropy": mean("entropy"), "goal_sensitivity": mean("goal_sensitivity"),
        "il_accuracy": mean("il_accuracy"), "il_accuracy_heldout": mean("il_accuracy_heldout"),
        "probe": probe["arrival_rate"], "probe_position": probe["position"]["arrival_rate"],
+       "probe_moves": probe["moves"]["arrival_rate"], "probe_turns": probe["turns"]["arrival_rate"],
        "nav_success": nav["success"], "nav_spl": nav["spl"], "episodes": nav["episodes"]}
 (out / "summary.json").write_text(json.dumps(row, indent=1) + "\n")
 print(json.dumps(row))
