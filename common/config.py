@@ -204,6 +204,9 @@ class CoachConfig:
     loop_erase: bool = doc("erase loops from each directed demonstration before keeping it: a "
                            "step whose view was seen earlier in the walk (a blocked move, a "
                            "left-right reversal, a wander back) cuts the walk back to it")
+    subgoal_timeout: int = doc("a training subgoal is kept until the actor localizes there, its "
+                               "goal changes, or this many steps pass; 0: the next node of "
+                               "the path, recomputed every step")
     demo_rank: str = doc("which walk a directed edge keeps: 'distance' (the one ending closest "
                          "to the node, then the shortest) or 'length' (the shortest, then the "
                          "closest)")
@@ -952,6 +955,7 @@ def _validate_coach(co: CoachConfig) -> list[str]:
     c.at_least(0, "step_demos")
     c.at_least(1, "hindsight_k", "betweenness_sources", "betweenness_every")
     c.within(0.0, 1.0, "step_share")
+    c.at_least(0, "subgoal_timeout")
     if co.demo_rank not in ("distance", "length"):
         c.fail(f"coach.demo_rank must be 'distance' or 'length', got {co.demo_rank!r}")
     return c.errs

@@ -55,6 +55,7 @@ class _ActorTrack:
     goal: int = -1
     subgoal: int = -1
     steps_on_goal: int = 0
+    steps_on_subgoal: int = 0
     last_seq: int = -1
     pending: _Pending | None = None
     buf: list[tuple[_Pending, float, bool, bool]] = field(default_factory=list)
@@ -109,13 +110,15 @@ class Coach:
                  hindsight_k: int | None = None, step_share: float | None = None,
                  betweenness_sources: int | None = None,
                  betweenness_every: int | None = None, loop_erase: bool | None = None,
-                 demo_rank: str | None = None) -> None:
+                 demo_rank: str | None = None, subgoal_timeout: int | None = None) -> None:
         """``nsteps`` (learner.nsteps), ``goal_timeout`` (train.goal_timeout) and ``hidden``
         (learner.gru_size) shape the segments; the keyword parameters are the ``[coach]``
         section's fields, each taken from the default config when not given.
         :meth:`from_config` passes them all from one config."""
         co = default_config().coach
         self.loop_erase = bool(co.loop_erase if loop_erase is None else loop_erase)
+        self.subgoal_timeout = int(co.subgoal_timeout if subgoal_timeout is None
+                                   else subgoal_timeout)
         self.demo_rank = str(co.demo_rank if demo_rank is None else demo_rank)
         self.step_demos = int(co.step_demos if step_demos is None else step_demos)
         self.hindsight_k = int(co.hindsight_k if hindsight_k is None else hindsight_k)
@@ -158,7 +161,7 @@ class Coach:
                    hindsight_k=co.hindsight_k, step_share=co.step_share,
                    betweenness_sources=co.betweenness_sources,
                    betweenness_every=co.betweenness_every, loop_erase=co.loop_erase,
-                   demo_rank=co.demo_rank)
+                   demo_rank=co.demo_rank, subgoal_timeout=co.subgoal_timeout)
 
     # -- goals --------------------------------------------------------------------------
     def _feature(self, node: int) -> np.ndarray:
@@ -273,14 +276,28 @@ class Coach:
         tr.last_seq = rec.seq
         changed = (tr.goal < 0 or ended) and self._new_goal(rec.actor, tr, ended)
         sub = -1
+        tr.steps_on_subgoal += 1
         if tr.goal >= 0:
-            nxt = self.mem.next_subgoal(rec.actor, tr.goal)
-            sub = tr.goal if nxt is None else int(nxt)
+            if self._keep_subgoal(tr, res, changed):
+                sub = tr.subgoal
+            else:
+                nxt = self.mem.next_subgoal(rec.actor, tr.goal)
+                sub = tr.goal if nxt is None else int(nxt)
         if changed or sub != tr.subgoal:
             tr.subgoal = sub
+            tr.steps_on_subgoal = 0
             goals.append(self._update(rec.actor, tr))
         tr.pending = _Pending(rec, self._feature(rec.subgoal), res.feature)
         return CoachOutput(res, reward, goals, segments)
+
+    def _keep_subgoal(self, tr: _ActorTrack, res: ObserveResult, changed: bool) -> bool:
+        """With ``coach.subgoal_timeout`` > 0, an actor keeps its subgoal until it localizes
+        there, the goal changes, or that many steps pass; otherwise (0) the subgoal is the
+        next node of the path from wherever the actor localizes, recomputed every step, and
+        every change resets the policy's GRU (about every 8 steps in the studio)."""
+        return (self.subgoal_timeout > 0 and not changed and tr.subgoal >= 0
+                and tr.subgoal in self.mem.graph and res.node != tr.subgoal
+                and tr.steps_on_subgoal < self.subgoal_timeout)
 
     SEQ_MEMORY = 4096
     """Actors whose last seq is remembered for :attr:`obs_gaps` (the least recent go first)."""

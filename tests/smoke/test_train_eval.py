@@ -96,6 +96,33 @@ def test_eval_refuses_weights_of_another_shape(tmp_path: Path, run_dir: Path):
     assert_one_line_error(dgmem("eval", "--run-dir", str(other)), "has shape", "expects")
 
 
+def test_the_edge_probe_walks_stored_edges_both_ways(run_dir: Path, tmp_path: Path):
+    res = dgmem("eval", "--run-dir", str(run_dir), "--probe", "edges", "--probe-edges", "6",
+                "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["undirected_edges"] == 6 and out["directed_trials"] == out["trials"] == 12
+    assert out["moves"]["trials"] + out["turns"]["trials"] == 12
+    assert sum(m["trials"] for m in out["by_length"].values()) == 12
+    assert 0 <= out["arrived"] <= out["position"]["arrived"] <= 12
+    lo, hi = out["arrival_ci95"]
+    assert lo <= out["arrival_rate"] <= hi
+    assert_one_line_error(dgmem("eval", "--run-dir", str(run_dir), "--probe", "legs"),
+                          "unknown probe")
+    # a graph without node truth (a real robot's) cannot be probed
+    import sqlite3
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for name in ("config.toml", "graph.db", "scene.txt", "policy.safetensors"):
+        (bare / name).write_bytes((run_dir / name).read_bytes())
+    con = sqlite3.connect(bare / "graph.db")
+    con.execute("DELETE FROM node_truth")
+    con.commit()
+    con.close()
+    assert_one_line_error(dgmem("eval", "--run-dir", str(bare), "--probe", "edges"),
+                          "no node truth")
+
+
 def test_eval_goal_image_of_the_wrong_size(tmp_path: Path, run_dir: Path):
     png = tmp_path / "goal.png"
     cv2.imwrite(str(png), np.zeros((10, 20, 3), np.uint8))

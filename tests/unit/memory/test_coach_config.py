@@ -79,3 +79,23 @@ def test_demo_rank_length_keeps_the_shortest_walk(cfg):
         coach._keep_demo((0, 1), [(F[k], 0) for k in range(5)], 0.1)   # long, ends closer
         coach._keep_demo((0, 1), [(F[k], 0) for k in range(2)], 0.3)   # short, ends farther
         assert len(coach.demos[(0, 1)][1]) == want, rank
+
+
+def test_a_kept_subgoal_holds_until_reached_timed_out_or_the_goal_changes(cfg):
+    from types import SimpleNamespace
+
+    from services.memory.coach import _ActorTrack
+    coach = Coach.from_config(feature_mem(cfg), with_overrides(cfg, coach={"subgoal_timeout": 5}))
+    _walk(coach, 4)                                   # nodes to aim at
+    node = next(iter(coach.mem.graph.edges.values())).b
+    tr = _ActorTrack()
+    tr.subgoal, tr.steps_on_subgoal = node, 2
+    elsewhere = SimpleNamespace(node=-1)
+    assert coach._keep_subgoal(tr, elsewhere, changed=False)
+    assert not coach._keep_subgoal(tr, SimpleNamespace(node=node), changed=False)   # reached
+    assert not coach._keep_subgoal(tr, elsewhere, changed=True)                     # new goal
+    tr.steps_on_subgoal = 5
+    assert not coach._keep_subgoal(tr, elsewhere, changed=False)                    # timed out
+    every_step = Coach.from_config(coach.mem, cfg)                                  # the default
+    tr.steps_on_subgoal = 0
+    assert not every_step._keep_subgoal(tr, elsewhere, changed=False)
