@@ -169,6 +169,9 @@ class LearnerConfig:
                             "as a whole edge walk)")
     il_max_pending: int = doc("imitation batches held for the next phase at most (received "
                               "between phases; the oldest beyond this are dropped)")
+    explore_eps: float = doc("training actors draw this share of actions uniformly (the "
+                             "log-probability recorded is the mixture's): exploration that "
+                             "outlasts a policy made confident by imitation; 0: off")
     input_norm: bool = doc("standardise each o and g feature vector inside the policy (no "
                            "learned weights): unit-norm features then reach the first layer "
                            "at unit scale")
@@ -944,6 +947,7 @@ def _validate_learner(lc: LearnerConfig) -> list[str]:
     c.within(0.0, 1.0, "gae_lambda")
     c.at_least(0.0, "entropy_coef", "value_coef", "beta")
     c.at_least(1, "il_max_pending")
+    c.within(0.0, 1.0, "explore_eps")
     if lc.il_weighting not in ("step", "row"):
         c.fail(f"learner.il_weighting must be 'step' or 'row', got {lc.il_weighting!r}")
     return c.errs

@@ -123,7 +123,7 @@ class Trainer:
             self.envs = K = cfg.sim.envs_per_actor
             for i in range(len(world.robots) // K):
                 core = ActorCore(enc, policy_for(lc, enc.dim, world.n_actions),
-                                 seed=seed + i, envs=K)
+                                 seed=seed + i, envs=K, explore_eps=lc.explore_eps)
                 self.actors.append(ActorService(
                     cfg, self.bus, world.robots[i * K:(i + 1) * K], f"actor{i}", core,
                     after_step=functools.partial(self._visit, i * K)))

@@ -52,7 +52,10 @@ class ActorCore:
     forward as before, and ``episode``, ``subgoal``, ``goal_feature`` read env 0.
     """
 
-    def __init__(self, encoder, policy: PolicyNet, seed: int = 0, envs: int = 1) -> None:
+    def __init__(self, encoder, policy: PolicyNet, seed: int = 0, envs: int = 1,
+                 explore_eps: float = 0.0) -> None:
+        """``explore_eps``: the share of each action drawn uniformly (``learner.explore_eps``;
+        the recorded log-probability is the mixture's, so PPO's ratio stays true)."""
         if envs < 1:
             raise ValueError(f"an actor core steps at least one env, got {envs}")
         self.encoder = encoder
@@ -66,6 +69,7 @@ class ActorCore:
         self.subgoals = [-1] * self.envs
         self.goal_features = np.zeros((self.envs, encoder.dim), np.float32)
         self.gen = torch.Generator().manual_seed(seed)
+        self.explore_eps = float(explore_eps)
 
     # env 0's state, by the names a one-env actor has always had
     @property
@@ -125,7 +129,8 @@ class ActorCore:
         goal = self.goal_features if idx is None else self.goal_features[idx]
         hidden = h.numpy().copy()
         a, logp, v, h2 = self.policy.act(torch.as_tensor(feats), torch.as_tensor(goal), h,
-                                         torch.tensor(starts), generator=self.gen)
+                                         torch.tensor(starts), generator=self.gen,
+                                         explore_eps=self.explore_eps)
         # never in place: the state may be an inference-mode tensor
         self.h = h2 if idx is None else self.h.index_copy(0, torch.tensor(idx), h2)
         out = []

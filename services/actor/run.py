@@ -65,7 +65,7 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
                                              env_seed(seed, k), ident))
         robot = robots[0]
         core = ActorCore(enc, policy_for(cfg.learner, enc.dim, len(robot.action_names)),
-                         seed=seed, envs=envs)
+                         seed=seed, envs=envs, explore_eps=cfg.learner.explore_eps)
         coverage = None
         if robot_kind == "sim":   # ground truth for the run's metrics only, never for learning
             from services.actor.sim.groundtruth import Coverage, GroundTruth

@@ -78,17 +78,27 @@ class PolicyNet(nn.Module):
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, goal: torch.Tensor, h: torch.Tensor,
             start: torch.Tensor | None = None, greedy: bool = False,
-            generator: torch.Generator | None = None
+            generator: torch.Generator | None = None, explore_eps: float = 0.0
             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One step for a batch: obs, goal [B, D]; returns action, log-prob, value, new state."""
+        """One step for a batch: obs, goal [B, D]; returns action, log-prob, value, new state.
+
+        ``explore_eps`` > 0 (sampling only) acts from (1 - eps) * pi + eps * uniform and
+        returns that mixture's log-probability: the behaviour policy PPO's ratio divides by.
+        A policy that imitation made confident then still explores."""
         st = None if start is None else start.view(-1, 1)
         logits, value, h2 = self.forward(obs.unsqueeze(1), goal.unsqueeze(1), h, st)
         logits, value = logits[:, 0], value[:, 0]
+        probs = torch.softmax(logits, -1)
+        if explore_eps > 0 and not greedy:
+            probs = (1.0 - explore_eps) * probs + explore_eps / probs.shape[-1]
         if greedy:
             action = logits.argmax(-1)
         else:
-            action = torch.multinomial(torch.softmax(logits, -1), 1, generator=generator)[:, 0]
-        logp = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1))[:, 0]
+            action = torch.multinomial(probs, 1, generator=generator)[:, 0]
+        if explore_eps > 0 and not greedy:
+            logp = torch.log(probs.gather(-1, action.unsqueeze(-1))[:, 0])
+        else:
+            logp = torch.log_softmax(logits, -1).gather(-1, action.unsqueeze(-1))[:, 0]
         return action, logp, value, h2
 
 
