@@ -13,8 +13,8 @@ by position alone the robot would arrive on them whatever it did. The position-o
 reported beside it (``position``). So are the two kinds of edge apart: ``turns``, whose
 destination stands within ``eval.reach_m`` of the source (a change of heading only, which a
 policy that spins in place solves within the slack whatever its goal), and ``moves``, the
-edges where the robot has to go somewhere. Houses take the node truth the simulator recorded at admission;
-the GridWorld's pose estimates are exact, so its cells are the truth.
+edges where the robot has to go somewhere. Houses take the node truth the simulator recorded
+at admission; the GridWorld's pose estimates are exact, so its cells are the truth.
 
 Evaluation only: it reads ground truth, and nothing in memory or learner imports it.
 """

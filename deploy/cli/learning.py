@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from common.config import Config, load_config, with_overrides
 from common.errors import InvalidInput
@@ -136,11 +137,11 @@ def _cmd_probe(args: argparse.Namespace) -> int:
               f"trials arrived ({r['undirected_edges']} edges both ways): "
               f"{r['arrival_rate']:.3f} (95 % CI {lo:.3f}-{hi:.3f}); at the position "
               f"whatever the heading: {r['position']['arrival_rate']:.3f}")  # type: ignore[index]
-        for rng, m in r["by_length"].items():  # type: ignore[attr-defined]
-            print(f"  length {rng}: {m['arrival_rate']:.3f} ({m['trials']} trials)")
-        for kind in ("moves", "turns"):
-            m = r[kind]  # type: ignore[assignment]
-            print(f"  {kind}: {m['arrival_rate']:.3f} ({m['trials']} trials)")
+        parts: dict[str, Any] = {**{f"length {k}": v for k, v in
+                                    r["by_length"].items()},  # type: ignore[attr-defined]
+                                 "moves": r["moves"], "turns": r["turns"]}
+        for name, m in parts.items():
+            print(f"  {name}: {m['arrival_rate']:.3f} ({m['trials']} trials)")
     print(json.dumps({k: v for k, v in r.items() if k != "per_trial"}))
     return 0
 
