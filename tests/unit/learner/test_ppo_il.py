@@ -257,3 +257,21 @@ def test_input_norm_is_part_of_the_weights_and_the_checkpoint(cfg, tmp_path):
     del old["shape"]["input_norm"]
     save_checkpoint(tmp_path / "old.pt", old)
     restore_learner(_learner(cfg), tmp_path / "old.pt")
+
+
+def test_bucketed_imitation_gives_the_loss_of_one_padded_pass(cfg):
+    """Rows run in buckets of similar length: the same logits, loss and gradients as the
+    whole batch padded to its longest row."""
+    from services.learner.imitation import batch_tensors, il_logits, il_loss
+    learner = _learner(cfg)
+    b = _expert_batch(seed=3, rows=24)
+    b.mask[::3, 1:] = False                                   # some one-step rows
+    t = batch_tensors(b)
+    assert len(t["buckets"]) > 1
+    flat = {**t, "buckets": None}
+    assert torch.allclose(il_logits(learner.net, t) * t["mask"][..., None],
+                          il_logits(learner.net, flat) * t["mask"][..., None], atol=1e-5)
+    old = il_logits(learner.net, flat).detach() + 0.1
+    la, sa = il_loss(learner.net, t, old, 0.1)
+    lb, sb = il_loss(learner.net, flat, old, 0.1)
+    assert torch.allclose(la, lb, atol=1e-5) and sa["il_accuracy"] == sb["il_accuracy"]
