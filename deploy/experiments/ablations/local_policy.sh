@@ -2,21 +2,34 @@
 # The local-policy ablations (docs/learning.md, "The local policy in houses"): one variant a
 # call, each a `dgmem train` run (resumable: re-running continues from its checkpoint), then
 # the edge probe and the images-only navigator with the learned policy on tuning episodes
-# (seed 0), results as JSON under results/local_policy/<variant>/.
+# (seed 0; HELDOUT=1: the shipped held-out set), results as JSON under
+# results/local_policy/<variant>-s<seed>/.
 #
 #   deploy/experiments/ablations/local_policy.sh VARIANT STEPS [SEED] [--set k=v ...]
 set -euo pipefail
-ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../../.." && pwd)
+ROOT=${DGMEM_ROOT:-$(cd "$(dirname "${BASH_SOURCE[0]}")/../../.." && pwd)}
 DGMEM=${DGMEM:-$ROOT/.venv/bin/dgmem}
 variant=$1 steps=$2 seed=${3:-0}
 shift 3 || shift $#
 run=${RUNS:-$ROOT/runs/ablate}/$variant-s$seed
 out=$ROOT/results/local_policy/$variant-s$seed
 mkdir -p "$out"
-"$DGMEM" train --scene studio --steps "$steps" --run-dir "$run" --seed "$seed" --json "$@" \
-  > "$out/train.json" 2> "$run.log"
+# `dgmem train` on an existing run trains that many steps *more*: a finished run is not
+# trained again, an interrupted one trains what its budget still lacks
+done_steps=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['env_steps'])" \
+  "$run/summary.json" 2>/dev/null || echo 0)
+if [ "$done_steps" -lt "$steps" ]; then
+  "$DGMEM" train --scene studio --steps "$((steps - done_steps))" --run-dir "$run" \
+    --seed "$seed" --json "$@" > "$out/train.json" 2>> "$run.log"
+fi
 "$DGMEM" eval --run-dir "$run" --probe edges --probe-edges 100 --json > "$out/probe.json" 2>/dev/null
-"$DGMEM" eval --run-dir "$run" --episodes "${EPISODES:-50}" --seed 0 --json \
+# tuning episodes (seed 0) unless HELDOUT=1: the house's shipped held-out set (seed 1)
+if [ "${HELDOUT:-0}" = 1 ]; then
+  episodes=(--episodes-file "$ROOT/deploy/episodes/studio.json")
+else
+  episodes=(--episodes "${EPISODES:-50}" --seed 0)
+fi
+"$DGMEM" eval --run-dir "$run" "${episodes[@]}" --json \
   --set eval.odometry=false --set eval.controller=policy > "$out/nav_images.json" 2>/dev/null
 python3 - "$out" "$run" <<'PY'
 import json, sys, pathlib
