@@ -39,7 +39,8 @@ rows = [json.loads(x) for x in (run / "learner_log.jsonl").read_text().splitline
 def mean(k, n=5):      # over the last n updates that report k (imitation: those with a phase)
     got = [r[k] for r in rows if k in r][-n:]
     return round(sum(got) / len(got), 4) if got else None
-probe, nav, tr = last(out / "probe.json"), last(out / "nav_images.json"), last(out / "train.json")
+probe, nav = last(out / "probe.json"), last(out / "nav_images.json")
+tr = json.loads((run / "summary.json").read_text())          # the run's own summary
 row = {"variant": out.name, "env_steps": tr["env_steps"], "nodes": tr["nodes"],
        "coverage": tr["coverage"], "steps_per_s": tr["steps_per_s"],
        "entropy": mean("entropy"), "goal_sensitivity": mean("goal_sensitivity"),
