@@ -1,6 +1,6 @@
-"""dgmem's import package for other tools: ``import dgmem.envs`` registers the Gymnasium
-environments ``dgmem/ImageNav-v0`` and ``dgmem/Explore-v0`` (README, "Gymnasium").
+"""dgmem: Dynamic Graph Memory, a distributed actor-learner system for robots that learn to
+navigate a home with no labels (docs/architecture.md describes the rooms of this package).
 
-The system itself lives in ``common``, ``services`` and ``deploy`` (docs/architecture.md);
-this package only faces outward, so ``import dgmem`` alone imports nothing heavy.
+``import dgmem`` alone imports nothing heavy; ``import dgmem.envs`` registers the Gymnasium
+environments ``dgmem/ImageNav-v0`` and ``dgmem/Explore-v0`` (README, "Gymnasium").
 """

@@ -9,20 +9,20 @@ Importing this module registers them (Gymnasium 1.x loads no plugins by entry po
     env = gym.make("dgmem.envs:dgmem/ImageNav-v0")      # the same, without the import
 
 ``dgmem/ImageNav-v0`` has the episode rules of ``dgmem eval`` (docs/learning.md): the
-episodes are the house's episode-set file (``deploy/episodes/<preset>.json``, ``dgmem
-episodes``; other houses draw theirs with ``deploy.evaluate._episodes`` from
+episodes are the house's episode-set file (``dgmem/navigation/episodes/<preset>.json``, ``dgmem
+episodes``; other houses draw theirs with ``dgmem.navigation.episodes.draw_episodes`` from
 ``episode_seed``), ``reset(options={"episode": i})`` starts episode i (without it, a random
 episode from the env's seeded generator), arrival within ``eval.success_distance`` (1 m,
 geodesic) terminates, ``eval.max_steps`` (500) steps truncate, and the last step's ``info``
-holds ``success``, ``spl``, ``dts`` and ``path_length`` as ``services.learner.metrics``
+holds ``success``, ``spl``, ``dts`` and ``path_length`` as ``dgmem.navigation.metrics``
 scores them (``is_success`` too, the key Stable-Baselines3 reads). The reward is the dense
-ImageNav reward of ``services/actor/sim/reward.py`` with ``[reward]``'s coefficients.
+ImageNav reward of ``dgmem/services/actor/sim/reward.py`` with ``[reward]``'s coefficients.
 
 Observations are a dict: ``rgb`` (the camera, HxWx3 uint8), ``goal`` (the goal image, the
 camera's view at the goal pose) and, with ``pose=True`` (the default), ``pose``: the robot's
 own noisy estimate (x, y, yaw) relative to the episode's start (``sim.odom_noise_tau``), the
 only pose DGMem sees. Actions are the robot's three: 0 move_ahead (0.25 m), 1 turn_left,
-2 turn_right (30 degrees; ``common.robot``). ``dgmem/Explore-v0`` has no goal: each newly
+2 turn_right (30 degrees; ``dgmem.common.robot``). ``dgmem/Explore-v0`` has no goal: each newly
 visited 0.25 m cell (``sim.coverage_cell``) earns ``reward.new_cell``, and ``info`` holds the
 coverage of the house's reachable floor so far.
 
@@ -41,14 +41,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from common.config import Config, load_config
-from common.robot import ACTION_NAMES
-from deploy.cli.options import scene_config
-from services.actor.sim.groundtruth import Coverage, GroundTruth
-from services.actor.sim.odometry import make_odometry
-from services.actor.sim.reward import DenseReward, NewCells
-from services.actor.sim.world import make_robot
-from services.learner.metrics import EpisodeResult
+from dgmem.common.config import Config, load_config
+from dgmem.common.robot import ACTION_NAMES
+from dgmem.navigation.metrics import EpisodeResult
+from dgmem.services.actor.sim.groundtruth import Coverage, GroundTruth
+from dgmem.services.actor.sim.odometry import make_odometry
+from dgmem.services.actor.sim.presets import scene_config
+from dgmem.services.actor.sim.reward import DenseReward, NewCells
+from dgmem.services.actor.sim.world import make_robot
 
 IMAGENAV_ID = "dgmem/ImageNav-v0"
 EXPLORE_ID = "dgmem/Explore-v0"
@@ -68,20 +68,21 @@ def episodes_for(cfg: Config, gt: GroundTruth, preset: str,
                  n: int = 100, free: Callable[[float, float], bool] | None = None
                  ) -> tuple[list[Episode], str]:
     """(episodes, where they came from) of a house: ``episodes_file``, else the shipped
-    ``deploy/episodes/<preset>.json`` when it was made for this layout, else ``n`` episodes
+    ``dgmem/navigation/episodes/<preset>.json`` when it was made for this layout, else ``n``
+    episodes
     drawn from ``episode_seed`` as ``dgmem eval --seed`` draws them."""
-    from deploy.episodes import EPISODE_DIR, load_episode_set
+    from dgmem.navigation.episodes import EPISODE_DIR, load_episode_set
     if episodes_file is not None:
         return load_episode_set(Path(episodes_file), gt)[1], str(episodes_file)
     shipped = EPISODE_DIR / f"{preset}.json"
     if shipped.is_file():
-        from common.errors import InvalidInput
+        from dgmem.common.errors import InvalidInput
         try:
             return load_episode_set(shipped, gt, preset)[1], str(shipped)
         except InvalidInput:          # another layout seed or robot: draw instead
             pass
-    from deploy.evaluate import _episodes
-    eps = _episodes(gt, n, list(cfg.eval.distance_bins), np.random.default_rng(episode_seed),
+    from dgmem.navigation.episodes import draw_episodes
+    eps = draw_episodes(gt, n, list(cfg.eval.distance_bins), np.random.default_rng(episode_seed),
                     free)
     return eps, f"drawn, seed {episode_seed}"
 
@@ -184,7 +185,7 @@ class ImageNavEnv(_HouseEnv):
         except BaseException:
             self.close()
             raise
-        from deploy.episodes import _range_name
+        from dgmem.navigation.episodes import _range_name
         bins = list(self.cfg.eval.distance_bins)
         self.ranges = [_range_name(bins, d) for _, _, d in self.episodes]
         self.reward_fn = DenseReward(self.cfg.reward, self.cfg.eval.success_distance)

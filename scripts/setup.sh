@@ -16,7 +16,7 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 stamp="$VENV/.dgmem-installed"
 want=$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)
-if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! "$VENV/bin/python" -c "import deploy.cli" 2>/dev/null; then
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! "$VENV/bin/python" -c "import dgmem.cli" 2>/dev/null; then
   if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
     echo "setup: installing ${DGMEM_TORCH:-torch==2.13.0}" >&2
     "$VENV/bin/python" -m pip install -q "${DGMEM_TORCH:-torch==2.13.0}"

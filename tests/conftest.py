@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from common.config import Config, load_config, with_overrides
+from dgmem.common.config import Config, load_config, with_overrides
 
 # One intra-op thread, as every dgmem process uses: on 2 shared cores, torch's default thread
 # pool spins against the other processes and can make a small update 20x slower.

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.messages import Obs
-from services.memory.service import MemoryService
+from dgmem.common.messages import Obs
+from dgmem.services.memory.service import MemoryService
 
 
 def unit(dim: int, seed: int) -> np.ndarray:

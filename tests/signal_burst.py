@@ -33,7 +33,7 @@ EXIT_S = 15.0
 
 
 def free_port() -> int:
-    from common.transport import free_port as fp
+    from dgmem.common.transport import free_port as fp
     return fp()
 
 
@@ -51,16 +51,16 @@ def _argv(kind: str, run_dir: Path, endpoint: str, ns: str, router_port: int) ->
             "--set", "sim.envs_per_actor=1"]
     common = ["--run-dir", str(run_dir), "--connect", endpoint, *sets]
     if kind == "router":
-        return [*py, "deploy.router", "--listen", f"tcp/127.0.0.1:{router_port}", *sets]
+        return [*py, "dgmem.ops.router", "--listen", f"tcp/127.0.0.1:{router_port}", *sets]
     if kind in ("memory", "learner"):
-        return [*py, f"services.{kind}", *common]
+        return [*py, f"dgmem.services.{kind}", *common]
     if kind == "actor":
-        return [*py, "services.actor", *common, "--id", "a0", "--seed", "0"]
+        return [*py, "dgmem.services.actor", *common, "--id", "a0", "--seed", "0"]
     if kind == "recorder":
-        return [*py, "deploy.recorder", "--out", str(run_dir / "rec.mcap"), "--namespace", ns,
+        return [*py, "dgmem.ops.recorder", "--out", str(run_dir / "rec.mcap"), "--namespace", ns,
                 "--connect", endpoint, *sets]
     if kind == "live":
-        return [*py, "deploy.live", "--connect", endpoint, "--port", "0", *sets]
+        return [*py, "dgmem.tools.live", "--connect", endpoint, "--port", "0", *sets]
     raise ValueError(kind)
 
 
@@ -106,7 +106,7 @@ def one_trial(kind: str, endpoint: str, base: Path, i: int) -> Trial:
             rc = proc.wait(EXIT_S)
         except subprocess.TimeoutExpired:
             return Trial(kind, "hung", None, EXIT_S)
-        from common.signals import DEADLINE_EXIT
+        from dgmem.common.signals import DEADLINE_EXIT
         outcome = "deadline" if rc == DEADLINE_EXIT else "clean"
         return Trial(kind, outcome, rc, time.monotonic() - t0)
     finally:
@@ -121,7 +121,7 @@ class Router:
     def __init__(self) -> None:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.proc = subprocess.Popen([sys.executable, "-m", "deploy.router", "--listen",
+        self.proc = subprocess.Popen([sys.executable, "-m", "dgmem.ops.router", "--listen",
                                       self.endpoint], cwd=ROOT, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, start_new_session=True)
         assert self.proc.stdout is not None

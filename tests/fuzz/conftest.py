@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from common.config import load_config, with_overrides
+from dgmem.common.config import load_config, with_overrides
 
 NS = "default"
 

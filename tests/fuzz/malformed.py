@@ -1,6 +1,7 @@
-"""A seeded, structure-aware generator of malformed messages (issue 15, part 2).
+"""A seeded, structure-aware generator of malformed messages.
 
-Given a *valid* message (a ``common.messages`` record), :class:`Malformed` yields variants that
+Given a *valid* message (a ``dgmem.common.messages`` record), :class:`Malformed` yields variants
+that
 break it one way at a time, named by kind: type confusion, missing and unknown fields, NaN/inf
 and huge finite numbers, wrong array dtypes, shapes and byte lengths, truncated or garbage
 MessagePack, containers and strings far too large, deep nesting, oversize payloads, and --
@@ -26,7 +27,7 @@ import msgpack
 import msgspec
 import numpy as np
 
-from common import wire
+from dgmem.common import wire
 
 N = int(os.environ.get("DGMEM_FUZZ_N", "1000"))
 SEED = int(os.environ.get("DGMEM_FUZZ_SEED", "15"))

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 import torch
 
-from common import keys, wire
-from common.bus import LocalBus
-from common.messages import Goal, WeightsAnnounce, WeightsChunk
+from dgmem.common import keys, wire
+from dgmem.common.bus import LocalBus
+from dgmem.common.messages import Goal, WeightsAnnounce, WeightsChunk
 from tests.fuzz.conftest import NS
 from tests.fuzz.malformed import Malformed, N, rss_bytes, wire_verdict
 
@@ -34,11 +34,11 @@ ACTOR_REASONS = {"bad_shape", "bad_field"}
 
 @pytest.fixture
 def actor(cfg):
-    from services.actor.core import ActorCore
-    from services.actor.service import ActorService
-    from services.actor.sim.gridworld import FourRooms
-    from services.learner.policy import build_policy
-    from services.memory.encoders import make_encoder
+    from dgmem.models.encoders import make_encoder
+    from dgmem.models.policy import build_policy
+    from dgmem.services.actor.core import ActorCore
+    from dgmem.services.actor.service import ActorService
+    from dgmem.services.actor.sim.gridworld import FourRooms
     bus = LocalBus()
     enc = make_encoder(cfg.memory)
     robot = FourRooms(8, (1, 1), 0.5)
@@ -49,8 +49,8 @@ def actor(cfg):
 
 
 def _blob(core, version: int, fc=(16,), gru: int = 8) -> bytes:  # noqa: ANN001
-    from services.learner.policy import build_policy
-    from services.learner.weights import encode_weights
+    from dgmem.models.policy import build_policy
+    from dgmem.models.weights import encode_weights
     dim = core.encoder.dim
     net = build_policy(dim, 4, list(fc), gru)
     return encode_weights(net, version, half=True, feature_dim=dim, n_actions=4,

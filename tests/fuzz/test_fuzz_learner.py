@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import torch
 
-from common import keys, wire
-from common.bus import LocalBus
-from common.messages import ImitationBatch, Segment, WeightsChunk
-from services.learner.service import LearnerService
+from dgmem.common import keys, wire
+from dgmem.common.bus import LocalBus
+from dgmem.common.messages import ImitationBatch, Segment, WeightsChunk
+from dgmem.services.learner.service import LearnerService
 from tests.fuzz.conftest import NS
 from tests.fuzz.malformed import Malformed, N, rss_bytes, wire_verdict
 

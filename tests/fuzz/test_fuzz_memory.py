@@ -20,9 +20,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from common import keys, wire
-from common.bus import LocalBus
-from common.messages import (
+from dgmem.common import keys, wire
+from dgmem.common.bus import LocalBus
+from dgmem.common.messages import (
     QUERIES,
     LocalizeQuery,
     NodeQuery,
@@ -33,7 +33,7 @@ from common.messages import (
     QueryError,
     StatsReply,
 )
-from services.memory.service import MemoryService
+from dgmem.services.memory.service import MemoryService
 from tests.fuzz.conftest import NS
 from tests.fuzz.malformed import Malformed, N, jpeg, rss_bytes, wire_verdict
 from tests.memory_obs import drain as _drain
@@ -138,13 +138,13 @@ def test_fuzz_obs(built):
 
 
 def test_fuzz_obs_batch(built):
-    """An actor's K-env step (``obs_batch``, issue 14): the batch's own fields and, through
+    """An actor's K-env step (``obs_batch``): the batch's own fields and, through
     ``extra``, one entry replaced by a malformed ``obs`` variant. Each message is either
     dropped whole under the wire's one reason, or each of its K entries is accepted or
     dropped under one of the memory's own reasons; nothing else changes."""
     import msgpack
 
-    from common.messages import ObsBatch
+    from dgmem.common.messages import ObsBatch
     from tests.fuzz.malformed import Variant
     bus, mem = built
     g = mem.mem.graph

@@ -1,4 +1,4 @@
-"""Fuzz the real robot adapter (services/actor/robots/adapter.py) over a real Zenoh router:
+"""Fuzz the real robot adapter (dgmem/services/actor/robots/adapter.py) over a real Zenoh router:
 its camera, odometry and e-stop subscriptions, ``DGMEM_FUZZ_N`` (1,000) malformed messages
 each (invalid, truncated and mislabelled images and bombs for the camera). Each message is
 sent once the one before it was handled, so that none is superseded unseen. Afterwards: the
@@ -14,11 +14,11 @@ from collections import Counter
 import pytest
 import zenoh
 
-from common.config import load_config, with_overrides
-from common.transport import free_port, open_client, reliable_publisher, router_config
-from services.actor.robots.factory import make_robot
-from services.actor.robots.messages import CameraMsg, OdomMsg
-from services.actor.robots.spec import RobotSpec
+from dgmem.common.config import load_config, with_overrides
+from dgmem.common.transport import free_port, open_client, reliable_publisher, router_config
+from dgmem.services.actor.robots.factory import make_robot
+from dgmem.services.actor.robots.messages import CameraMsg, OdomMsg
+from dgmem.services.actor.robots.spec import RobotSpec
 from tests.fuzz.malformed import Malformed, N, jpeg, rss_bytes
 
 pytestmark = [pytest.mark.slow, pytest.mark.integration, pytest.mark.timeout(300)]

@@ -1,4 +1,4 @@
-"""State exhaustion against the real memory service (issue 15, part 2): 10,000 distinct actor
+"""State exhaustion against the real memory service: 10,000 distinct actor
 ids, and one actor that never stops starting new goal episodes. Afterwards the per-actor
 state is within ``memory.max_actors``, the service answers, the committed graph is as it was
 (every actor shows node 0's view at node 0's pose), and resident memory grew by less than
@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common import keys, wire
-from common.bus import LocalBus
-from common.config import with_overrides
-from common.messages import NoParams, StatsReply
-from services.memory.service import MemoryService
+from dgmem.common import keys, wire
+from dgmem.common.bus import LocalBus
+from dgmem.common.config import with_overrides
+from dgmem.common.messages import NoParams, StatsReply
+from dgmem.services.memory.service import MemoryService
 from tests.fuzz.conftest import NS
 from tests.fuzz.malformed import rss_bytes
 from tests.fuzz.test_fuzz_memory import _drain, _obs, _snapshot, _unit

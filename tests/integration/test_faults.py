@@ -1,4 +1,4 @@
-"""Faults injected for real (issue 15, part 4) into a stack of real processes on loopback:
+"""Faults injected for real into a stack of real processes on loopback:
 the router killed by SIGKILL under a secured stack (TLS, user/password, access control,
 listening on every interface), and a corrupt or foreign ``graph.db`` at the memory service's
 start. (Disk full: tests/service/test_reliability.py; supervisor kill -9 and a killed
@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common.config import load_config
-from common.transport import free_port, router_config
-from deploy.certs import issue
+from dgmem.common.config import load_config
+from dgmem.common.transport import free_port, router_config
+from dgmem.ops.certs import issue
 from tests.integration.test_stack import _dgmem, _kill_all, _pids
 from tests.wait import wait_until
 
@@ -57,7 +57,7 @@ def test_a_secure_stack_survives_its_router_killed(tmp_path: Path):
     local = ["--config", str(certs / "secure.toml"), "--set",
              f"transport.router=tcp/127.0.0.1:{port}", "--set", f"transport.namespace=s{port}"]
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "2",
+    proc = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "2",
                              "--steps", "6000", "--run-dir", str(run_dir), "--record", *sets],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -67,10 +67,10 @@ def test_a_secure_stack_survives_its_router_killed(tmp_path: Path):
         wait_until(lambda: _committed_nodes(run_dir / "graph.db") >= before["nodes"] // 2,
                    30, "nodes committed to graph.db", interval=0.5)
         committed = _committed_nodes(run_dir / "graph.db")
-        routers = _pids(f"deploy.router --listen tcp/0.0.0.0:{port}")
+        routers = _pids(f"dgmem.ops.router --listen tcp/0.0.0.0:{port}")
         assert len(routers) == 1, routers
         os.kill(routers[0], signal.SIGKILL)
-        wait_until(lambda: (new := _pids(f"deploy.router --listen tcp/0.0.0.0:{port}"))
+        wait_until(lambda: (new := _pids(f"dgmem.ops.router --listen tcp/0.0.0.0:{port}"))
                    and new != routers, 60, "the router restarted", interval=0.5)
         after = wait_until(lambda: (s := _stats(local)) and s["nodes"] > before["nodes"]
                            and s, 120, "the graph answering and growing after the restart",
@@ -113,8 +113,8 @@ def _damaged(path: Path) -> None:
     overwritten with noise."""
     import numpy as np
 
-    from services.memory import DGMem, SqliteStore
-    from services.memory.encoders import make_encoder
+    from dgmem.models.encoders import make_encoder
+    from dgmem.services.memory import DGMem, SqliteStore
     cfg = load_config().memory
     enc = make_encoder(cfg)
     mem = DGMem(cfg, enc, None, SqliteStore(path, enc.name, enc.dim, cfg.commit_interval_s))
@@ -139,7 +139,8 @@ def test_the_memory_service_refuses_a_damaged_graph_db_and_keeps_it(tmp_path: Pa
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     cfg = load_config()
     with zenoh.open(router_config(cfg.transport, endpoint)):
-        r = subprocess.run([sys.executable, "-m", "services.memory", "--run-dir", str(run_dir),
+        r = subprocess.run([sys.executable, "-m", "dgmem.services.memory",
+                            "--run-dir", str(run_dir),
                             "--connect", endpoint], capture_output=True, text=True, timeout=120,
                            cwd=ROOT)
     assert r.returncode == 2, r

@@ -22,10 +22,10 @@ import cv2
 import numpy as np
 import pytest
 
-from common.config import load_config
-from common.transport import free_port
-from deploy.graph_client import query
-from deploy.live.client import FoxgloveClient
+from dgmem.common.config import load_config
+from dgmem.common.transport import free_port
+from dgmem.ops.graph_client import query
+from dgmem.tools.live.client import FoxgloveClient
 from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -80,7 +80,7 @@ def stack(tmp_path_factory):
     sets = ["--set", f"transport.router={endpoint}", "--set", f"transport.namespace=l{port}",
             "--set", "learner.nsteps=128", "--set", "live.camera_hz=0",
             "--set", "live.backlog=8", "--set", "live.snapshot_s=2"]
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
+    proc = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
                              "--steps", "0", "--run-dir", str(run_dir), "--live", str(ws), *sets],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
@@ -192,7 +192,7 @@ def test_dgmem_view_joins_a_running_stack_read_only(stack):
     """``dgmem view --connect``: a second view, a client of the stack's router, serves the
     same graph (its first scene update after a subscription holds the memory's nodes)."""
     ws = free_port()
-    view = subprocess.Popen([sys.executable, "-m", "deploy.cli", "view", "--connect",
+    view = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "view", "--connect",
                              stack.endpoint, "--port", str(ws), "--set",
                              f"transport.namespace={stack.cfg.transport.namespace}",
                              "--set", "live.map=false"],

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from common.transport import free_port
+from dgmem.common.transport import free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -26,7 +26,7 @@ K1 = ["--set", "sim.envs_per_actor=1"]     # STEPS counts on one env per actor
 
 
 def _run(args: list[str], timeout: float) -> None:
-    cmd = [sys.executable, "-m", "deploy.cli", *args]
+    cmd = [sys.executable, "-m", "dgmem.cli", *args]
     for s in SETS:
         cmd += ["--set", s]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -58,7 +58,7 @@ def test_train_and_up_share_the_training_cadence(tmp_path):
 
 
 def test_up_with_two_envs_per_actor_runs_its_quotas_exactly(tmp_path):
-    """``dgmem up`` honours sim.envs_per_actor through the same ActorService (issue 14): 2
+    """``dgmem up`` honours sim.envs_per_actor through the same ActorService: 2
     actors x 2 envs; the per-actor quotas add up to --steps exactly (the last step of an
     actor steps only the envs within its quota), and every update trains on train.actors
     segments whatever K is."""

@@ -1,4 +1,4 @@
-"""A network partition for real (issue 15, part 4): an actor in its own network namespace,
+"""A network partition for real: an actor in its own network namespace,
 joined to the stack's router (on every interface, mutual TLS, user/password, access control)
 by a veth pair, loses its link for 30 s and gets it back.
 
@@ -25,11 +25,11 @@ from pathlib import Path
 
 import pytest
 
-from common import heartbeat, keys, wire
-from common.config import load_config
-from common.messages import Metrics
-from common.transport import free_port, open_client
-from deploy.certs import issue
+from dgmem.common import heartbeat, keys, wire
+from dgmem.common.config import load_config
+from dgmem.common.messages import Metrics
+from dgmem.common.transport import free_port, open_client
+from dgmem.ops.certs import issue
 from tests.integration.test_stack import _kill_all
 from tests.wait import wait_until
 
@@ -91,7 +91,7 @@ class _Viewer:
                       session.declare_subscriber(keys.metrics_all(ns), self._on_metrics)]
 
     def _on_obs(self, s) -> None:  # noqa: ANN001
-        from common.messages import Obs
+        from dgmem.common.messages import Obs
         rec = wire.decode(Obs, s.payload.to_bytes())
         with self.lock:
             self.seqs.append(rec.seq)
@@ -124,7 +124,7 @@ def test_an_actor_partitioned_for_30_s_rejoins_and_what_it_lost_is_counted(netns
             "--set", "learner.nsteps=128", "--set", "learner.segment_wait_s=5",
             "--set", "sim.envs_per_actor=1"]        # the far actor's obs are read one by one
     run_dir, far_dir = tmp_path / "run", tmp_path / "far"
-    stack = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
+    stack = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
                               "--steps", "0", "--run-dir", str(run_dir), *sets, "--set",
                               f"transport.router=tcp/0.0.0.0:{port}", "--set", "train.actors=2"],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -142,7 +142,7 @@ def test_an_actor_partitioned_for_30_s_rejoins_and_what_it_lost_is_counted(netns
             beat_file = far_dir / "heartbeat"
             with open(far_dir / "actor.log", "w") as log:
                 far = subprocess.Popen(
-                    ["ip", "netns", "exec", ns_name, sys.executable, "-m", "deploy.cli",
+                    ["ip", "netns", "exec", ns_name, sys.executable, "-m", "dgmem.cli",
                      "actor", "--id", "part0", "--connect", f"tcp/{host_ip}:{port}",
                      "--run-dir", str(far_dir), *sets], cwd=ROOT, stdout=subprocess.DEVNULL,
                     stderr=log, start_new_session=True,
@@ -238,7 +238,7 @@ def test_a_robot_partitioned_with_its_actor_stops_within_the_watchdog_and_rejoin
     sets = ["--config", str(certs / "secure.toml"), "--set", f"transport.namespace={namespace}"]
     run_dir, far_dir = tmp_path / "run", tmp_path / "far"
     far_dir.mkdir()
-    stack = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "0",
+    stack = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "0",
                               "--steps", "0", "--run-dir", str(run_dir), *sets, "--set",
                               f"transport.router=tcp/0.0.0.0:{port}"],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -260,9 +260,9 @@ def test_a_robot_partitioned_with_its_actor_stops_within_the_watchdog_and_rejoin
         session = wait_until(lambda: _try_open(cfg), 60, "a viewer session", interval=0.5)
         with session:
             view = _Viewer(session, namespace, "part0")
-            in_ns("driver.log", "-m", "deploy.robot_sim", "--robot-key", "bot", "--identity",
+            in_ns("driver.log", "-m", "dgmem.ops.robot_sim", "--robot-key", "bot", "--identity",
                   "tb4", "--connect", far, "--trace", str(trace), *sets)
-            in_ns("actor.log", "-m", "deploy.cli", "actor", "--robot", "zenoh", "--robot-key",
+            in_ns("actor.log", "-m", "dgmem.cli", "actor", "--robot", "zenoh", "--robot-key",
                   "bot,command=velocity", "--id", "part0", "--connect", far, "--run-dir",
                   str(far_dir), *sets, env={heartbeat.ENV: str(beat_file)})
             wait_until(lambda: view.n_obs() >= 10 and len(_trace(trace)) > 20, 120,

@@ -1,6 +1,6 @@
 """The recorder as a real process on loopback, then replay of what it wrote.
 
-A router of the test's own on a free port, ``python -m deploy.recorder`` as a subprocess, a
+A router of the test's own on a free port, ``python -m dgmem.ops.recorder`` as a subprocess, a
 known number of ``obs`` (real JPEGs from the simulator), ``goal``, ``graph`` and ``metrics``
 messages plus one garbage payload; SIGINT; then the MCAP file is read back with the mcap
 reader (channels, schema names, exact counts) and replayed into a graph that must match
@@ -26,18 +26,18 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from common import keys, wire
-from common.config import Config, load_config
-from common.errors import InvalidInput
-from common.messages import Goal, GraphChange, Metrics, Obs
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
-from common.transport import free_port, open_client, reliable_publisher, router_config
-from deploy.recorder import SCENE_CHANGES_TOPIC, SCENE_TOPIC, McapRecorder
-from deploy.replay import InvalidRecording, protobuf_class, replay
-from services.actor.sim.world import make_robot
-from services.memory.dgmem import DGMem
-from services.memory.encoders import make_encoder
-from services.memory.scorers import make_scorer
+from dgmem.common import keys, wire
+from dgmem.common.config import Config, load_config
+from dgmem.common.errors import InvalidInput
+from dgmem.common.messages import Goal, GraphChange, Metrics, Obs
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+from dgmem.common.transport import free_port, open_client, reliable_publisher, router_config
+from dgmem.models.encoders import make_encoder
+from dgmem.ops.recorder import SCENE_CHANGES_TOPIC, SCENE_TOPIC, McapRecorder
+from dgmem.ops.replay import InvalidRecording, protobuf_class, replay
+from dgmem.services.actor.sim.world import make_robot
+from dgmem.services.memory.dgmem import DGMem
+from dgmem.services.memory.scorers import make_scorer
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -102,7 +102,7 @@ class _Lines:
 
 def _start_recorder(out: Path, endpoint: str, log: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "deploy.recorder", "--out", str(out), "--namespace", NS,
+        [sys.executable, "-m", "dgmem.ops.recorder", "--out", str(out), "--namespace", NS,
          "--connect", endpoint], cwd=ROOT, stdout=subprocess.PIPE, stderr=log.open("w"),
         text=True)
 
@@ -277,7 +277,7 @@ def test_recorder_stops_on_sigterm_with_a_complete_empty_file(cfg, tmp_path):
 
 
 def test_recorder_exits_2_when_no_router_answers(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "deploy.recorder", "--out",
+    r = subprocess.run([sys.executable, "-m", "dgmem.ops.recorder", "--out",
                         str(tmp_path / "x.mcap"), "--connect",
                         f"tcp/127.0.0.1:{free_port()}"], cwd=ROOT, capture_output=True,
                        text=True, timeout=30, check=False)

@@ -1,5 +1,5 @@
-"""Secure multi-host over real Zenoh on loopback (issue 15, part 3): a router with mutual TLS,
-user/password and the per-role access control of ``common.security``, refusing clients
+"""Secure multi-host over real Zenoh on loopback: a router with mutual TLS,
+user/password and the per-role access control of ``dgmem.common.security``, refusing clients
 without a certificate, with another CA's or with wrong credentials, and denying an
 authenticated actor what is not its job while the stack goes on.
 
@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 import zenoh
 
-from common import keys, wire
-from common.config import Config, load_config
-from common.errors import TransportError
-from common.transport import ZenohBus, free_port, open_client, router_config
-from deploy.certs import issue
+from dgmem.common import keys, wire
+from dgmem.common.config import Config, load_config
+from dgmem.common.errors import TransportError
+from dgmem.common.transport import ZenohBus, free_port, open_client, router_config
+from dgmem.ops.certs import issue
 from tests.memory_obs import make_obs, unit
 from tests.wait import wait_until
 
@@ -207,8 +207,8 @@ def test_an_actor_cannot_answer_graph_queries_and_the_memory_still_does(certs: P
     """A real memory service; an authenticated actor declares a queryable on every graph
     query and publishes obs as another actor: ``dgmem graph`` (identity graph) still gets
     only the memory's answers, and the graph holds only the honest actor's nodes."""
-    from deploy.graph_client import query
-    from services.memory.service import MemoryService
+    from dgmem.ops.graph_client import query
+    from dgmem.services.memory.service import MemoryService
     port = free_port()
     cfg = secure_cfg(certs, port)
     stop = threading.Event()
@@ -259,7 +259,7 @@ def _step_until(mem, stop: threading.Event) -> None:  # noqa: ANN001
 # -- a router beyond loopback ---------------------------------------------------------------------
 
 def _router_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "deploy.router", *args]
+    return [sys.executable, "-m", "dgmem.ops.router", *args]
 
 
 def test_a_router_beyond_loopback_without_tls_is_refused_unless_insecure():
@@ -282,7 +282,7 @@ def test_a_router_beyond_loopback_without_tls_is_refused_unless_insecure():
 
 def test_dgmem_up_refuses_the_same_before_starting_anything(tmp_path: Path):
     port = free_port()
-    r = subprocess.run([sys.executable, "-m", "deploy.cli", "up", "--actors", "1", "--steps",
+    r = subprocess.run([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1", "--steps",
                         "10", "--run-dir", str(tmp_path / "run"), "--set",
                         f"transport.router=tcp/0.0.0.0:{port}"],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
@@ -294,7 +294,7 @@ def test_dgmem_up_refuses_the_same_before_starting_anything(tmp_path: Path):
 
 def test_dgmem_up_refuses_actors_the_acl_does_not_list(certs: Path, tmp_path: Path):
     port = free_port()
-    r = subprocess.run([sys.executable, "-m", "deploy.cli", "up", "--actors", "3", "--steps",
+    r = subprocess.run([sys.executable, "-m", "dgmem.cli", "up", "--actors", "3", "--steps",
                         "10", "--run-dir", str(tmp_path / "run"), "--config",
                         str(certs / "secure.toml"), "--set",
                         f"transport.router=tcp/127.0.0.1:{port}"],
@@ -312,9 +312,9 @@ def test_a_robot_driver_and_its_actor_work_under_the_acl_and_others_cannot(tmp_p
     actor ``actor0`` driving it through the adapter (camera, odometry, commands, its
     liveliness token and query) over mutual TLS; a viewer's e-stop is denied, and the
     ``graph`` identity hears nothing of the robot."""
-    from common.robot import TURN_LEFT
-    from services.actor.robots.factory import make_robot
-    from services.actor.robots.spec import RobotSpec
+    from dgmem.common.robot import TURN_LEFT
+    from dgmem.services.actor.robots.factory import make_robot
+    from dgmem.services.actor.robots.spec import RobotSpec
     from tests.integration.robots.conftest import FAST_ROBOT, Driver, driver_sets
     certs = tmp_path / "certs"
     issue(certs, ["actor0"], robots=["tb4"], robot_keys=["bot/**"], passwords=True)

@@ -13,15 +13,15 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common.config import load_config
-from common.transport import client_config, free_port
+from dgmem.common.config import load_config
+from dgmem.common.transport import client_config, free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.integration
 
 
 def _dgmem(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "dgmem.cli", *args], capture_output=True,
                           text=True, timeout=timeout, cwd=ROOT)
 
 
@@ -53,7 +53,7 @@ def stack(tmp_path):
             "--set", f"transport.namespace=t{port}",
             "--set", "sim.envs_per_actor=1"]   # per-actor channels and counts below
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "2",
+    proc = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "2",
                              "--steps", "2500", "--run-dir", str(run_dir), "--record", *sets],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -83,7 +83,7 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
         for payload in (b"\x00garbage", b"\x93\x01\x02\x03", b"{}" * 10):
             s.put(key, payload)
     # an actor is SIGKILLed; the supervisor restarts it
-    victims = _pids(f"services.actor .*--run-dir {run_dir} .*--id actor0")
+    victims = _pids(f"dgmem.services.actor .*--run-dir {run_dir} .*--id actor0")
     assert victims, "actor0 not found"
     os.kill(victims[0], signal.SIGKILL)
     out, err = proc.communicate(timeout=300)
@@ -130,7 +130,7 @@ def test_a_killed_memory_service_restarts_and_reopens_its_graph(tmp_path):
     run_dir = tmp_path / "run"
     # a budget that outlasts the polling below on a loaded machine: the kill must land while
     # the run is still stepping (with 1,500 steps it once finished first: no restart to see)
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
+    proc = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
                              "--steps", "5000", "--run-dir", str(run_dir), *sets],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -142,7 +142,7 @@ def test_a_killed_memory_service_restarts_and_reopens_its_graph(tmp_path):
                 break
             time.sleep(1)
         time.sleep(1.5)                            # past one commit interval
-        mem = _pids(f"services.memory .*--run-dir {run_dir}")
+        mem = _pids(f"dgmem.services.memory .*--run-dir {run_dir}")
         assert mem, "memory service not found"
         os.kill(mem[0], signal.SIGKILL)
         out, err = proc.communicate(timeout=300)
@@ -185,19 +185,20 @@ def test_a_mixed_run_with_the_reference_robot_driver(tmp_path, mode):
             "--set", f"transport.namespace=m{port}",
             "--set", "sim.envs_per_actor=1"]   # 2 tracks: one sim env, one robot
     run_dir = tmp_path / "run"
-    up = subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
+    up = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
                            "--robot", "bot" if mode == "native" else "bot,mode=ros2dds",
                            "--steps", "500", "--run-dir", str(run_dir), "--record", *sets],
                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                           start_new_session=True)
     driver = None
     try:
-        from common.transport import router_reachable
+        from dgmem.common.transport import router_reachable
         deadline = time.time() + 30
         while not router_reachable(endpoint, 0.2) and time.time() < deadline:
             time.sleep(0.2)
         extra = [] if mode == "native" else ["--ros2", "--bridge", "ros2dds"]
-        driver = subprocess.Popen([sys.executable, "-m", "deploy.robot_sim", "--robot-key", "bot",
+        driver = subprocess.Popen([sys.executable, "-m", "dgmem.ops.robot_sim",
+                                   "--robot-key", "bot",
                                    "--connect", endpoint, *extra], cwd=ROOT,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                   start_new_session=True)

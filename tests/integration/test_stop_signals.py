@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from common.transport import free_port
+from dgmem.common.transport import free_port
 from tests import signal_burst
 from tests.wait import wait_until
 
@@ -75,7 +75,7 @@ def _start_stack(run_dir: Path) -> subprocess.Popen:
     sets = ["--set", f"transport.router=tcp/127.0.0.1:{port}",
             "--set", f"transport.namespace=s{port}", "--set", "sim.envs_per_actor=1",
             "--set", f"stack.stop_deadline_s={STOP_DEADLINE_S}"]
-    return subprocess.Popen([sys.executable, "-m", "deploy.cli", "up", "--actors", "1",
+    return subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
                              "--run-dir", str(run_dir), *sets], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             stdin=subprocess.DEVNULL, start_new_session=True)
@@ -154,7 +154,7 @@ def test_a_stack_never_outlives_its_stop(how, tmp_path):
 
 STUCK = """
 import sys, threading, time
-from common.signals import stop_on_signals
+from dgmem.common.signals import stop_on_signals
 stop = stop_on_signals(threading.Event(), deadline_s=float(sys.argv[1]))
 print("ready", flush=True)
 while True:          # a loop that never looks at the stop event: stuck, as far as stopping goes
@@ -169,7 +169,7 @@ def test_a_process_that_ignores_its_stop_ends_at_its_deadline():
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(30)
-        from common.signals import DEADLINE_EXIT
+        from dgmem.common.signals import DEADLINE_EXIT
         assert rc == DEADLINE_EXIT
         assert "stop deadline of 1 s passed" in proc.stderr.read()   # type: ignore[union-attr]
     finally:

@@ -1,4 +1,4 @@
-"""K envs in one actor process over the in-process bus (issue 14): the actor service, the
+"""K envs in one actor process over the in-process bus: the actor service, the
 memory service's obs_batch ingest and its checks, and a one-env (robot) actor unchanged."""
 
 from __future__ import annotations
@@ -7,14 +7,14 @@ import msgpack
 import numpy as np
 import pytest
 
-from common import keys, wire
-from common.bus import LocalBus
-from common.config import load_config, with_overrides
-from common.messages import Goal, Obs, ObsBatch, Segment
-from services.actor.core import ActorCore
-from services.actor.service import ActorService
-from services.learner.policy import build_policy
-from services.memory.service import MemoryService
+from dgmem.common import keys, wire
+from dgmem.common.bus import LocalBus
+from dgmem.common.config import load_config, with_overrides
+from dgmem.common.messages import Goal, Obs, ObsBatch, Segment
+from dgmem.models.policy import build_policy
+from dgmem.services.actor.core import ActorCore
+from dgmem.services.actor.service import ActorService
+from dgmem.services.memory.service import MemoryService
 from tests.memory_obs import drain, make_obs, unit
 
 NS = "default"
@@ -28,8 +28,8 @@ def cfg():
 
 
 def _actor(cfg, bus: LocalBus, envs: int, ident: str = "a0", budget: int = 0):  # noqa: ANN001, ANN202
-    from services.actor.sim.gridworld import FourRooms
-    from services.memory.encoders import make_encoder
+    from dgmem.models.encoders import make_encoder
+    from dgmem.services.actor.sim.gridworld import FourRooms
     enc = make_encoder(cfg.memory)
     grids = [FourRooms(8, (1, 1), 0.5) for _ in range(envs)]
     core = ActorCore(enc, build_policy(enc.dim, 4, [16], 8), seed=0, envs=envs)
@@ -229,8 +229,8 @@ def test_an_env_id_held_by_another_actor_is_refused(cfg, tmp_path):
 def test_a_recorded_batch_replays_as_one_robot_per_env(tmp_path):
     import time
 
-    from deploy.recorder import McapRecorder
-    from deploy.replay import read_observations
+    from dgmem.ops.recorder import McapRecorder
+    from dgmem.ops.replay import read_observations
     path = tmp_path / "k.mcap"
     with path.open("wb") as f:
         rec = McapRecorder(f, NS)
@@ -248,8 +248,8 @@ def test_the_learner_keeps_the_imitation_batches_of_k_groups_arriving_at_once(cf
     """K envs finish their segments together, so K groups' imitation batches arrive at once:
     every update still trains on train.imitation_batches of them (a bound of 4 groups once
     left the later updates of a K = 8 round without any)."""
-    from common.messages import ImitationBatch
-    from services.learner.service import LearnerService
+    from dgmem.common.messages import ImitationBatch
+    from dgmem.services.learner.service import LearnerService
     from tests.service.test_services import _segment
     cfg = with_overrides(cfg, sim={"envs_per_actor": 8}, train={"actors": 1})
     bus = LocalBus()

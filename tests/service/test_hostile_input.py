@@ -1,5 +1,5 @@
-"""Hostile and malformed input against the real services over the in-process bus (issue 15,
-part 1): every bad message is counted by reason and dropped, the service keeps running and
+"""Hostile and malformed input against the real services over the in-process bus:
+every bad message is counted by reason and dropped, the service keeps running and
 what it stored is unchanged.
 """
 
@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common import keys, wire
-from common.bus import LocalBus
-from common.config import load_config, with_overrides
-from services.memory.service import MemoryService
+from dgmem.common import keys, wire
+from dgmem.common.bus import LocalBus
+from dgmem.common.config import load_config, with_overrides
+from dgmem.services.memory.service import MemoryService
 from tests.memory_obs import drain as _drain
 from tests.memory_obs import make_obs as _obs
 from tests.memory_obs import unit as _unit
@@ -130,7 +130,7 @@ def test_image_headers_are_checked_before_decoding(memory, no_bomb_decoding):
     _drain(mem)
     assert mem.counts["obs"] == 1 and mem.mem.graph.n == 1
     # a localize query with a bomb is an ok=false reply, never a decode
-    from common.messages import LocalizeQuery, QueryError
+    from dgmem.common.messages import LocalizeQuery, QueryError
     r = bus.get(keys.query(NS, "localize"), wire.encode(LocalizeQuery(image=bomb)))
     mem.step()
     err = wire.decode(QueryError, r.poll()[0])
@@ -138,7 +138,7 @@ def test_image_headers_are_checked_before_decoding(memory, no_bomb_decoding):
 
 
 def test_nodes_and_edges_are_paginated(memory):
-    from common.messages import EdgesReply, NodesReply, PageQuery
+    from dgmem.common.messages import EdgesReply, NodesReply, PageQuery
     bus, mem = memory
     dim = mem.mem.encoder.dim
     pub = bus.publisher(keys.obs(NS, "a0"))
@@ -168,8 +168,8 @@ def test_nodes_and_edges_are_paginated(memory):
 
 def test_a_long_query_queue_does_not_starve_ingest(memory):
     """Each step answers a bounded number of queries, then ingests again."""
-    from common.messages import NoParams
-    from services.memory.service import QUERIES_PER_STEP
+    from dgmem.common.messages import NoParams
+    from dgmem.services.memory.service import QUERIES_PER_STEP
     bus, mem = memory
     replies = [bus.get(keys.query(NS, "stats"), wire.encode(NoParams())) for _ in range(60)]
     mem.step()
@@ -179,7 +179,7 @@ def test_a_long_query_queue_does_not_starve_ingest(memory):
 
 
 def test_stats_reports_every_dropped_message_by_reason(memory):
-    from common.messages import NoParams, StatsReply
+    from dgmem.common.messages import NoParams, StatsReply
     bus, mem = memory
     dim = mem.mem.encoder.dim
     pub = bus.publisher(keys.obs(NS, "a0"))
@@ -196,13 +196,13 @@ def test_stats_reports_every_dropped_message_by_reason(memory):
 
 def test_a_forged_weights_announcement_does_not_stop_an_actor_taking_real_versions(cfg,
                                                                                  tmp_path):
-    from common.messages import Segment, WeightsAnnounce, WeightsChunk
-    from services.actor.core import ActorCore
-    from services.actor.service import ActorService
-    from services.actor.sim.gridworld import FourRooms
-    from services.learner.policy import build_policy
-    from services.learner.service import LearnerService
-    from services.memory.encoders import make_encoder
+    from dgmem.common.messages import Segment, WeightsAnnounce, WeightsChunk
+    from dgmem.models.encoders import make_encoder
+    from dgmem.models.policy import build_policy
+    from dgmem.services.actor.core import ActorCore
+    from dgmem.services.actor.service import ActorService
+    from dgmem.services.actor.sim.gridworld import FourRooms
+    from dgmem.services.learner.service import LearnerService
     bus = LocalBus()
     obs_sub = bus.subscribe(keys.obs_all(NS), 4096)
     enc = make_encoder(cfg.memory)
@@ -264,7 +264,7 @@ def test_actor_ids_that_are_not_one_key_chunk_are_counted_drops(memory):
 
 
 def test_bad_input_logging_is_bounded_in_senders():
-    from common.service import BadInput
+    from dgmem.common.service import BadInput
     bad = BadInput()
     for i in range(10_000):
         bad.drop(f"dgmem/default/obs/a{i}", "bad_field", "x")
@@ -273,8 +273,8 @@ def test_bad_input_logging_is_bounded_in_senders():
 
 def test_a_second_memory_service_on_one_graph_is_refused_and_readers_still_open_it(cfg,
                                                                                    tmp_path):
-    from services.memory.errors import StoreError
-    from services.memory.runs import open_memory
+    from dgmem.services.memory.errors import StoreError
+    from dgmem.services.memory.runs import open_memory
     first = MemoryService(cfg, LocalBus(), tmp_path, n_actions=3, scene="studio")
     try:
         dim = first.mem.encoder.dim

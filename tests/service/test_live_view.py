@@ -11,16 +11,16 @@ import sys
 import threading
 from pathlib import Path
 
-from common.bus import LocalBus
-from common.config import load_config
-from deploy.live.client import FoxgloveClient
+from dgmem.common.bus import LocalBus
+from dgmem.common.config import load_config
+from dgmem.tools.live.client import FoxgloveClient
 from tests.wait import wait_until
 
 
 def test_the_expected_robots_channels_exist_before_any_viewer_connects():
     """foxglove-sdk 0.30 advertises a channel created while a client is connected before it
     registers it for that client; channels the view declares before listening avoid that."""
-    from deploy.live.view import LiveView
+    from dgmem.tools.live.view import LiveView
     cfg = load_config(overrides=["sim.envs_per_actor=2", "live.map=false"])
     view = LiveView(cfg, LocalBus(), port=0, actors=["actor0"], robots=["robot0"])
     try:
@@ -42,7 +42,7 @@ def test_the_expected_robots_channels_exist_before_any_viewer_connects():
 
 
 def test_the_view_refuses_a_bad_actor_id_in_one_line():
-    r = subprocess.run([sys.executable, "-m", "deploy.live", "--actors", "actor0,../x",
+    r = subprocess.run([sys.executable, "-m", "dgmem.tools.live", "--actors", "actor0,../x",
                         "--port", "0"], capture_output=True, text=True, timeout=120,
                        cwd=Path(__file__).resolve().parents[2])
     assert r.returncode == 2

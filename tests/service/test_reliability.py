@@ -1,4 +1,4 @@
-"""Reliability against the real services over the in-process bus (issue 15, part 1): bounded
+"""Reliability against the real services over the in-process bus: bounded
 per-actor state, bounded queues that count what they drop, query work budgeted in time,
 a forged metrics counter, a full disk and a stuck child.
 """
@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common import keys, wire
-from common.bus import LocalBus
-from common.config import load_config, with_overrides
-from common.messages import NoParams, StatsReply, WeightsAnnounce
-from services.memory.service import MemoryService
+from dgmem.common import keys, wire
+from dgmem.common.bus import LocalBus
+from dgmem.common.config import load_config, with_overrides
+from dgmem.common.messages import NoParams, StatsReply, WeightsAnnounce
+from dgmem.services.memory.service import MemoryService
 from tests.memory_obs import drain as _drain
 from tests.memory_obs import make_obs as _obs
 from tests.memory_obs import unit as _unit
@@ -130,7 +130,7 @@ def test_per_actor_state_is_bounded_by_memory_max_actors(memory):
 # -- receive queues -------------------------------------------------------------------------------
 
 def test_receive_queues_are_bounded_in_bytes_and_count_what_they_drop():
-    from common.bus import BusOverflow
+    from dgmem.common.bus import BusOverflow
     bus = LocalBus()
     sub = bus.subscribe("k", 100, max_bytes=1000)
     pub = bus.publisher("k", reliable=False)
@@ -165,11 +165,11 @@ def test_the_memory_service_reports_what_its_full_queue_dropped(cfg, tmp_path):
 
 @pytest.mark.integration
 def test_a_zenoh_subscriber_that_stops_draining_counts_every_reliable_message_it_lost():
-    """The issue measured 532 of 1,097 "reliable" messages lost without a word; now every one
+    """Before, 532 of 1,097 "reliable" messages were lost without a word; now every one
     is either received or counted (and the session's thread is never blocked by the queue)."""
     import zenoh
 
-    from common.transport import ZenohBus, free_port, router_config
+    from dgmem.common.transport import ZenohBus, free_port, router_config
     cfg = load_config()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(router_config(cfg.transport, endpoint)):
@@ -199,7 +199,7 @@ def test_a_zenoh_subscriber_that_stops_draining_counts_every_reliable_message_it
 
 def _big_grid(mem: MemoryService, side: int) -> None:
     """A side x side lattice of nodes 0.5 m apart joined by edges (no store writes matter)."""
-    from services.memory.graph import Edge
+    from dgmem.services.memory.graph import Edge
     dim = mem.mem.encoder.dim
     xs, ys = np.meshgrid(np.arange(side) * 0.5, np.arange(side) * 0.5)
     poses = np.stack([xs.ravel(), ys.ravel(), np.zeros(side * side), np.zeros(side * side)], 1)
@@ -215,12 +215,12 @@ def _big_grid(mem: MemoryService, side: int) -> None:
 
 
 def test_path_queries_on_a_huge_graph_do_not_starve_ingest(cfg, tmp_path):
-    """The issue's path query ran unbounded inside the ingest loop; now one step spends at most
+    """A path query once ran unbounded inside the ingest loop; now one step spends at most
     memory.query_budget_s on queries (plus the one under way), a search is cut off at
     memory.query_timeout_s with a "busy, retry" reply, and ingest goes on between."""
     import time
 
-    from common.messages import PathQuery, PathReply, QueryError
+    from dgmem.common.messages import PathQuery, PathReply, QueryError
     cfg = with_overrides(cfg, memory={"query_budget_s": 0.05, "query_timeout_s": 0.1})
     bus = LocalBus()
     mem = MemoryService(cfg, bus, tmp_path, n_actions=3, scene="studio")
@@ -261,7 +261,7 @@ def test_a_forged_env_steps_cannot_end_a_run():
     """The supervisor ended a run at progress.env_steps() >= --steps, summing whatever the
     metrics said. Its own actors now count by their heartbeat files; others only as fast as an
     actor can step."""
-    from deploy.supervisor.progress import Progress
+    from dgmem.ops.supervisor.progress import Progress
     now = [100.0]
     p = Progress(own=frozenset({"actor0", "actor1"}), max_step_rate=1000.0,
                  clock=lambda: now[0])
@@ -289,7 +289,7 @@ def test_a_forged_env_steps_cannot_end_a_run():
 
 
 def test_an_honest_remote_actor_is_counted_in_full():
-    from deploy.supervisor.progress import Progress
+    from dgmem.ops.supervisor.progress import Progress
     now = [0.0]
     p = Progress(max_step_rate=1000.0, clock=lambda: now[0])
     for t in range(1, 11):
@@ -302,8 +302,8 @@ def test_an_honest_remote_actor_is_counted_in_full():
 
 _STUCK = """
 import sys, time, threading
-from common import heartbeat
-from common.service import run_service
+from dgmem.common import heartbeat
+from dgmem.common.service import run_service
 class S:
     n = 0
     def step(self):
@@ -326,8 +326,8 @@ def test_a_stuck_child_is_restarted_and_a_long_operation_is_not(tmp_path):
     import time
     from pathlib import Path
 
-    from deploy.supervisor.children import Child, watch_heartbeats
-    from deploy.supervisor.restart import Restarter
+    from dgmem.ops.supervisor.children import Child, watch_heartbeats
+    from dgmem.ops.supervisor.restart import Restarter
     root = Path(__file__).resolve().parents[2]
     env_argv = [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(root)!r})\n{_STUCK}"]
     stuck = Child("stuck", "memory", env_argv + ["stuck"], tmp_path / "logs" / "stuck.log")
@@ -379,13 +379,13 @@ def small_disk(tmp_path):
 
 
 def test_a_full_disk_keeps_the_pending_batch_reports_it_and_recovers(cfg, small_disk):
-    """The issue: the pending batch was dropped before commit, the rollback hid the error, the
+    """Once, the pending batch was dropped before commit, the rollback hid the error, the
     writer thread exited and the service crash-looped. Now the memory keeps serving, counts and
     logs the failures, retries, and commits everything once space returns; what was committed
     before is never lost."""
     import time
 
-    from services.memory.runs import open_memory
+    from dgmem.services.memory.runs import open_memory
     run, resize = small_disk
     cfg = with_overrides(cfg, memory={"commit_interval_s": 0.1})
     bus = LocalBus()
@@ -461,8 +461,8 @@ def test_a_full_disk_keeps_the_learners_checkpoint_whole_and_the_learner_running
     broadcast, the checkpoint on disk stays the last whole one (no half-written file, no
     temporary left), the failures are counted and logged; when space returns the next
     checkpoint is written."""
-    from services.learner.checkpoint import load_checkpoint
-    from services.learner.service import LearnerService
+    from dgmem.services.learner.checkpoint import load_checkpoint
+    from dgmem.services.learner.service import LearnerService
     from tests.service.test_services import _segment
     run, _resize = small_disk
     cfg = with_overrides(cfg, train={"checkpoint_every": 1})

@@ -13,10 +13,10 @@ import msgspec
 import numpy as np
 import pytest
 
-from common import keys, wire
-from common.bus import BusOverflow, LocalBus, key_matches
-from common.config import load_config, with_overrides
-from common.messages import (
+from dgmem.common import keys, wire
+from dgmem.common.bus import BusOverflow, LocalBus, key_matches
+from dgmem.common.config import load_config, with_overrides
+from dgmem.common.messages import (
     Goal,
     GraphChange,
     ImitationBatch,
@@ -30,11 +30,11 @@ from common.messages import (
     WeightsAnnounce,
     WeightsChunk,
 )
-from services.actor.core import ActorCore
-from services.actor.service import ActorService
-from services.learner.policy import build_policy
-from services.learner.service import LearnerService
-from services.memory.service import MemoryService
+from dgmem.models.policy import build_policy
+from dgmem.services.actor.core import ActorCore
+from dgmem.services.actor.service import ActorService
+from dgmem.services.learner.service import LearnerService
+from dgmem.services.memory.service import MemoryService
 
 NS = "default"
 
@@ -196,8 +196,8 @@ def test_learner_service_updates_per_group_and_serves_weights(cfg, tmp_path):
 
 
 def test_actor_service_acts_applies_weights_and_takes_goals(cfg, tmp_path):
-    from services.actor.sim.gridworld import FourRooms
-    from services.memory.encoders import make_encoder
+    from dgmem.models.encoders import make_encoder
+    from dgmem.services.actor.sim.gridworld import FourRooms
     bus = LocalBus()
     obs_sub = bus.subscribe(keys.obs_all(NS), 256)
     enc = make_encoder(cfg.memory)

@@ -11,11 +11,11 @@ from pathlib import Path
 import cv2
 import pytest
 
-from services.actor.sim.presets import PRESETS
+from dgmem.services.actor.sim.presets import PRESETS
 
 
 def dgmem(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "dgmem.cli", *args], capture_output=True,
                           text=True, timeout=timeout, cwd=Path(__file__).resolve().parents[2])
 
 

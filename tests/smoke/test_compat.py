@@ -19,13 +19,13 @@ FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "v0_1_0"
 
 
 def _dgmem(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "dgmem.cli", *args], capture_output=True,
                           text=True, timeout=timeout)
 
 
 def test_an_old_config_loads_with_one_deprecation_line(caplog):
-    from common.config import load_config
-    with caplog.at_level(logging.WARNING, logger="common.config"):
+    from dgmem.common.config import load_config
+    with caplog.at_level(logging.WARNING, logger="dgmem.common.config"):
         cfg = load_config(FIXTURE / "run" / "config.toml")
     lines = [r.getMessage() for r in caplog.records if "memory.beta" in r.getMessage()]
     assert len(lines) == 1 and "learner.beta" in lines[0]

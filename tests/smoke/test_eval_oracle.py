@@ -16,7 +16,7 @@ RUN = Path(__file__).resolve().parents[1] / "fixtures" / "v0_1_0" / "run"
 
 
 def _eval(run: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", "eval", "--run-dir", str(run),
+    return subprocess.run([sys.executable, "-m", "dgmem.cli", "eval", "--run-dir", str(run),
                            "--episodes", "2", "--seed", "0", "--json", *args],
                           capture_output=True, text=True, timeout=300)
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from common.config import default_config
+from dgmem.common.config import default_config
 from tests.smoke.test_cli import assert_one_line_error, dgmem
 from tests.wait import wait_until
 
@@ -129,7 +129,7 @@ def test_the_exploration_dgmem_cell_never_reads_a_resumed_run(tmp_path: Path):
 
 
 def _start(args: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "deploy.cli", *args], cwd=ROOT,
+    return subprocess.Popen([sys.executable, "-m", "dgmem.cli", *args], cwd=ROOT,
                             stdout=log.open("w"), stderr=subprocess.STDOUT,
                             env={**os.environ, "DGMEM_PROGRESS": "lines"},
                             start_new_session=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from common.transport import free_port
+from dgmem.common.transport import free_port
 from tests.smoke.test_cli import assert_one_line_error, dgmem
 
 

@@ -44,7 +44,7 @@ def test_train_leaves_what_eval_needs_and_resumes(run_dir: Path):
 
 
 def test_train_with_two_envs_per_actor_runs_end_to_end(tmp_path: Path):
-    """2 actors x 2 envs (issue 14): 4 robots, 4 tracks, and the update cadence per env step
+    """2 actors x 2 envs: 4 robots, 4 tracks, and the update cadence per env step
     of one env per actor (each update trains on train.actors = 2 segments)."""
     res = dgmem("train", "--scene", "studio", "--steps", "520", "--run-dir", str(tmp_path),
                 "--json", *FAST[:-2], "--set", "sim.envs_per_actor=2")

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-import common
-from common.config import (
+import dgmem.common
+from dgmem.common.config import (
     DEFAULT_CONFIG_PATH,
     RENAMED,
     SECTIONS,
@@ -23,7 +23,7 @@ from common.config import (
     validate,
     with_overrides,
 )
-from common.errors import ConfigError
+from dgmem.common.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
 OLD_RUN_CONFIG = ROOT / "tests" / "fixtures" / "v0_1_0" / "run" / "config.toml"
@@ -157,14 +157,15 @@ def test_saved_config_loads_back_identical(tmp_path: Path):
     assert load_config(tmp_path / "config.toml") == cfg
 
 
-# -- the default file lives in common/ ------------------------------------------------------
+# -- the default file lives in dgmem/common/ ------------------------------------------------------
 def test_default_file_is_common_package_data():
-    """common/ reads its default from its own package (not from deploy/), and the wheel ships
-    it there."""
+    """dgmem/common/ reads its default from its own package (not from a top-floor folder), and
+    the wheel ships it there."""
     assert DEFAULT_CONFIG_PATH.is_file()
-    assert DEFAULT_CONFIG_PATH.parent == Path(common.__file__).resolve().parent
+    assert DEFAULT_CONFIG_PATH.parent == Path(dgmem.common.__file__).resolve().parent
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    assert DEFAULT_CONFIG_PATH.name in pyproject["tool"]["setuptools"]["package-data"]["common"]
+    data = pyproject["tool"]["setuptools"]["package-data"]
+    assert DEFAULT_CONFIG_PATH.name in data["dgmem.common"]
 
 
 # -- the learning-rate schedule's length ----------------------------------------------------
@@ -183,7 +184,7 @@ def test_total_steps_follows_the_run_by_default(cfg):
 
 def test_the_default_run_decays_the_learning_rate_to_lr_final(cfg):
     """paper: 1e-4 -> 1e-5 linearly over training; here over the run's train.steps."""
-    from services.learner.learner import Learner
+    from dgmem.services.learner.learner import Learner
     learner = Learner(learner_config(cfg), 8, 3, cfg.learner.beta, seed=0)
     learner.c.env_steps = cfg.train.steps // 2
     assert learner.lr_now() == pytest.approx((cfg.learner.lr + cfg.learner.lr_final) / 2)
@@ -192,7 +193,7 @@ def test_the_default_run_decays_the_learning_rate_to_lr_final(cfg):
 
 
 def test_an_open_ended_run_keeps_the_learning_rate(cfg):
-    from services.learner.learner import Learner
+    from dgmem.services.learner.learner import Learner
     open_ended = with_overrides(cfg, train={"steps": 0})
     learner = Learner(learner_config(open_ended), 8, 3, cfg.learner.beta, seed=0)
     learner.c.env_steps = 5_000_000
@@ -202,11 +203,11 @@ def test_an_open_ended_run_keeps_the_learning_rate(cfg):
 # -- renamed keys ---------------------------------------------------------------------------
 def _deprecations(caplog) -> list[str]:
     return [r.getMessage() for r in caplog.records
-            if r.name == "common.config" and "deprecated" in r.getMessage()]
+            if r.name == "dgmem.common.config" and "deprecated" in r.getMessage()]
 
 
 def test_a_run_directory_of_the_previous_release_loads_and_warns_once(caplog):
-    with caplog.at_level(logging.WARNING, logger="common.config"):
+    with caplog.at_level(logging.WARNING, logger="dgmem.common.config"):
         cfg = load_config(OLD_RUN_CONFIG)
     assert cfg.learner.beta == 0.1 and cfg.learner.fc_sizes == [32, 32]
     assert cfg.learner.total_steps == 1_000_000          # what that run was trained with
@@ -217,7 +218,7 @@ def test_a_run_directory_of_the_previous_release_loads_and_warns_once(caplog):
 def test_an_old_key_sets_the_new_one(tmp_path: Path, caplog):
     f = tmp_path / "old.toml"
     f.write_text("[memory]\nbeta = 0.3\n")
-    with caplog.at_level(logging.WARNING, logger="common.config"):
+    with caplog.at_level(logging.WARNING, logger="dgmem.common.config"):
         cfg = load_config(f)
     assert cfg.learner.beta == 0.3
     assert len(_deprecations(caplog)) == 1

@@ -1,12 +1,13 @@
-"""``dgmem gridworld``'s profile (deploy/config/gridworld.toml) lies under the user's values."""
+"""``dgmem gridworld``'s profile (dgmem/research/config/gridworld.toml) lies under the user's
+values."""
 
 from __future__ import annotations
 
 import tomllib
 from pathlib import Path
 
-from common.config import load_config
-from deploy.gridworld_check import GRIDWORLD_PROFILE, load_gridworld_config
+from dgmem.common.config import load_config
+from dgmem.research.gridworld_check import GRIDWORLD_PROFILE, load_gridworld_config
 
 
 def test_the_profile_sets_the_didactic_values():

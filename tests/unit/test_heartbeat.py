@@ -1,11 +1,11 @@
-"""common/heartbeat.py: the file a child's loop rewrites and the supervisor reads."""
+"""dgmem/common/heartbeat.py: the file a child's loop rewrites and the supervisor reads."""
 
 from __future__ import annotations
 
 import os
 import time
 
-from common import heartbeat
+from dgmem.common import heartbeat
 
 
 def test_beats_are_throttled_carry_counters_and_read_back(tmp_path):

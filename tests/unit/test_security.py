@@ -1,6 +1,6 @@
 """Secure multi-host without a network: the [transport.tls/auth/acl] sub-tables of the config,
-the router's access-control rules (``common.security.acl``), the listen check, and the
-certificates ``dgmem certs`` writes (``deploy/certs.py``). Over real Zenoh:
+the router's access-control rules (``dgmem.common.security.acl``), the listen check, and the
+certificates ``dgmem certs`` writes (``dgmem/ops/certs.py``). Over real Zenoh:
 tests/integration/test_security.py."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from common import security
-from common.config import config_docs, load_config
-from common.errors import ConfigError
-from deploy.certs import issue
+from dgmem.common import security
+from dgmem.common.config import config_docs, load_config
+from dgmem.common.errors import ConfigError
+from dgmem.ops.certs import issue
 
 NS = "default"
 P = f"dgmem/{NS}"
@@ -164,7 +164,7 @@ def test_rerunning_keeps_the_ca_and_rotates_the_leaves(tmp_path: Path):
 
 
 def test_dgmem_certs_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys):
-    from deploy.cli import main
+    from dgmem.cli import main
     assert main(["certs", "--out", str(tmp_path / "c"), "--actors", "memory"]) == 2
     assert "memory" in capsys.readouterr().err
     assert main(["certs", "--out", str(tmp_path / "c"), "--actors", "a.b"]) == 2
@@ -179,7 +179,7 @@ def test_a_missing_certificate_is_a_config_error_before_any_network(tmp_path: Pa
     """``dgmem graph`` (identity graph) with a certificate path that does not exist: one
     line naming the file, exit 2 (not 'no stack answered', exit 1), whether or not a router
     is running."""
-    from deploy.cli import main
+    from dgmem.cli import main
     issue(tmp_path, [])
     rc = main(["graph", "stats", "--config", str(tmp_path / "secure.toml"), "--set",
                f"transport.tls.cert={tmp_path}/nope/{{id}}.crt", "--set",

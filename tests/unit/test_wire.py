@@ -11,9 +11,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from common import keys, messages, wire
-from common.errors import InvalidInput
-from common.messages import (
+from dgmem.common import keys, messages, wire
+from dgmem.common.errors import InvalidInput
+from dgmem.common.messages import (
     MESSAGES,
     QUERIES,
     EdgeInfo,
@@ -40,7 +40,7 @@ from common.messages import (
     WeightsAnnounce,
     WeightsChunk,
 )
-from common.wire import WireError, decode, encode
+from dgmem.common.wire import WireError, decode, encode
 
 ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = ROOT / "tests" / "fixtures" / "wire_golden.json"
@@ -252,7 +252,7 @@ def test_golden_bytes_decode_and_reencode_identically():
 
 def test_a_recording_of_the_previous_release_still_decodes():
     """The obs messages in a 0.1.0 recording validate as today's typed records."""
-    from deploy.replay import read_observations
+    from dgmem.ops.replay import read_observations
     got = list(read_observations(ROOT / "tests/fixtures/v0_1_0/stack/recording.mcap"))
     assert len(got) > 100 and all(isinstance(m, Obs) for m in got)
     assert got[0].feature is not None and got[0].true_pose is None
@@ -261,8 +261,8 @@ def test_a_recording_of_the_previous_release_still_decodes():
 def test_the_largest_default_imitation_batch_fits_in_one_message():
     """A batch of ``learner.il_batch_size`` edge walks of ``memory.max_traj_len`` steps of the
     default encoder's features travels whole (it was once dropped as oversized)."""
-    from common.config import load_config
-    from services.memory.encoders import make_encoder
+    from dgmem.common.config import load_config
+    from dgmem.models.encoders import make_encoder
     cfg = load_config()
     B, T, D = cfg.learner.il_batch_size, cfg.memory.max_traj_len, make_encoder(cfg.memory).dim
     b = ImitationBatch(obs=np.zeros((B, T, D), np.float32), goal=np.zeros((B, D), np.float32),

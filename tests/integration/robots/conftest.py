@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common.config import Config, load_config, with_overrides
-from common.transport import free_port, open_client, router_config
+from dgmem.common.config import Config, load_config, with_overrides
+from dgmem.common.transport import free_port, open_client, router_config
 from tests.wait import wait_until
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -65,10 +65,10 @@ def robot_key() -> str:
 
 
 class Driver:
-    """``python -m deploy.robot_sim`` as a subprocess, with its output collected."""
+    """``python -m dgmem.ops.robot_sim`` as a subprocess, with its output collected."""
 
     def __init__(self, args: list[str]) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "deploy.robot_sim", *args], cwd=ROOT,
+        self.proc = subprocess.Popen([sys.executable, "-m", "dgmem.ops.robot_sim", *args], cwd=ROOT,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
         self._ready = threading.Event()
@@ -124,8 +124,8 @@ class OdomTap:
     (namespace = key) both publish odometry on ``KEY/odom``; ``ros2`` picks the decoder."""
 
     def __init__(self, cfg: Config, endpoint: str, key: str) -> None:
-        from services.actor.robots.messages import OdomMsg
-        from services.actor.robots.ros2 import decode_odometry
+        from dgmem.services.actor.robots.messages import OdomMsg
+        from dgmem.services.actor.robots.ros2 import decode_odometry
         self.ros2 = False
         self._decoders = {False: OdomMsg.decode, True: decode_odometry}
         self.session = open_client(cfg.transport, endpoint)

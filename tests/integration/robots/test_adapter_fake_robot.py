@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import zenoh
 
-from common.config import with_overrides
-from common.robot import MOVE_AHEAD, TURN_LEFT
-from common.transport import open_client
-from services.actor.robots.errors import EStopped, RobotUnavailable
-from services.actor.robots.factory import make_robot
-from services.actor.robots.messages import CameraMsg, OdomMsg, decode_cmd
-from services.actor.robots.spec import RobotSpec
+from dgmem.common.config import with_overrides
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT
+from dgmem.common.transport import open_client
+from dgmem.services.actor.robots.errors import EStopped, RobotUnavailable
+from dgmem.services.actor.robots.factory import make_robot
+from dgmem.services.actor.robots.messages import CameraMsg, OdomMsg, decode_cmd
+from dgmem.services.actor.robots.spec import RobotSpec
 from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

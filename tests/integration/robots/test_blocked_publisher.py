@@ -1,7 +1,7 @@
 """A motion command whose put blocks (a congested link) must not hold up the watchdog or an
-e-stop (issue 15): the adapter once published motion while holding the lock its pump thread
+e-stop: the adapter once published motion while holding the lock its pump thread
 needs, and the same send lock as the stop, so a blocked publisher stalled both for as long
-as the put blocked (up to 5 s by the issue's reading)."""
+as the put blocked (up to 5 s, as measured then)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import time
 
 import pytest
 
-from common.config import with_overrides
-from common.robot import MOVE_AHEAD
-from services.actor.robots.errors import EStopped
-from services.actor.robots.factory import make_robot
-from services.actor.robots.spec import RobotSpec
+from dgmem.common.config import with_overrides
+from dgmem.common.robot import MOVE_AHEAD
+from dgmem.services.actor.robots.errors import EStopped
+from dgmem.services.actor.robots.factory import make_robot
+from dgmem.services.actor.robots.spec import RobotSpec
 from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(120)]

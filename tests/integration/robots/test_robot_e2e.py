@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from common.errors import ConfigError
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Robot
-from services.actor.robots.factory import make_robot
-from services.actor.robots.spec import RobotSpec
+from dgmem.common.errors import ConfigError
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Robot
+from dgmem.services.actor.robots.factory import make_robot
+from dgmem.services.actor.robots.spec import RobotSpec
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(120)]
 
@@ -94,7 +94,7 @@ def test_adapter_drives_the_reference_driver(mode, fast_cfg, router, robot_key, 
 
 def test_garbage_on_the_robot_topics_is_counted_and_survived(fast_cfg, router, robot_key,
                                                               start_driver):
-    from common.transport import open_client
+    from dgmem.common.transport import open_client
     start_driver()
     spec = RobotSpec.from_config(robot_key, fast_cfg.robot, connect=router, mode="native")
     with make_robot(spec, fast_cfg) as robot, open_client(fast_cfg.transport, router) as s:

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from common.config import with_overrides
-from common.robot import MOVE_AHEAD, TURN_LEFT
-from services.actor.robots.errors import EStopped, RobotUnavailable
-from services.actor.robots.factory import make_robot
-from services.actor.robots.spec import RobotSpec
+from dgmem.common.config import with_overrides
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT
+from dgmem.services.actor.robots.errors import EStopped, RobotUnavailable
+from dgmem.services.actor.robots.factory import make_robot
+from dgmem.services.actor.robots.spec import RobotSpec
 from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(120)]
@@ -122,8 +122,8 @@ def test_the_driver_halts_when_the_actor_goes_away(fast_robot, router, robot_key
     driver = start_driver(sets=LONG)
     robot_cfg = {**fast_robot, **LONG}
     script = (
-        "from common.config import load_config, with_overrides\n"
-        "from services.actor.robots.factory import make_robot\n"
+        "from dgmem.common.config import load_config, with_overrides\n"
+        "from dgmem.services.actor.robots.factory import make_robot\n"
         f"cfg = with_overrides(load_config(), robot={robot_cfg!r})\n"
         f"r = make_robot({robot_key + ',command=velocity,connect=' + router!r}, cfg)\n"
         "r.observe()\n"

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from common.robot import MOVE_AHEAD
-from services.actor.robots.factory import make_robot
-from services.actor.robots.spec import RobotSpec
+from dgmem.common.robot import MOVE_AHEAD
+from dgmem.services.actor.robots.factory import make_robot
+from dgmem.services.actor.robots.spec import RobotSpec
 
 ROOT = Path(__file__).resolve().parents[3]
 EXAMPLE = ROOT / "examples" / "webcam_robot.py"

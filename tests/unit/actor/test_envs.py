@@ -1,4 +1,4 @@
-"""K envs in one actor, the pure cores (issue 14): the actor core's per-env state, env ids, and
+"""K envs in one actor, the pure cores: the actor core's per-env state, env ids, and
 DGMem / coach batched ingest against one observation at a time."""
 
 from __future__ import annotations
@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from common.config import load_config, with_overrides
-from common.messages import Goal, env_id, env_owner
-from services.actor.core import ActorCore
-from services.learner.policy import build_policy
-from services.memory.coach import Coach
-from services.memory.dgmem import DGMem
+from dgmem.common.config import load_config, with_overrides
+from dgmem.common.messages import Goal, env_id, env_owner
+from dgmem.models.policy import build_policy
+from dgmem.services.actor.core import ActorCore
+from dgmem.services.memory.coach import Coach
+from dgmem.services.memory.dgmem import DGMem
 from tests.memory_obs import make_obs, unit
 
 
@@ -128,7 +128,7 @@ def test_dgmem_batched_ingest_refuses_bad_entries_alone():
                                   ("a0-1", good[:-1], [0, 0, 0, 0], None, None, None),
                                   ("a0-2", good, [np.nan, 0, 0, 0], None, None, None),
                                   ("a0-3", good, [5, 0, 0, 0], None, None, None)]))
-    from common.errors import InvalidInput
+    from dgmem.common.errors import InvalidInput
     assert [isinstance(r, InvalidInput) for r in out] == [False, True, True, False]
     assert mem.stats()["rejected"] == {"feature": 1, "pose": 1}
     assert set(mem.actors) == {"a0-0", "a0-3"}
@@ -164,8 +164,8 @@ def test_coach_batched_ingest_gives_each_env_its_goals_and_segments():
 
 
 def test_batched_checks_agree_with_the_one_by_one_checks():
-    from common.errors import InvalidInput
-    from services.memory.validate import as_feature, as_features, as_pose, as_poses
+    from dgmem.common.errors import InvalidInput
+    from dgmem.services.memory.validate import as_feature, as_features, as_pose, as_poses
     rng = np.random.default_rng(4)
     rows = rng.standard_normal((5, 8)).astype(np.float32) * 3     # not unit: rescaled
     rows[2] = np.nan
@@ -192,11 +192,11 @@ def test_batched_checks_agree_with_the_one_by_one_checks():
 
 
 def test_the_config_bounds_k_and_the_envs_the_memory_must_keep():
-    from common.errors import ConfigError
+    from dgmem.common.errors import ConfigError
     cfg = load_config()
-    assert cfg.sim.envs_per_actor == 4                      # dgmem bench stack (issue 14)
-    from deploy.experiments.runner import PROFILE
-    from deploy.gridworld_check import load_gridworld_config
+    assert cfg.sim.envs_per_actor == 4                      # dgmem bench stack
+    from dgmem.research.experiments.runner import PROFILE
+    from dgmem.research.gridworld_check import load_gridworld_config
     assert load_gridworld_config().sim.envs_per_actor == 1  # their figures were measured so
     assert load_config(profiles=[PROFILE]).sim.envs_per_actor == 1
     assert with_overrides(cfg, sim={"envs_per_actor": 64}, train={"actors": 4}).sim \

@@ -1,11 +1,11 @@
-"""An actor's weights reassembly against forged and unannounced versions (issue 15)."""
+"""An actor's weights reassembly against forged and unannounced versions."""
 
 from __future__ import annotations
 
 import hashlib
 
-from common.messages import WeightsAnnounce, WeightsChunk
-from services.actor.weights_rx import WeightsReceiver
+from dgmem.common.messages import WeightsAnnounce, WeightsChunk
+from dgmem.services.actor.weights_rx import WeightsReceiver
 
 
 def _version(v: int, blob: bytes, n: int = 2) -> tuple[WeightsAnnounce, list[WeightsChunk]]:

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[3]
 SUPERVISOR = """
 import sys, time
 from pathlib import Path
-from deploy.supervisor.children import Child
+from dgmem.ops.supervisor.children import Child
 c = Child("x", "actor", [sys.executable, "-c", "import time; time.sleep(600)"],
           Path(sys.argv[1]))
 c.start()

@@ -10,10 +10,10 @@ from collections.abc import Iterator
 
 import pytest
 
-import deploy.cli
-from common.errors import ConfigError, RuntimeFailure, StackError, TransportError
-from deploy.cli import GROUPS, build_parser, main
-from deploy.cli.options import EXIT_FAILURE, EXIT_USAGE
+import dgmem.cli
+from dgmem.cli import GROUPS, build_parser, main
+from dgmem.cli.options import EXIT_FAILURE, EXIT_USAGE
+from dgmem.common.errors import ConfigError, RuntimeFailure, StackError, TransportError
 
 
 def _commands(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()
@@ -57,18 +57,18 @@ def test_the_tree_is_built_from_the_group_modules():
         # each command's handler lives in the module that registers its parser
         assert func.__module__ in {g.__name__ for g in GROUPS}, (path, func.__module__)
     owner = {p[0]: parser.get_default("func").__module__ for p, parser in leaves}
-    assert owner["up"] == owner["actor"] == owner["view"] == "deploy.cli.stack"
+    assert owner["up"] == owner["actor"] == owner["view"] == "dgmem.cli.stack"
     assert owner["train"] == owner["eval"] == owner["gridworld"] == owner["episodes"] == \
-        "deploy.cli.learning"
-    assert owner["protocol"] == owner["config"] == "deploy.cli.info"
-    assert owner["replay"] == "deploy.cli.replay"
-    assert owner["certs"] == "deploy.cli.certs"
+        "dgmem.cli.learning"
+    assert owner["protocol"] == owner["config"] == "dgmem.cli.info"
+    assert owner["replay"] == "dgmem.cli.replay"
+    assert owner["certs"] == "dgmem.cli.certs"
 
 
 def test_one_group_registers_only_its_own_commands():
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers()
-    deploy.cli.stack.add_parser(sub)
+    dgmem.cli.stack.add_parser(sub)
     assert set(sub.choices) == {"up", "view", "actor"}
 
 
@@ -81,7 +81,7 @@ def test_one_group_registers_only_its_own_commands():
 def test_an_error_is_one_line_and_its_exit_code(monkeypatch, capsys, exc, code):
     def fail(args):
         raise exc
-    monkeypatch.setattr(deploy.cli.info, "cmd_protocol", fail)
+    monkeypatch.setattr(dgmem.cli.info, "cmd_protocol", fail)
     # the parser binds the handler when it is built, so patch before main builds it
     assert main(["protocol"]) == code
     err = capsys.readouterr().err
@@ -89,23 +89,23 @@ def test_an_error_is_one_line_and_its_exit_code(monkeypatch, capsys, exc, code):
 
 
 def test_the_stack_failure_is_a_runtime_failure():
-    from deploy.supervisor import StackFailed
+    from dgmem.ops.supervisor import StackFailed
     assert issubclass(StackFailed, RuntimeFailure) and issubclass(StackFailed, StackError)
     assert not issubclass(TransportError, ConfigError)
 
 
 def test_up_hands_the_supervisor_typed_options(monkeypatch, tmp_path, capsys):
-    import deploy.supervisor
+    import dgmem.ops.supervisor
     seen = {}
 
     def fake_up(cfg, opts):
         seen.update(cfg=cfg, opts=opts)
         return {"env_steps": 0}
-    monkeypatch.setattr(deploy.supervisor, "up", fake_up)
+    monkeypatch.setattr(dgmem.ops.supervisor, "up", fake_up)
     assert main(["up", "--actors", "3", "--robot", "bot/a", "--steps", "7", "--only",
                  "memory,actors", "--run-dir", str(tmp_path), "--record"]) == 0
     opts = seen["opts"]
-    assert isinstance(opts, deploy.supervisor.UpOptions)
+    assert isinstance(opts, dgmem.ops.supervisor.UpOptions)
     assert (opts.actors, opts.steps, opts.robots, opts.record) == (3, 7, ("bot/a",), True)
     assert opts.roles == {"memory", "actors"} and opts.run_dir == tmp_path
     assert seen["cfg"].train.actors == 4               # the learner waits for every actor
@@ -113,4 +113,4 @@ def test_up_hands_the_supervisor_typed_options(monkeypatch, tmp_path, capsys):
     assert main(["up", "--run-dir", str(tmp_path)]) == 0
     cfg, opts = seen["cfg"], seen["opts"]
     assert (opts.actors, opts.steps) == (cfg.train.actors, cfg.train.steps)
-    assert opts.roles == set(deploy.supervisor.ROLES) and opts.connect is None
+    assert opts.roles == set(dgmem.ops.supervisor.ROLES) and opts.connect is None

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from common.messages import NodeInfo, NodesReply
-from deploy.graph_client import all_pages
+from dgmem.common.messages import NodeInfo, NodesReply
+from dgmem.ops.graph_client import all_pages
 
 
 def test_all_pages_joins_every_page_of_a_paginated_query():

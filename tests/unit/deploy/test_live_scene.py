@@ -8,10 +8,10 @@ import json
 
 from foxglove.messages import Color, FrameTransforms, SceneUpdate
 
-from common.messages import EdgeInfo, GraphChange, NodeInfo
-from deploy.live.client import _message_class
-from deploy.live.layout import SHIPPED, layout_json
-from deploy.live.scene import GraphModel, marker_update, transforms, visit_color
+from dgmem.common.messages import EdgeInfo, GraphChange, NodeInfo
+from dgmem.tools.live.client import _message_class
+from dgmem.tools.live.layout import SHIPPED, layout_json
+from dgmem.tools.live.scene import GraphModel, marker_update, transforms, visit_color
 
 
 def _decode(msg, cls):
@@ -92,7 +92,7 @@ def test_markers_and_frames():
 
 def test_the_shipped_layout_is_the_generated_one():
     assert SHIPPED.read_text() == layout_json(), \
-        "deploy/foxglove_layout.json is stale: run python -m deploy.live.layout"
+        "dgmem/tools/live/foxglove_layout.json is stale: run python -m dgmem.tools.live.layout"
     doc = json.loads(SHIPPED.read_text())
     text = json.dumps(doc)
     for topic in ("/dgmem/graph/scene", "/dgmem/actor0-0/camera", "/dgmem/actor1-3/pose",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import cv2
 
-from deploy.plots import TITLE_H, _curve, graph_scale, render_graph
+from dgmem.tools.plots import TITLE_H, _curve, graph_scale, render_graph
 
 
 def test_the_graph_plot_scale_follows_the_house():

@@ -1,4 +1,4 @@
-"""Progress output (deploy/progressbar.py): a bar on a terminal, plain lines elsewhere, never
+"""Progress output (dgmem/ops/progressbar.py): a bar on a terminal, plain lines elsewhere, never
 on stdout."""
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-from deploy.progressbar import ProgressBar, duration
+from dgmem.ops.progressbar import ProgressBar, duration
 
 ROOT = Path(__file__).resolve().parents[3]
-BENCH = [sys.executable, "-m", "deploy.cli", "bench", "sim", "--resolutions", "16,24",
+BENCH = [sys.executable, "-m", "dgmem.cli", "bench", "sim", "--resolutions", "16,24",
          "--steps", "10", "--json"]
 
 

@@ -7,10 +7,10 @@ import io
 
 from mcap.reader import make_reader
 
-from common import keys, wire
-from common.messages import GraphChange
-from deploy.recorder import SCENE_CHANGES_TOPIC, SCENE_TOPIC, McapRecorder
-from deploy.replay import protobuf_class
+from dgmem.common import keys, wire
+from dgmem.common.messages import GraphChange
+from dgmem.ops.recorder import SCENE_CHANGES_TOPIC, SCENE_TOPIC, McapRecorder
+from dgmem.ops.replay import protobuf_class
 
 NS = "scn"
 S = 1_000_000_000

@@ -8,15 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from common.config import Config
-from common.errors import ConfigError
-from deploy.supervisor import ROLES, RestartPolicy, UpOptions, parse_roles
-from deploy.supervisor.children import Child, build_children, by_kind
-from deploy.supervisor.progress import Progress
-from deploy.supervisor.restart import Restarter
-from deploy.supervisor.shutdown import STOP_ORDER
-from deploy.supervisor.status import StatusLine
-from deploy.supervisor.summary import steady_steps_per_s
+from dgmem.common.config import Config
+from dgmem.common.errors import ConfigError
+from dgmem.ops.supervisor import ROLES, RestartPolicy, UpOptions, parse_roles
+from dgmem.ops.supervisor.children import Child, build_children, by_kind
+from dgmem.ops.supervisor.progress import Progress
+from dgmem.ops.supervisor.restart import Restarter
+from dgmem.ops.supervisor.shutdown import STOP_ORDER
+from dgmem.ops.supervisor.status import StatusLine
+from dgmem.ops.supervisor.summary import steady_steps_per_s
 
 
 def test_backoff_doubles_up_to_the_cap_then_gives_up():
@@ -118,7 +118,7 @@ def test_children_start_in_order(cfg: Config, tmp_path: Path):
     live = build_children(cfg, UpOptions(run_dir=tmp_path, actors=1, steps=0, live=8799),
                           "tcp/127.0.0.1:7999", set(ROLES))
     assert [k.name for k in live] == ["router", "live", "memory", "learner", "actor0"]
-    assert live[1].argv[2:7] == ["deploy.live", "--connect", "tcp/127.0.0.1:7999", "--port",
+    assert live[1].argv[2:7] == ["dgmem.tools.live", "--connect", "tcp/127.0.0.1:7999", "--port",
                                  "8799"]
     assert live[1].argv[-2:] == ["--actors", "actor0"]     # declared before a viewer connects
     bots = build_children(cfg, UpOptions(run_dir=tmp_path, actors=2, steps=0, live=8799,

@@ -1,16 +1,17 @@
-"""TensorBoard scalars (common/scalars.py): the learner's, dgmem train's and the stack's event
-files hold what the issue lists, read back with the protobuf classes tensorboardX ships."""
+"""TensorBoard scalars (dgmem/common/scalars.py): the learner's, dgmem train's and the stack's
+event files hold the scalars docs/learning.md lists, read back with the protobuf classes
+tensorboardX ships."""
 
 from __future__ import annotations
 
 import math
 
-from common import keys
-from common.config import with_overrides
-from common.scalars import Scalars, read_scalars, tb_dir
-from deploy.stack_scalars import StackScalars
-from deploy.supervisor.progress import Progress
-from deploy.train import Trainer, _loop, make_world
+from dgmem.common import keys
+from dgmem.common.config import with_overrides
+from dgmem.common.scalars import Scalars, read_scalars, tb_dir
+from dgmem.ops.stack_scalars import StackScalars
+from dgmem.ops.supervisor.progress import Progress
+from dgmem.ops.train import Trainer, _loop, make_world
 
 
 def test_a_training_run_writes_the_listed_scalars(cfg, tmp_path):

@@ -6,7 +6,7 @@ import shutil
 import sqlite3
 from pathlib import Path
 
-from services.memory import DGMem, SqliteStore
+from dgmem.services.memory import DGMem, SqliteStore
 from tests.unit.memory.conftest import FeatureEncoder, memory_cfg, orthogonal_features
 
 DIM = 16

@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from common.errors import InvalidInput
-from common.robot import TURN_LEFT, TURN_RIGHT
-from deploy.eval_oracle import (
+from dgmem.common.errors import InvalidInput
+from dgmem.common.robot import TURN_LEFT, TURN_RIGHT
+from dgmem.models.policy import PolicyNet
+from dgmem.navigation.navigator import Navigator
+from dgmem.navigation.oracle import (
     EpisodeTrace,
     ExpertDriver,
     NodeTruth,
@@ -18,10 +20,8 @@ from deploy.eval_oracle import (
     node_positions,
     parse_oracles,
 )
-from services.actor.sim.expert import Expert
-from services.actor.sim.groundtruth import FLOOR, OBSTACLE, GridSpec, GroundTruth
-from services.learner.navigator import Navigator
-from services.learner.policy import PolicyNet
+from dgmem.services.actor.sim.expert import Expert
+from dgmem.services.actor.sim.groundtruth import FLOOR, OBSTACLE, GridSpec, GroundTruth
 
 RES = 0.1
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from common.config import load_config, with_overrides
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
-from deploy.experiments.explore import Curve, Straight, _policy_point
-from services.actor.sim.odometry import Odometry, PoseReadings, make_odometry
-from services.learner.curiosity import ForwardDynamics, ReturnScale
+from dgmem.common.config import load_config, with_overrides
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+from dgmem.research.baselines.curiosity import ForwardDynamics, ReturnScale
+from dgmem.research.experiments.explore import Curve, Straight, _policy_point
+from dgmem.services.actor.sim.odometry import Odometry, PoseReadings, make_odometry
 
 
 def test_straight_moves_ahead_until_a_collision_then_turns_one_way_a_random_count():
@@ -103,7 +103,7 @@ def test_zero_tau_is_exact_under_both_models_and_the_config_picks_one():
 
 @pytest.fixture(scope="module")
 def studio():
-    from deploy.experiments.navigate import House
+    from dgmem.research.experiments.navigate import House
     cfg = with_overrides(load_config(), sim={"preset": "studio"},
                          experiment={"dagger_iterations": 2, "dagger_decay": 0.0,
                                      "dagger_epochs": 1},
@@ -114,7 +114,7 @@ def studio():
 
 
 def test_expert_demonstrations_all_arrive_with_valid_labels(studio):
-    from deploy.experiments.navigate import expert_demos
+    from dgmem.research.experiments.navigate import expert_demos
     trajs, stats = expert_demos(studio, 4, seed=0, log=lambda m: None)
     assert stats["demos"] == 4 and stats["expert_failed"] == 0
     for t in trajs:
@@ -124,7 +124,7 @@ def test_expert_demonstrations_all_arrive_with_valid_labels(studio):
 
 
 def test_dagger_round_zero_is_the_expert_and_later_rounds_label_the_policys_states(studio):
-    from deploy.experiments.navigate import train_dagger
+    from dgmem.research.experiments.navigate import train_dagger
     trace: list[tuple] = []
     _, stats = train_dagger(studio, 60, seed=0, log=lambda m: None, trace=trace)
     assert stats["env_steps"] == 60 and len(trace) == 60
@@ -141,8 +141,8 @@ def test_dagger_round_zero_is_the_expert_and_later_rounds_label_the_policys_stat
 
 
 def test_the_policy_is_dgmem_s_network_conditioned_on_the_goal_feature(studio):
-    from deploy.experiments.navigate import _new_policy
-    from services.learner.policy import PolicyNet
+    from dgmem.models.policy import PolicyNet
+    from dgmem.research.experiments.navigate import _new_policy
     net = _new_policy(studio.cfg, studio.enc.dim, 3, 0)
     assert isinstance(net, PolicyNet) and net.feature_dim == studio.enc.dim
     obs = torch.zeros(1, studio.enc.dim)
@@ -154,7 +154,7 @@ def test_the_policy_is_dgmem_s_network_conditioned_on_the_goal_feature(studio):
 
 
 def test_the_random_reference_acts_uniformly_with_the_policys_interface():
-    from deploy.experiments.navigate import RandomPolicy
+    from dgmem.research.experiments.navigate import RandomPolicy
     pol = RandomPolicy(3)
     gen = torch.Generator().manual_seed(0)
     h = pol.initial_state(1)
@@ -177,8 +177,8 @@ def test_training_pairs_come_from_the_baselines_own_ranges_when_set(studio):
 
 
 def test_a_cell_with_its_own_training_pairs_is_another_cell_and_dgmem_refuses_them():
-    from common.errors import InvalidInput
-    from deploy.experiments.runner import cells
+    from dgmem.common.errors import InvalidInput
+    from dgmem.research.experiments.runner import cells
     plain, = cells("navigate", ["ppo_dense"], ["studio"], [0], 2000)
     near, = cells("navigate", ["ppo_dense"], ["studio"], [0], 2000, pairs=[1.0, 2.0])
     assert plain.name == "ppo_dense__studio__s0__2000"
@@ -197,7 +197,7 @@ def test_a_cell_with_its_own_training_pairs_is_another_cell_and_dgmem_refuses_th
 
 
 def test_the_config_refuses_training_ranges_that_do_not_increase():
-    from common.errors import ConfigError
+    from dgmem.common.errors import ConfigError
     with pytest.raises(ConfigError, match="train_distance_bins"):
         load_config(overrides=["experiment.train_distance_bins=[2.0, 1.0]"])
     assert load_config(overrides=["experiment.train_distance_bins=[1.0, 2.0]"]) \
@@ -207,7 +207,7 @@ def test_the_config_refuses_training_ranges_that_do_not_increase():
 def test_pairs_never_put_the_robot_where_its_body_touches_an_obstacle(studio):
     """The ground truth's reachable raster and the robot's collision check can disagree at
     an obstacle's edge (a villa cell did): a pose the robot refuses is drawn again."""
-    from deploy.evaluate import _episodes
+    from dgmem.navigation.episodes import draw_episodes
     xs = [studio.gt.sample_pose(np.random.default_rng(k))[0] for k in range(50)]
     mid = float(np.median(xs))
     refused: list[tuple[float, float]] = []
@@ -217,11 +217,11 @@ def test_pairs_never_put_the_robot_where_its_body_touches_an_obstacle(studio):
         if not ok:
             refused.append((x, y))
         return ok
-    eps = _episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0), free)
+    eps = draw_episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0), free)
     assert len(eps) == 6 and refused
     assert all(s[0] > mid and g[0] > mid for s, g, _ in eps)
-    plain = _episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0))
-    same = _episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0),
+    plain = draw_episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0))
+    same = draw_episodes(studio.gt, 6, [1.0, 3.0, 5.0], np.random.default_rng(0),
                      lambda x, y: True)
     assert plain == same                           # nothing refused: the same draws
     for s, g, _ in studio.pairs(4, np.random.default_rng(1)):
@@ -229,7 +229,7 @@ def test_pairs_never_put_the_robot_where_its_body_touches_an_obstacle(studio):
 
 
 def test_point_goal_is_distance_and_bearing_in_the_robot_frame():
-    from deploy.experiments.navigate import point_goal
+    from dgmem.research.experiments.navigate import point_goal
     ahead = point_goal((1.0, 1.0, 0.0), (3.0, 1.0, 0.0), 8)
     assert ahead.shape == (8,) and ahead.dtype == np.float32
     assert np.allclose(ahead[:3], [1.0, 1.0, 0.0], atol=1e-6) and not ahead[3:].any()
@@ -239,7 +239,7 @@ def test_point_goal_is_distance_and_bearing_in_the_robot_frame():
 
 
 def test_ppo_point_is_told_the_goal_from_its_pose_at_every_step(studio):
-    from deploy.experiments.navigate import RandomPolicy, evaluate_policy, point_goal
+    from dgmem.research.experiments.navigate import RandomPolicy, evaluate_policy, point_goal
 
     class Recording(RandomPolicy):
         def act(self, obs, goal, h, start=None, greedy=False, generator=None):
@@ -256,14 +256,14 @@ def test_ppo_point_is_told_the_goal_from_its_pose_at_every_step(studio):
 
 
 def test_ppo_point_is_a_sanity_check_never_run_by_default():
-    from deploy.experiments.runner import NAV_DEFAULT, NAV_METHODS
+    from dgmem.research.experiments.runner import NAV_DEFAULT, NAV_METHODS
     assert "ppo_point" in NAV_METHODS and "ppo_point" not in NAV_DEFAULT
     assert {"dgmem", "bc", "dagger", "ppo_dense", "ppo_sparse", "random"} == set(NAV_DEFAULT)
 
 
 def test_the_ppo_baselines_learn_at_their_own_constant_rate_or_the_learners(studio):
-    from deploy.experiments.navigate import train_ppo
-    from deploy.experiments.runner import ppo_lr_of
+    from dgmem.research.experiments.navigate import train_ppo
+    from dgmem.research.experiments.runner import ppo_lr_of
     assert ppo_lr_of(studio.cfg) is None                       # the default: plain names
     orig = studio.cfg
     own = with_overrides(orig, experiment={"ppo_lr": 0.005})
@@ -283,7 +283,7 @@ def test_the_ppo_baselines_learn_at_their_own_constant_rate_or_the_learners(stud
 
 
 def test_a_ppo_checkpoint_resumes_only_at_its_own_learning_rate(studio, tmp_path):
-    from deploy.experiments.navigate import train_ppo
+    from dgmem.research.experiments.navigate import train_ppo
     orig, ckpt = studio.cfg, tmp_path / "checkpoint.pt"
     logs: list[str] = []
     try:
@@ -301,8 +301,8 @@ def test_a_ppo_checkpoint_resumes_only_at_its_own_learning_rate(studio, tmp_path
 
 
 def test_the_baselines_ppo_runs_at_experiment_ppo_lr_held_constant_and_0_is_the_learners():
-    from common.config import default_config, learner_config
-    from deploy.experiments.navigate import ppo_learner_config
+    from dgmem.common.config import default_config, learner_config
+    from dgmem.research.experiments.navigate import ppo_learner_config
     cfg = default_config()
     lc = ppo_learner_config(cfg, 5000)
     assert lc.lr == lc.lr_final == cfg.experiment.ppo_lr
@@ -332,7 +332,7 @@ def test_a_dagger_run_killed_after_a_round_resumes_to_the_run_it_would_have_been
                                                                                 tmp_path):
     """The checkpoint after each round holds the policy, its optimizer, the labels and both
     generators: resumed, the run ends on the weights and stats of an uninterrupted one."""
-    from deploy.experiments.navigate import train_dagger
+    from dgmem.research.experiments.navigate import train_dagger
     whole, w_stats = train_dagger(studio, 60, seed=0, log=lambda m: None,
                                   ckpt=tmp_path / "whole.pt")
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from common.config import default_config
-from deploy.experiments.report import render
+from dgmem.common.config import default_config
+from dgmem.research.experiments.report import render
 
 PPO_LR = default_config().experiment.ppo_lr
 
@@ -85,8 +85,8 @@ def test_the_noise_table_takes_tau_0_from_the_navigation_run_of_the_same_key(tmp
 def test_success_by_distance_comes_from_the_episodes_of_the_shipped_set():
     """A baseline row has only per-episode outcomes: its bins come from the house's episode
     set; DGMem's row carries its evaluation's own by_range."""
-    from deploy.episodes import EPISODE_DIR
-    from deploy.experiments.report import range_table
+    from dgmem.navigation.episodes import EPISODE_DIR
+    from dgmem.research.experiments.report import range_table
     eps = json.loads((EPISODE_DIR / "studio.json").read_text())["episodes"]
     near = [i for i, e in enumerate(eps) if e["range"] == "1-3m"]
     per = [{"episode": i, "success": i in near[:3]} for i in range(len(eps))]
@@ -176,7 +176,7 @@ def test_a_curiosity_cell_is_its_better_rate_where_it_ran_at_two(tmp_path: Path)
 
 
 def test_coverage_along_the_run_is_read_off_each_curve_at_its_budgets_fractions(tmp_path: Path):
-    from deploy.experiments.report import ALONG, coverage_at
+    from dgmem.research.experiments.report import ALONG, coverage_at
     assert ALONG == (0.2, 0.5)
     fast = [[0, 0.0], [1000, 0.5], [2000, 0.7], [5000, 0.8], [10000, 0.9]]
     slow = [[0, 0.0], [1000, 0.1], [2000, 0.2], [5000, 0.6], [10000, 0.95]]
@@ -194,7 +194,7 @@ def test_coverage_along_the_run_is_read_off_each_curve_at_its_budgets_fractions(
 
 
 def test_the_noise_plot_has_a_line_per_house_and_model_in_tau_order(tmp_path: Path):
-    from deploy.experiments.report import _noise_curves
+    from dgmem.research.experiments.report import _noise_curves
     rows = [{"preset": "studio", "model": "reading", "tau": t, "success": s}
             for t, s in ((0.3, 0.5), (0.0, 0.9), (0.1, 0.8), (0.1, 0.6))]
     rows.append({"preset": "studio", "model": "drift", "tau": 0.3, "success": 0.1})
@@ -210,7 +210,7 @@ def _eps(successes: list[int], first: int = 0) -> list[dict]:
 
 
 def test_dgmem_against_a_baseline_is_paired_by_episode_and_weighs_houses_equally(tmp_path):
-    from deploy.experiments.report import paired_difference
+    from dgmem.research.experiments.report import paired_difference
     rows = [
         # house A: DGMem's episode 4 has no partner and is left out
         {"method": "dgmem", "preset": "studio", "seed": 0, "per_episode": _eps([1, 1, 0, 1, 1])},

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from common.graphview import GraphView
-from common.messages import ImitationBatch
-from services.learner.learner import Learner
-from services.learner.navigator import Navigator
+from dgmem.common.graphview import GraphView
+from dgmem.common.messages import ImitationBatch
+from dgmem.navigation.navigator import Navigator
+from dgmem.services.learner.learner import Learner
 from tests.unit.learner.toy import D, N, onehot
 
 

@@ -1,5 +1,5 @@
 """The navigator's rule thresholds come from the ``[eval]`` config section (rules 5, 6, 9, 10
-of services/learner/navigator.py), so a run's config.toml says how it navigated."""
+of dgmem/navigation/navigator.py), so a run's config.toml says how it navigated."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 
-from services.learner.navigator import Navigator
+from dgmem.navigation.navigator import Navigator
 from tests.unit.learner.test_navigator import FixedPolicy, LineGraph, _LeftLeaning, run
 from tests.unit.learner.toy import onehot
 

@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
-from services.learner.navigator import Navigator
-from services.learner.policy import PolicyNet
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+from dgmem.models.policy import PolicyNet
+from dgmem.navigation.navigator import Navigator
 
 STEP, TURN = 0.25, math.radians(30)
 CELL = 0.5

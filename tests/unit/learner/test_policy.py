@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from services.learner.policy import PolicyNet
+from dgmem.models.policy import PolicyNet
 
 
 def test_one_step_fast_path_equals_the_sequence_path():

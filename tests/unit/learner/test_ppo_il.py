@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from common.messages import ImitationBatch, Segment
-from services.learner.checkpoint import restore_learner, save_checkpoint
-from services.learner.learner import Learner
-from services.learner.rollout import gae
+from dgmem.common.messages import ImitationBatch, Segment
+from dgmem.services.learner.checkpoint import restore_learner, save_checkpoint
+from dgmem.services.learner.learner import Learner
+from dgmem.services.learner.rollout import gae
 from tests.unit.learner.toy import D, LineEnvs, N, collect, greedy_success, onehot
 
 
@@ -77,7 +77,7 @@ def _kl_after_phase(cfg, beta: float) -> float:
     learner.il_phase([prior])
     learner.beta = beta
     batch = _expert_batch()
-    from services.learner.imitation import batch_tensors, il_logits
+    from dgmem.services.learner.imitation import batch_tensors, il_logits
     t = batch_tensors(batch)
     with torch.no_grad():
         old = torch.log_softmax(il_logits(learner.net, t), -1)
@@ -183,7 +183,7 @@ def test_gae_by_hand():
 def test_the_lag_bound_scales_with_the_envs_per_actor(cfg):
     """K envs in lockstep turn one actor step into K updates: the bound is
     max_policy_lag x K versions, so a step 7 versions old survives at K = 2, not at K = 1."""
-    from common.config import learner_config, policy_lag_bound, with_overrides
+    from dgmem.common.config import learner_config, policy_lag_bound, with_overrides
     k1 = with_overrides(cfg, sim={"envs_per_actor": 1})
     k2 = with_overrides(cfg, sim={"envs_per_actor": 2})
     assert policy_lag_bound(k1) == cfg.learner.max_policy_lag == 4
@@ -226,7 +226,7 @@ def test_update_stats_are_means_over_the_update_and_measure_goal_sensitivity(cfg
     taught = _learner(cfg, lr=1e-3, il_epochs=20)
     for _ in range(10):
         taught.il_phase([_expert_batch()])
-    from services.learner.ppo import goal_sensitivity, make_batch
+    from dgmem.services.learner.ppo import goal_sensitivity, make_batch
     envs = LineEnvs(8, seed=3)
     got, _ = collect(taught.net, envs, taught.net.initial_state(8), 32, 0)
     batch = make_batch(got, 0, 4, 0.99, 0.95)
@@ -234,22 +234,24 @@ def test_update_stats_are_means_over_the_update_and_measure_goal_sensitivity(cfg
 
 
 def test_row_weighting_gives_every_demonstration_one_share(cfg):
-    from services.learner.imitation import batch_tensors
+    from dgmem.services.learner.imitation import batch_tensors
     b = _expert_batch(rows=16)
-    w = batch_tensors(b, weighting="row")["weight"]
-    lengths = b.mask.sum(1)
-    assert torch.allclose(w.sum(1), torch.as_tensor((lengths > 0).astype(np.float32)))
-    assert torch.equal(batch_tensors(b)["weight"], torch.as_tensor(b.mask, dtype=torch.float32))
+    rows = batch_tensors(b, weighting="row")
+    w, mask = rows["weight"], rows["mask"]          # rows in the tensors' (bucketed) order
+    assert torch.allclose(w.sum(1), (mask.sum(1) > 0).to(torch.float32))
+    steps = batch_tensors(b)
+    assert torch.equal(steps["weight"], steps["mask"].to(torch.float32))
+    assert torch.equal(steps["mask"], mask)
 
 
 def test_input_norm_is_part_of_the_weights_and_the_checkpoint(cfg, tmp_path):
-    from services.learner.weights import WeightsError, apply_weights, encode_weights
+    from dgmem.models.weights import WeightsError, apply_weights, encode_weights
     plain, normed = _learner(cfg), _learner(cfg, input_norm=True)
     with pytest.raises(WeightsError, match="input_norm"):
         apply_weights(encode_weights(plain.net, 1), normed.net)
     apply_weights(encode_weights(normed.net, 1), _learner(cfg, input_norm=True).net)
     save_checkpoint(tmp_path / "c.pt", plain.state_dict())
-    from services.learner.checkpoint import CheckpointError
+    from dgmem.services.learner.checkpoint import CheckpointError
     with pytest.raises(CheckpointError, match="network"):
         restore_learner(normed, tmp_path / "c.pt")
     # a checkpoint from before the option existed resumes a network without it
@@ -262,7 +264,7 @@ def test_input_norm_is_part_of_the_weights_and_the_checkpoint(cfg, tmp_path):
 def test_bucketed_imitation_gives_the_loss_of_one_padded_pass(cfg):
     """Rows run in buckets of similar length: the same logits, loss and gradients as the
     whole batch padded to its longest row."""
-    from services.learner.imitation import batch_tensors, il_logits, il_loss
+    from dgmem.services.learner.imitation import batch_tensors, il_logits, il_loss
     learner = _learner(cfg)
     b = _expert_batch(seed=3, rows=24)
     b.mask[::3, 1:] = False                                   # some one-step rows

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from services.learner.tracking import FrameTracker
+from dgmem.navigation.tracking import FrameTracker
 
 
 def _apply(rot: float, t: tuple[float, float], o: tuple[float, float, float]

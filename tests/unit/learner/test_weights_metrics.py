@@ -9,16 +9,16 @@ import pickle
 import pytest
 import torch
 
-from services.learner.checkpoint import (
+from dgmem.models.policy import PolicyNet
+from dgmem.models.weights import WeightsError, apply_weights, decode_weights, encode_weights
+from dgmem.navigation.metrics import EpisodeResult, summarize
+from dgmem.services.learner.checkpoint import (
     CheckpointError,
     load_checkpoint,
     restore_learner,
     save_checkpoint,
 )
-from services.learner.learner import Learner
-from services.learner.metrics import EpisodeResult, summarize
-from services.learner.policy import PolicyNet
-from services.learner.weights import WeightsError, apply_weights, decode_weights, encode_weights
+from dgmem.services.learner.learner import Learner
 
 
 def test_weights_round_trip_with_version():
@@ -133,15 +133,15 @@ def test_metrics_by_hand():
 def test_broadcast_reassembles_on_an_actor(cfg, dtype):
     import dataclasses
 
-    from common import wire
-    from services.actor.weights_rx import WeightsReceiver
-    from services.learner.service import Broadcast
+    from dgmem.common import wire
+    from dgmem.services.actor.weights_rx import WeightsReceiver
+    from dgmem.services.learner.service import Broadcast
     tcfg = dataclasses.replace(cfg.transport, chunk_bytes=1024, weights_dtype=dtype)
     a, b = PolicyNet(16, 3, (32,), 8), PolicyNet(16, 3, (32,), 8)
     cast = Broadcast(a, 3, tcfg, feature_dim=16)
     assert len(cast.chunks) > 2
     rx = WeightsReceiver()
-    from common.messages import WeightsAnnounce, WeightsChunk
+    from dgmem.common.messages import WeightsAnnounce, WeightsChunk
     rx.announce(wire.decode(WeightsAnnounce, cast.announcement))
     for c in reversed(cast.chunks):
         assert rx.ready() is None
@@ -154,7 +154,7 @@ def test_broadcast_reassembles_on_an_actor(cfg, dtype):
 
 
 def test_intervals_by_hand():
-    from services.learner.metrics import intervals, mean_interval, wilson_interval
+    from dgmem.navigation.metrics import intervals, mean_interval, wilson_interval
     # Wilson, 8 of 10 at z = 1.96: centre (0.8 + 0.192) / 1.384, half-width 1.96 *
     # sqrt(0.016 + 0.0096) / 1.384 -> [0.4902, 0.9433]
     lo, hi = wilson_interval(8, 10)

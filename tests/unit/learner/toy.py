@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from common.messages import Segment
+from dgmem.common.messages import Segment
 
 N = 7          # cells
 D = 8          # feature width (one-hot, padded)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.config import Config, MemoryConfig, with_overrides
-from services.memory import DGMem
-from services.memory.encoders import make_encoder
-from services.memory.encoders.base import l2_normalise
-from services.memory.scorers import make_scorer
+from dgmem.common.config import Config, MemoryConfig, with_overrides
+from dgmem.models.encoders import make_encoder
+from dgmem.models.encoders.base import l2_normalise
+from dgmem.services.memory import DGMem
+from dgmem.services.memory.scorers import make_scorer
 
 
 @pytest.fixture(scope="session")
@@ -58,8 +58,8 @@ def orthogonal_features(n: int, dim: int, seed: int = 0) -> np.ndarray:
 def step_obs(actor: str, seq: int, pose, prev_action: int, collided: bool, action: int,
              logp: float, value: float, version: int, episode: int, subgoal: int, start: bool,
              hidden, feature, image: bytes = b""):
-    """One actor step as the coach receives it (``common.messages.Obs``), positionally."""
-    from common.messages import Obs
+    """One actor step as the coach receives it (``dgmem.common.messages.Obs``), positionally."""
+    from dgmem.common.messages import Obs
     return Obs(actor=actor, seq=seq, t=0.0, image=image, width=1, height=1, pose=list(pose),
                prev_action=prev_action, collided=collided, action=action, logp=logp,
                value=value, version=version, episode=episode, subgoal=subgoal, start=start,

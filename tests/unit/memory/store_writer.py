@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from common.config import load_config
-from services.memory import DGMem, SqliteStore
+from dgmem.common.config import load_config
+from dgmem.services.memory import DGMem, SqliteStore
 
 DIM = 32
 

@@ -1,6 +1,6 @@
 """Node admission (paper §III-B) on rendered observations: cases (a)-(d), tests test_a..test_d.
 
-The rule (services/memory/admission.py): an observation is redundant iff some node is both
+The rule (dgmem/services/memory/admission.py): an observation is redundant iff some node is both
 within d_e in pose and more similar than -d_s in appearance; otherwise (and if its semantic
 score passes) it becomes a node.
 """
@@ -12,12 +12,12 @@ import math
 import numpy as np
 import pytest
 
-from common.config import with_overrides
-from services.actor.sim.groundtruth import GroundTruth
-from services.actor.sim.layout import WALL_T
-from services.actor.sim.world import make_robot
-from services.memory import DGMem
-from services.memory.admission import violates
+from dgmem.common.config import with_overrides
+from dgmem.services.actor.sim.groundtruth import GroundTruth
+from dgmem.services.actor.sim.layout import WALL_T
+from dgmem.services.actor.sim.world import make_robot
+from dgmem.services.memory import DGMem
+from dgmem.services.memory.admission import violates
 from tests.unit.memory.walk import park_body
 
 

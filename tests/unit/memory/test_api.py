@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.graphview import GraphView
-from services.memory.errors import UnknownNode
+from dgmem.common.graphview import GraphView
+from dgmem.services.memory.errors import UnknownNode
 from tests.unit.memory.conftest import feature_mem, orthogonal_features
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.errors import InvalidInput
-from services.memory import DGMem
-from services.memory.errors import BadFeature, BadImage, BadPose
-from services.memory.validate import BadAction
+from dgmem.common.errors import InvalidInput
+from dgmem.services.memory import DGMem
+from dgmem.services.memory.errors import BadFeature, BadImage, BadPose
+from dgmem.services.memory.validate import BadAction
 from tests.unit.memory.conftest import feature_mem, orthogonal_features
 
 NAN, INF = float("nan"), float("inf")

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from deploy.cli import main
+from dgmem.cli import main
 
 
 def _last_json(capsys) -> dict:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.config import with_overrides
-from services.memory.coach import Coach
+from dgmem.common.config import with_overrides
+from dgmem.services.memory.coach import Coach
 from tests.unit.memory.conftest import feature_mem, orthogonal_features, step_obs
 
 
@@ -56,7 +56,7 @@ def test_step_demos_bounds_the_ring_of_hindsight_demonstrations(cfg):
 
 
 def test_loop_erasure_cuts_blocked_moves_reversals_and_wanders():
-    from services.memory.coach import erase_loops
+    from dgmem.services.memory.coach import erase_loops
     F = orthogonal_features(6, 16)
     # views 0 -> 1, a blocked move at 1 (view 1 again), a left-right reversal 1 -> 2 -> 1,
     # then on 1 -> 3 -> 4; and a wander 4 -> 5 -> 3 -> 4 back to view 3
@@ -71,7 +71,7 @@ def test_loop_erasure_cuts_blocked_moves_reversals_and_wanders():
 
 
 def test_demo_rank_length_keeps_the_shortest_walk(cfg):
-    from services.memory.coach import Coach
+    from dgmem.services.memory.coach import Coach
     mem = feature_mem(cfg)
     F = orthogonal_features(8, 16)
     for rank, want in (("distance", 5), ("length", 2)):
@@ -84,7 +84,7 @@ def test_demo_rank_length_keeps_the_shortest_walk(cfg):
 def test_a_kept_subgoal_holds_until_reached_timed_out_or_the_goal_changes(cfg):
     from types import SimpleNamespace
 
-    from services.memory.coach import _ActorTrack
+    from dgmem.services.memory.coach import _ActorTrack
     coach = Coach.from_config(feature_mem(cfg), with_overrides(cfg, coach={"subgoal_timeout": 5}))
     _walk(coach, 4)                                   # nodes to aim at
     node = next(iter(coach.mem.graph.edges.values())).b

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.memory.edges import prune, record_transition, spanning_forest, weak_edges
-from services.memory.graph import Edge, Graph, Trajectory
+from dgmem.services.memory.edges import prune, record_transition, spanning_forest, weak_edges
+from dgmem.services.memory.graph import Edge, Graph, Trajectory
 from tests.unit.memory.conftest import feature_mem, orthogonal_features
 
 

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from common.errors import ConfigError
-from services.memory.encoders import OFFLINE, ResNet18, ResNet18Encoder, make_encoder
-from services.memory.errors import WeightsNotFound
+from dgmem.common.errors import ConfigError, WeightsNotFound
+from dgmem.models.encoders import OFFLINE, ResNet18, ResNet18Encoder, make_encoder
 from tests.unit.memory.conftest import memory_cfg
 
 
@@ -119,7 +118,7 @@ def test_unknown_encoder_is_a_config_error(cfg):
 
 
 def test_encoder_bench_reports_every_candidate_and_picks_the_best(cfg):
-    from deploy.bench import encoder as bench
+    from dgmem.tools.bench import encoder as bench
     r = bench.run(cfg, ["studio"], n_db=60, n_query=30, names=["gradpyr", "tiny"])
     assert set(r["candidates"]) == {"gradpyr", "tiny"}
     for c in r["candidates"].values():
@@ -136,7 +135,7 @@ def _reference_gradpyr(image: np.ndarray) -> np.ndarray:
     implementation must give the same feature."""
     import cv2
 
-    from services.memory.encoders import handcrafted as hc
+    from dgmem.models.encoders import handcrafted as hc
 
     def cells(a, n):
         h, w, c = a.shape
@@ -175,7 +174,7 @@ def _reference_gradpyr(image: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("side", [64, 96, 37])
 def test_gradpyr_matches_its_reference_implementation(side):
-    from services.memory.encoders.handcrafted import GradPyrEncoder
+    from dgmem.models.encoders.handcrafted import GradPyrEncoder
     rng = np.random.default_rng(side)
     images = [rng.integers(0, 256, (side, side, 3), np.uint8),
               np.zeros((side, side, 3), np.uint8),                  # blank: no gradients

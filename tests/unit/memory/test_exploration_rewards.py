@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.errors import InvalidInput
-from common.messages import ImitationBatch as TrainingBatch
-from services.memory.errors import UnknownNode
+from dgmem.common.errors import InvalidInput
+from dgmem.common.messages import ImitationBatch as TrainingBatch
+from dgmem.services.memory.errors import UnknownNode
 from tests.unit.memory.conftest import feature_mem, orthogonal_features, step_obs
 
 ALPHA, C, R_SUCCESS = 0.2, 0.05, 1.0
@@ -123,8 +123,8 @@ def test_no_imitation_batch_without_trajectories(cfg):
 
 def test_edge_betweenness_counts_shortest_paths_through_a_bridge():
     """Two triangles joined by one edge: every path between them uses the bridge."""
-    from services.memory.exploration import edge_betweenness
-    from services.memory.graph import Edge, Graph
+    from dgmem.services.memory.exploration import edge_betweenness
+    from dgmem.services.memory.graph import Edge, Graph
     g = Graph(dim=2, grid_cell=1.0)
     for _ in range(6):
         g.add_node(np.array([1.0, 0.0], np.float32), np.zeros(4), None)
@@ -139,8 +139,8 @@ def test_edge_betweenness_counts_shortest_paths_through_a_bridge():
 
 def test_imitation_favours_the_edges_shortest_paths_share(cfg):
     """The coach draws the bridge's demonstration more often than a leaf edge's."""
-    from services.memory.coach import Coach
-    from services.memory.graph import Edge
+    from dgmem.services.memory.coach import Coach
+    from dgmem.services.memory.graph import Edge
     mem = feature_mem(cfg)
     for i in range(6):
         mem.graph.add_node(np.eye(mem.encoder.dim, dtype=np.float32)[i], np.zeros(4), None)
@@ -159,7 +159,7 @@ def test_imitation_favours_the_edges_shortest_paths_share(cfg):
 def test_hindsight_demonstrations_follow_simple_walks_only(cfg):
     """From each of the last few views, its action toward the view reached now -- unless the
     walk since came back to a view it had seen (then the action was not progress)."""
-    from services.memory.coach import Coach
+    from dgmem.services.memory.coach import Coach
     mem = feature_mem(cfg)
     F = orthogonal_features(4, 16)
     coach = Coach(mem, 64, 50, 4, seed=0)
@@ -178,7 +178,7 @@ def test_hindsight_demonstrations_follow_simple_walks_only(cfg):
 def _zigzag(cos_02: float):
     """Nodes 0 (0, 0), 1 (0.4, 0.6), 2 (0.8, 0), 3 (1.6, 0); edges 0-1, 1-2, 2-3: the walk from
     0 to 2 was localized through 1, beside the straight line. ``cos_02``: how alike 0 and 2 look."""
-    from services.memory.graph import Edge, Graph
+    from dgmem.services.memory.graph import Edge, Graph
     g = Graph(dim=3, grid_cell=1.0)
     f0 = np.array([1.0, 0.0, 0.0])
     f2 = np.array([cos_02, np.sqrt(1 - cos_02 ** 2), 0.0])
@@ -193,7 +193,7 @@ def _zigzag(cos_02: float):
 def test_plans_take_a_shortcut_only_between_near_alike_nodes():
     """exploration.planning_path: fewest steps over the edges plus shortcuts within the pose
     radius, the hop bound and the view bound; radius 0 is the paper's plain BFS."""
-    from services.memory.exploration import planning_path, shortcut_neighbours, shortest_path
+    from dgmem.services.memory.exploration import planning_path, shortcut_neighbours, shortest_path
     g = _zigzag(0.8)
     assert shortest_path(g, 0, 3) == [0, 1, 2, 3]
     assert planning_path(g, 0, 3, 0.0, 0.5, 4) == [0, 1, 2, 3]       # radius 0: plain BFS
@@ -210,8 +210,8 @@ def test_plans_take_a_shortcut_only_between_near_alike_nodes():
 def test_shortcuts_need_a_short_walk_and_ties_go_to_the_shorter_path():
     """A node near in pose but only joined by a long walk (around a wall) is no shortcut
     within the hop bound; between plans of as many steps, the one shorter in pose wins."""
-    from services.memory.exploration import planning_path, shortcut_neighbours
-    from services.memory.graph import Edge, Graph
+    from dgmem.services.memory.exploration import planning_path, shortcut_neighbours
+    from dgmem.services.memory.graph import Edge, Graph
     g = Graph(dim=2, grid_cell=2.0)
     f = np.array([1.0, 0.0], np.float32)
     # 0 (0, 0) - 1 (0, 1) - 2 (1, 1) - 3 (1, 0): a U; 3 is 1 m from 0 but 3 edges away
@@ -232,10 +232,10 @@ def test_shortcuts_need_a_short_walk_and_ties_go_to_the_shorter_path():
 
 
 def test_the_path_query_answers_the_plain_and_the_shortcut_plan(cfg):
-    """services.memory.service.QueryHandler: ``path`` is BFS over the edges unless the query
+    """dgmem.services.memory.service.QueryHandler: ``path`` is BFS over the edges unless the query
     names a radius (the navigator's plan, DGMem.plan)."""
-    from services.memory.graph import Edge
-    from services.memory.service import QueryHandler
+    from dgmem.services.memory.graph import Edge
+    from dgmem.services.memory.service import QueryHandler
     mem = feature_mem(cfg)
     zig = _zigzag(0.8)
     D = mem.encoder.dim
@@ -245,8 +245,8 @@ def test_the_path_query_answers_the_plain_and_the_shortcut_plan(cfg):
         mem.graph.add_node(f, zig.poses[i], None)
     for a, b in zig.edges:
         mem.graph.add_edge(Edge(a, b))
-    from common import wire
-    from common.messages import PathQuery, PathReply, QueryError
+    from dgmem.common import wire
+    from dgmem.common.messages import PathQuery, PathReply, QueryError
     q = QueryHandler(mem)
     assert q.answer("path", PathQuery(a=0, b=3)).path == [0, 1, 2, 3]
     assert q.answer("path", PathQuery(a=0, b=3, radius=1.0, min_cos=0.5)).path == [0, 2, 3]

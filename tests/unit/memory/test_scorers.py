@@ -7,13 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from common.config import load_config, with_overrides
-from common.errors import ConfigError
-from services.actor.sim.layout import WALL_T
-from services.actor.sim.pb import p as pb
-from services.actor.sim.world import make_robot
-from services.memory.errors import WeightsNotFound
-from services.memory.scorers import DetectorScorer, StructureScorer, yolo_score
+from dgmem.common.config import load_config, with_overrides
+from dgmem.common.errors import ConfigError, WeightsNotFound
+from dgmem.services.actor.sim.layout import WALL_T
+from dgmem.services.actor.sim.pb import p as pb
+from dgmem.services.actor.sim.world import make_robot
+from dgmem.services.memory.scorers import DetectorScorer, StructureScorer, yolo_score
 from tests.unit.memory import onnx_tiny as ox
 
 

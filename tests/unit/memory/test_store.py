@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.memory import DGMem, SqliteStore
-from services.memory.errors import StoreError
-from services.memory.store import SCHEMA_VERSION
+from dgmem.services.memory import DGMem, SqliteStore
+from dgmem.services.memory.errors import StoreError
+from dgmem.services.memory.store import SCHEMA_VERSION
 from tests.unit.memory.conftest import FeatureEncoder, memory_cfg, orthogonal_features
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from common.config import load_config
-from services.memory import DGMem, ObserveResult
-from services.memory.admission import violates
-from services.memory.encoders import make_encoder
-from services.memory.scorers import make_scorer
+from dgmem.common.config import load_config
+from dgmem.models.encoders import make_encoder
+from dgmem.services.memory import DGMem, ObserveResult
+from dgmem.services.memory.admission import violates
+from dgmem.services.memory.scorers import make_scorer
 from tests.unit.memory.walk import Walker, room_of
 
 RUNS = [("apartment", 0.0), ("apartment", 0.3), ("bungalow", 0.0), ("bungalow", 0.3)]

@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.config import Config, with_overrides
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Observation
-from services.actor.sim.groundtruth import GroundTruth
-from services.actor.sim.world import make_robot
+from dgmem.common.config import Config, with_overrides
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Observation
+from dgmem.services.actor.sim.groundtruth import GroundTruth
+from dgmem.services.actor.sim.world import make_robot
 
 
 @dataclass

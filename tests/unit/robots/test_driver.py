@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from common.config import with_overrides
-from services.actor.robots.driver import DriverCore
-from services.actor.robots.kinematics import step, sweep_clear
-from services.actor.sim.world import make_robot
+from dgmem.common.config import with_overrides
+from dgmem.services.actor.robots.driver import DriverCore
+from dgmem.services.actor.robots.kinematics import step, sweep_clear
+from dgmem.services.actor.sim.world import make_robot
 
 
 @pytest.fixture

@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from services.actor.robots import images
-from services.actor.robots.errors import BadRobotMessage
-from services.actor.robots.messages import CameraMsg
+from dgmem.services.actor.robots import images
+from dgmem.services.actor.robots.errors import BadRobotMessage
+from dgmem.services.actor.robots.messages import CameraMsg
 
 RED_RGB = np.zeros((24, 32, 3), np.uint8)
 RED_RGB[..., 0] = 255

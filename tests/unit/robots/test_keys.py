@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 import zenoh
 
-from common.errors import ConfigError
-from services.actor.robots import keys as K
-from services.actor.robots.spec import RobotSpec, parse_robot_spec
+from dgmem.common.errors import ConfigError
+from dgmem.services.actor.robots import keys as K
+from dgmem.services.actor.robots.spec import RobotSpec, parse_robot_spec
 
 
 def test_native_keys(cfg):

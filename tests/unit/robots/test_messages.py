@@ -7,8 +7,14 @@ import math
 import msgpack
 import pytest
 
-from services.actor.robots.errors import BadRobotMessage
-from services.actor.robots.messages import ActionCmd, CameraMsg, OdomMsg, VelocityCmd, decode_cmd
+from dgmem.services.actor.robots.errors import BadRobotMessage
+from dgmem.services.actor.robots.messages import (
+    ActionCmd,
+    CameraMsg,
+    OdomMsg,
+    VelocityCmd,
+    decode_cmd,
+)
 
 
 def pack(**m) -> bytes:

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from services.actor.robots.messages import OdomMsg
-from services.actor.robots.ordering import (
+from dgmem.services.actor.robots.messages import OdomMsg
+from dgmem.services.actor.robots.ordering import (
     DUPLICATE,
     LATE,
     NEW,
@@ -15,7 +15,7 @@ from services.actor.robots.ordering import (
     ClockOffset,
     SequenceFilter,
 )
-from services.actor.robots.safety import (
+from dgmem.services.actor.robots.safety import (
     RECOVER,
     TRIP,
     MotionMonitor,

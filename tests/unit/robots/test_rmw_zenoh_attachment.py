@@ -6,8 +6,8 @@ import struct
 
 import pytest
 
-from services.actor.robots.adapter import parse_rmw_zenoh_attachment, rmw_zenoh_attachment
-from services.actor.robots.errors import BadRobotMessage
+from dgmem.services.actor.robots.adapter import parse_rmw_zenoh_attachment, rmw_zenoh_attachment
+from dgmem.services.actor.robots.errors import BadRobotMessage
 
 
 def test_the_attachment_has_rmw_zenohs_33_byte_layout():

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from common.config import load_config
-from common.errors import ConfigError
+from dgmem.common.config import load_config
+from dgmem.common.errors import ConfigError
 
 
 def test_defaults_are_the_documented_safety_values(cfg):

@@ -6,7 +6,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[3]
-PACKAGE = ROOT / "services" / "actor" / "robots"
+PACKAGE = ROOT / "dgmem" / "services" / "actor" / "robots"
 SESSION_MODULES = {"adapter.py", "factory.py", "__main__.py"}
 
 
@@ -25,7 +25,7 @@ def test_pure_robot_modules_import_no_zenoh():
     assert len(pure) >= 10, "the pure modules moved"
     for path in pure:
         bad = {m for m in _imports(path) if m.split(".")[0] == "zenoh"
-               or m in {f"services.actor.robots.{n[:-3]}" for n in SESSION_MODULES}}
+               or m in {f"dgmem.services.actor.robots.{n[:-3]}" for n in SESSION_MODULES}}
         assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
 
 

@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from services.actor.robots import ros2
-from services.actor.robots.errors import BadRobotMessage
-from services.actor.robots.ros2 import (
+from dgmem.services.actor.robots import ros2
+from dgmem.services.actor.robots.errors import BadRobotMessage
+from dgmem.services.actor.robots.ros2 import (
     TYPESTORE,
     RosCompressedImage,
     RosImage,

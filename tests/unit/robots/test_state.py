@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from services.actor.robots.errors import BadRobotMessage
-from services.actor.robots.messages import CameraMsg, OdomMsg
-from services.actor.robots.state import RobotState
+from dgmem.services.actor.robots.errors import BadRobotMessage
+from dgmem.services.actor.robots.messages import CameraMsg, OdomMsg
+from dgmem.services.actor.robots.state import RobotState
 
 
 @pytest.fixture

@@ -9,9 +9,9 @@ from collections import deque
 import numpy as np
 import pytest
 
-from common.robot import MOVE_AHEAD, TURN_LEFT, wrap_angle
-from services.actor.sim.expert import Expert, Unreachable
-from services.actor.sim.groundtruth import FLOOR, OBSTACLE, GridSpec, GroundTruth
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, wrap_angle
+from dgmem.services.actor.sim.expert import Expert, Unreachable
+from dgmem.services.actor.sim.groundtruth import FLOOR, OBSTACLE, GridSpec, GroundTruth
 
 RES, STEP, TURN = 0.1, 0.25, math.radians(30)
 

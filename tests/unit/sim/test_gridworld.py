@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from common.errors import InvalidInput
-from common.robot import Robot
-from services.actor.sim.gridworld import DOWN, LEFT, RIGHT, UP, FourRooms
+from dgmem.common.errors import InvalidInput
+from dgmem.common.robot import Robot
+from dgmem.services.actor.sim.gridworld import DOWN, LEFT, RIGHT, UP, FourRooms
 
 
 def test_256_states_all_reachable_through_four_doorways():
@@ -51,8 +51,8 @@ def test_images_differ_between_rooms_and_invalid_actions_fail():
 
 
 def test_every_state_has_its_own_view_and_rooms_keep_their_colour():
-    from services.actor.sim.gridworld import FLOOR_SHADE, ROOM_COLOURS, VIEW
-    from services.memory.encoders.handcrafted import TinyImageEncoder
+    from dgmem.models.encoders.handcrafted import TinyImageEncoder
+    from dgmem.services.actor.sim.gridworld import FLOOR_SHADE, ROOM_COLOURS, VIEW
     g = FourRooms()
     feats = TinyImageEncoder().encode([g.image_of(s) for s in range(g.n_states)])
     sims = feats @ feats.T
@@ -68,7 +68,7 @@ def test_every_state_has_its_own_view_and_rooms_keep_their_colour():
 
 
 def test_walls_hide_other_rooms_except_through_a_doorway():
-    from services.actor.sim.gridworld import VIEW
+    from dgmem.services.actor.sim.gridworld import VIEW
     g = FourRooms()
     k = VIEW // 2
     # (2, 7) is beside the vertical wall, no door: the right room is hidden (black)
@@ -78,6 +78,6 @@ def test_walls_hide_other_rooms_except_through_a_doorway():
     img = g.image_of(4 * 16 + 7)
     assert (img[:, k + 1:] > 0).any()
     # cells either side of a wall without a door no longer look alike (they did, through it)
-    from services.memory.encoders.handcrafted import TinyImageEncoder
+    from dgmem.models.encoders.handcrafted import TinyImageEncoder
     f = TinyImageEncoder().encode([g.image_of(2 * 16 + 7), g.image_of(2 * 16 + 8)])
     assert float(f[0] @ f[1]) < 0.5

@@ -6,10 +6,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from common.errors import SceneError
-from services.actor.sim.groundtruth import FLOOR, OBSTACLE, Coverage, GridSpec, GroundTruth
-from services.actor.sim.scene import load_scene_file
-from services.actor.sim.world import make_robot
+from dgmem.common.errors import SceneError
+from dgmem.services.actor.sim.groundtruth import FLOOR, OBSTACLE, Coverage, GridSpec, GroundTruth
+from dgmem.services.actor.sim.scene import load_scene_file
+from dgmem.services.actor.sim.world import make_robot
 from tests.conftest import sim_cfg
 
 

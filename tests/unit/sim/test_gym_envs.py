@@ -13,15 +13,15 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import dgmem.envs  # noqa: F401 - registers the environments
-from common.config import load_config
-from common.errors import ConfigError
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
-from deploy.episodes import EPISODE_DIR, load_episode_set
-from services.actor.sim.expert import Expert
-from services.actor.sim.groundtruth import Coverage, GroundTruth
-from services.actor.sim.reward import DenseReward, NewCells
-from services.actor.sim.world import make_robot
-from services.learner.metrics import EpisodeResult
+from dgmem.common.config import load_config
+from dgmem.common.errors import ConfigError
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+from dgmem.navigation.episodes import EPISODE_DIR, load_episode_set
+from dgmem.navigation.metrics import EpisodeResult
+from dgmem.services.actor.sim.expert import Expert
+from dgmem.services.actor.sim.groundtruth import Coverage, GroundTruth
+from dgmem.services.actor.sim.reward import DenseReward, NewCells
+from dgmem.services.actor.sim.world import make_robot
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def test_observations_actions_and_the_shipped_episodes(nav):
 
 def _eval_side(sim, ec, episode, actions=None, tol=0.5):
     """What `dgmem eval` would score for a robot that executes these actions from the
-    episode's start (deploy/evaluate.py's accounting), with the expert choosing them when
+    episode's start (dgmem/evaluation/evaluate.py's accounting), with the expert choosing them when
     ``actions`` is None; stops at the first arrival, as the environment does."""
     start, goal, shortest = episode
     robot = make_robot(sim, seed=0)

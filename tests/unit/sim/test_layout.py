@@ -2,9 +2,9 @@
 
 import pytest
 
-from common.errors import SceneError
-from services.actor.sim.layout import generate_layout
-from services.actor.sim.presets import PRESETS, get_preset
+from dgmem.common.errors import SceneError
+from dgmem.services.actor.sim.layout import generate_layout
+from dgmem.services.actor.sim.presets import PRESETS, get_preset
 
 
 def _rooms(layout):

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from common.errors import InvalidInput
-from common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Robot, wrap_angle
-from services.actor.sim.groundtruth import FLOOR, GroundTruth
-from services.actor.sim.odometry import to_start_frame
-from services.actor.sim.world import make_robot
+from dgmem.common.errors import InvalidInput
+from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, Robot, wrap_angle
+from dgmem.services.actor.sim.groundtruth import FLOOR, GroundTruth
+from dgmem.services.actor.sim.odometry import to_start_frame
+from dgmem.services.actor.sim.world import make_robot
 from tests.conftest import sim_cfg
 
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from services.actor.sim.groundtruth import GroundTruth
-from services.actor.sim.presets import PRESETS
-from services.actor.sim.robot import SimRobot
-from services.actor.sim.scene import build_house
+from dgmem.services.actor.sim.groundtruth import GroundTruth
+from dgmem.services.actor.sim.presets import PRESETS
+from dgmem.services.actor.sim.robot import SimRobot
+from dgmem.services.actor.sim.scene import build_house
 from tests.conftest import sim_cfg
 
 

@@ -1,0 +1,1 @@
+"""Exploration baselines the experiments compare DGMem with, on the same learner."""

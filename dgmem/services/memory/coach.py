@@ -1,0 +1,465 @@
+"""The coach: DGMem as the robot's teacher and explorer (paper §III-C, §III-D).
+
+For every actor it turns the stream of observation records into
+
+- graph iteration (``DGMem.observe``),
+- goal episodes: a goal node sampled by novelty (Eq. 2) whenever the actor has none, arrived
+  (r^s) or spent ``goal_timeout`` steps on it; the subgoal is the next node on the BFS path,
+- rewards of each transition under its goal (Eq. 3-5),
+- rollout segments of ``nsteps`` steps for PPO, and imitation batches from edge trajectories.
+
+Directed demonstrations: DGMem keeps one best trajectory per (undirected) edge, whichever way
+it was walked, so imitation alone would teach each edge in one direction only — and the
+navigator needs both (GridWorld check: the trained policy followed 54 % of edge directions,
+about all of the demonstrated ones and few of the others). The coach therefore also keeps,
+per *directed* edge i -> j, the best walk it has seen from the best match of i (the same
+restart rule as DGMem's own trajectory buffer) to the best match of j (``_track_demo``), and
+imitation batches are
+drawn from those while the edge still exists; with none yet (e.g. after a restart, they are
+not persisted), from DGMem's edge trajectories.
+
+It is pure (no transport): the memory service calls :meth:`ingest` for each message it drains
+(:meth:`ingest_batch` for the K envs of an ``obs_batch``, each env its own actor here) and
+publishes what comes back; ``dgmem train`` calls it in-process. One code path either way.
+
+Timing: the record of step t carries the action chosen at o_t; its reward is known only when
+o_{t+1} arrives (the transition's end), so each actor keeps one pending record.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict, deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dgmem.common.config import Config, default_config
+from dgmem.common.errors import InvalidInput
+from dgmem.common.messages import Goal, ImitationBatch, Obs, Segment
+from dgmem.services.memory import exploration
+from dgmem.services.memory.dgmem import DGMem, ObserveResult
+from dgmem.services.memory.errors import BadPose, BadShape
+from dgmem.services.memory.images import as_rgb
+
+
+@dataclass
+class _Pending:
+    rec: Obs
+    goal_feature: np.ndarray
+    feature: np.ndarray          # the observation's feature as DGMem took it
+
+
+@dataclass
+class _ActorTrack:
+    episode: int = 0
+    goal: int = -1
+    subgoal: int = -1
+    steps_on_goal: int = 0
+    steps_on_subgoal: int = 0
+    last_seq: int = -1
+    pending: _Pending | None = None
+    buf: list[tuple[_Pending, float, bool, bool]] = field(default_factory=list)
+    successes: int = 0
+    goals: int = 0
+    demo: list[tuple[np.ndarray, int]] = field(default_factory=list)  # (feature, action)
+    demo_best: float = float("inf")
+    demo_ok: bool = False           # the buffer starts at a localization, unbroken
+    link: tuple[int, int] | None = None         # the directed edge just arrived by
+    link_steps: list[tuple[np.ndarray, int]] = field(default_factory=list)
+    recent: deque = field(default_factory=deque)   # (feature, action); maxlen: coach.hindsight_k
+    seen: tuple[int, np.ndarray] | None = None     # (seq, pose) of the last pose received
+
+
+_PENDING = InvalidInput("not ingested yet")    # a batch entry's place until DGMem took it
+
+
+@dataclass
+class CoachOutput:
+    result: ObserveResult
+    reward: float
+    goals: list[Goal]
+    segments: list[Segment]
+
+
+SAME_VIEW_COS = 0.999
+"""Two features this alike are the same view: the robot stood on the same pose (renders are
+deterministic), e.g. before and after a blocked move."""
+
+
+def erase_loops(steps: list[tuple[np.ndarray, int]]) -> list[tuple[np.ndarray, int]]:
+    """The walk with its loops cut out: (feature, action taken there) pairs, where a view
+    seen earlier in the walk cuts it back to that point and takes the action chosen this
+    time. A blocked move (the view unchanged), a turn undone by the opposite turn, or a wander
+    back to a view already passed were not progress toward the walk's end; what remains is
+    a walk of the same start and end whose every step changed the view to a new one."""
+    out: list[tuple[np.ndarray, int]] = []
+    for f, a in steps:
+        for i in range(len(out)):
+            if float(out[i][0] @ f) >= SAME_VIEW_COS:
+                del out[i:]
+                break
+        out.append((f, a))
+    return out
+
+
+class Coach:
+    """Goal episodes, rewards and training data for every actor of one DGMem."""
+
+    def __init__(self, mem: DGMem, nsteps: int, goal_timeout: int, hidden: int,
+                 seed: int = 0, *, step_demos: int | None = None,
+                 hindsight_k: int | None = None, step_share: float | None = None,
+                 betweenness_sources: int | None = None,
+                 betweenness_every: int | None = None, loop_erase: bool | None = None,
+                 demo_rank: str | None = None, subgoal_timeout: int | None = None) -> None:
+        """``nsteps`` (learner.nsteps), ``goal_timeout`` (train.goal_timeout) and ``hidden``
+        (learner.gru_size) shape the segments; the keyword parameters are the ``[coach]``
+        section's fields, each taken from the default config when not given.
+        :meth:`from_config` passes them all from one config."""
+        co = default_config().coach
+        self.loop_erase = bool(co.loop_erase if loop_erase is None else loop_erase)
+        self.subgoal_timeout = int(co.subgoal_timeout if subgoal_timeout is None
+                                   else subgoal_timeout)
+        self.demo_rank = str(co.demo_rank if demo_rank is None else demo_rank)
+        self.step_demos = int(co.step_demos if step_demos is None else step_demos)
+        self.hindsight_k = int(co.hindsight_k if hindsight_k is None else hindsight_k)
+        self.step_share = float(co.step_share if step_share is None else step_share)
+        self.betweenness_sources = int(co.betweenness_sources if betweenness_sources is None
+                                       else betweenness_sources)
+        self.betweenness_every = int(co.betweenness_every if betweenness_every is None
+                                     else betweenness_every)
+        self.mem = mem
+        self.nsteps = int(nsteps)
+        self.goal_timeout = int(goal_timeout)
+        self.hidden = int(hidden)
+        self.dim = mem.encoder.dim
+        self.rng = np.random.default_rng(seed)
+        self.tracks: dict[str, _ActorTrack] = {}
+        self.recent_success: list[bool] = []
+        self.max_demo = int(mem.cfg.max_traj_len)
+        # directed edge (i, j) -> (features [T, D], actions [T], rank) of the best walk seen
+        self.demos: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple]] = {}
+        # one-step demonstrations (f_t, a_t, f_{t+1}) of moves that changed the view
+        self.steps: deque[tuple[np.ndarray, int, np.ndarray]] = deque(maxlen=self.step_demos)
+        # edge betweenness for the demonstrations' weights: ((graph version, n), values)
+        self._bw: tuple[tuple[int, int], dict[tuple[int, int], float]] | None = None
+        self._bw_calls = 0
+        # observations an actor sent that never reached us (gaps in its seq: a partition, a
+        # router restart, a full queue, a dropped bad message): their transitions are lost
+        # with them, never rewarded or counted twice. The last seq of each actor outlives its
+        # track (an actor cut off by a partition is forgotten when its token goes), bounded
+        self.obs_gaps = 0
+        self._last_seq: OrderedDict[str, int] = OrderedDict()
+
+    @classmethod
+    def from_config(cls, mem: DGMem, cfg: Config, seed: int | None = None) -> Coach:
+        """The coach of one run: segments of ``learner.nsteps`` steps with ``learner.gru_size``
+        GRU states, goals given up after ``train.goal_timeout`` steps, ``[coach]``'s
+        demonstrations; ``seed`` defaults to ``train.seed``."""
+        co = cfg.coach
+        return cls(mem, cfg.learner.nsteps, cfg.train.goal_timeout, cfg.learner.gru_size,
+                   cfg.train.seed if seed is None else seed, step_demos=co.step_demos,
+                   hindsight_k=co.hindsight_k, step_share=co.step_share,
+                   betweenness_sources=co.betweenness_sources,
+                   betweenness_every=co.betweenness_every, loop_erase=co.loop_erase,
+                   demo_rank=co.demo_rank, subgoal_timeout=co.subgoal_timeout)
+
+    # -- goals --------------------------------------------------------------------------
+    def _feature(self, node: int) -> np.ndarray:
+        """A node's feature; zeros for -1 or a node this memory does not know."""
+        if node < 0 or node not in self.mem.graph:
+            return np.zeros(self.dim, np.float32)
+        return self.mem.node_feature(node).astype(np.float32)
+
+    def _update(self, actor: str, tr: _ActorTrack) -> Goal:
+        return Goal(actor=actor, episode=tr.episode, goal=tr.goal, subgoal=tr.subgoal,
+                    feature=self._feature(tr.subgoal))
+
+    def _new_goal(self, actor: str, tr: _ActorTrack, ended: bool) -> bool:
+        """Sample a goal by novelty (§III-C, Eq. 2); True when the episode changed."""
+        goal = self.mem.sample_goal(self.rng)
+        if goal is None and not ended:
+            return False                       # empty graph: keep exploring goal-less
+        tr.episode += 1
+        tr.steps_on_goal = 0
+        tr.goal = -1 if goal is None else int(goal)
+        if goal is not None:
+            self.mem.set_goal(actor, goal)
+            tr.goals += 1
+        return True
+
+    # -- ingest -------------------------------------------------------------------------
+    def ingest(self, rec: Obs) -> CoachOutput:
+        """Feed one step; returns what to send: goal updates and finished segments.
+        :class:`InvalidInput` (nothing changed) for a record that does not fit this run."""
+        tr, obs, score = self._prepare(rec)
+        res = self.mem.observe(rec.actor, obs, rec.pose,
+                               None if rec.prev_action < 0 else rec.prev_action, score=score,
+                               truth=rec.true_pose)
+        return self._finish(rec, tr, res)
+
+    def ingest_batch(self, recs: list[Obs]) -> list[CoachOutput | InvalidInput]:
+        """Feed the steps of several envs (one ``obs_batch``: distinct actor ids): each
+        record's output, or the :class:`InvalidInput` that refused it (that record only;
+        nothing of it changed). DGMem localizes and admits the batch with
+        :meth:`DGMem.observe_batch` (numpy over the batch); goals, rewards and segments stay
+        per env, each finished before the next env's observation changes the graph, so the
+        outcome is that of :meth:`ingest` over the records in order."""
+        out: list[CoachOutput | InvalidInput] = []
+        prepared: list[tuple[Obs, _ActorTrack] | None] = []
+        items = []
+        for rec in recs:
+            try:
+                tr, obs, score = self._prepare(rec)
+            except InvalidInput as exc:
+                prepared.append(None)
+                out.append(exc)
+                continue
+            prepared.append((rec, tr))
+            out.append(_PENDING)
+            items.append((rec.actor, obs, rec.pose,
+                          None if rec.prev_action < 0 else rec.prev_action, score,
+                          rec.true_pose))
+        results = self.mem.observe_batch(items)
+        for i, pr in enumerate(prepared):
+            if pr is None:
+                continue
+            res = next(results)
+            out[i] = res if isinstance(res, InvalidInput) else self._finish(pr[0], pr[1], res)
+        return out
+
+    def _prepare(self, rec: Obs) -> tuple[_ActorTrack, np.ndarray | bytes, float | None]:
+        """The checks of one record before DGMem sees it, its track, what DGMem observes (the
+        actor's feature, else the image) and the semantic score."""
+        if rec.hidden is not None and rec.hidden.shape != (self.hidden,):
+            raise BadShape(f"obs.hidden has shape {rec.hidden.shape}, this run's GRU state "
+                           f"is ({self.hidden},)")
+        if rec.feature is not None and rec.feature.shape != (self.dim,):
+            raise BadShape(f"obs.feature has shape {rec.feature.shape}, this run's "
+                           f"encoder gives ({self.dim},)")
+        pose = self.mem.check_pose(rec.pose)
+        tr = self.tracks.setdefault(rec.actor, _ActorTrack(recent=deque(maxlen=self.hindsight_k)))
+        self._check_step(tr, rec.seq, pose)
+        self._count_gap(rec.actor, rec.seq)
+        obs = rec.feature if rec.feature is not None else rec.image
+        score = None
+        if rec.feature is not None and rec.image and self.mem.scorer is not None:
+            score = float(self.mem.scorer.score([as_rgb(rec.image,
+                                                        self.mem.cfg.max_image_pixels)])[0])
+        return tr, obs, score
+
+    def _finish(self, rec: Obs, tr: _ActorTrack, res: ObserveResult) -> CoachOutput:
+        """What one observation DGMem took means for its actor: the pending transition's
+        reward (Eq. 3-5), a finished segment, a new goal or subgoal."""
+        goals: list[Goal] = []
+        segments: list[Segment] = []
+        reward, ended = 0.0, False
+        if tr.pending is not None and rec.seq == tr.last_seq + 1:
+            # the transition pending -> this observation is complete: reward it (Eq. 3-5)
+            done = trunc = False
+            if tr.goal >= 0:
+                r = self.mem.reward(rec.actor, res)
+                reward, done = r.total, r.arrived
+                tr.steps_on_goal += 1
+                trunc = not done and tr.steps_on_goal >= self.goal_timeout
+            elif res.new_node:
+                reward = self.mem.cfg.c        # no goal yet: novelty alone (Eq. 4)
+            tr.buf.append((tr.pending, reward, done, trunc))
+            ended = done or trunc
+            if ended:
+                tr.successes += done
+                self.recent_success = (self.recent_success + [done])[-50:]
+            if len(tr.buf) >= self.nsteps:
+                segments.append(self._segment(rec, tr, bootstrap=rec.value))
+        elif tr.pending is not None:
+            tr.buf.clear()                     # a gap in the stream: those transitions are lost
+        self._track_demo(tr, rec, res)
+        tr.last_seq = rec.seq
+        changed = (tr.goal < 0 or ended) and self._new_goal(rec.actor, tr, ended)
+        sub = -1
+        tr.steps_on_subgoal += 1
+        if tr.goal >= 0:
+            if self._keep_subgoal(tr, res, changed):
+                sub = tr.subgoal
+            else:
+                nxt = self.mem.next_subgoal(rec.actor, tr.goal)
+                sub = tr.goal if nxt is None else int(nxt)
+        if changed or sub != tr.subgoal:
+            tr.subgoal = sub
+            tr.steps_on_subgoal = 0
+            goals.append(self._update(rec.actor, tr))
+        tr.pending = _Pending(rec, self._feature(rec.subgoal), res.feature)
+        return CoachOutput(res, reward, goals, segments)
+
+    def _keep_subgoal(self, tr: _ActorTrack, res: ObserveResult, changed: bool) -> bool:
+        """With ``coach.subgoal_timeout`` > 0, an actor keeps its subgoal until it localizes
+        there, the goal changes, or that many steps pass; otherwise (0) the subgoal is the
+        next node of the path from wherever the actor localizes, recomputed every step, and
+        every change resets the policy's GRU (about every 8 steps in the studio)."""
+        return (self.subgoal_timeout > 0 and not changed and tr.subgoal >= 0
+                and tr.subgoal in self.mem.graph and res.node != tr.subgoal
+                and tr.steps_on_subgoal < self.subgoal_timeout)
+
+    SEQ_MEMORY = 4096
+    """Actors whose last seq is remembered for :attr:`obs_gaps` (the least recent go first)."""
+
+    def _count_gap(self, actor: str, seq: int) -> None:
+        prev = self._last_seq.pop(actor, -1)
+        # a restarted actor (seq from 0 again) is no gap, nor a jump beyond memory.max_seq_gap
+        # (a forged seq near 2^64 once overflowed the metrics counter and crashed the service)
+        if 0 <= prev < seq - 1 and seq - prev - 1 <= self.mem.cfg.max_seq_gap:
+            self.obs_gaps += seq - prev - 1
+        self._last_seq[actor] = seq
+        if len(self._last_seq) > self.SEQ_MEMORY:
+            self._last_seq.popitem(last=False)
+
+    def forget(self, actor: str) -> bool:
+        """Drop ``actor``'s track (pending transition, unfinished segment, goal episode) and
+        DGMem's state of it; True when there was any. Its demonstrations already kept stay."""
+        had = self.tracks.pop(actor, None) is not None
+        return self.mem.forget_actor(actor) or had
+
+    def _check_step(self, tr: _ActorTrack, seq: int, pose: np.ndarray) -> None:
+        """BadPose when ``pose`` is farther from the pose the actor sent before (dropped or
+        not) than ``memory.max_pose_step_m`` per step since: an odometry jump. Judged against
+        the previous *received* pose, so a frame that moved once (an odometry reset) costs one
+        observation, not every later one; a restarted actor (seq not increasing) starts anew."""
+        prev, tr.seen = tr.seen, (seq, pose)
+        if prev is None or seq <= prev[0]:
+            return
+        step = float(np.linalg.norm(pose[:3] - prev[1][:3]))
+        allowed = self.mem.cfg.max_pose_step_m * (seq - prev[0])
+        if step > allowed:
+            self.mem.rejected["pose_step"] += 1
+            raise BadPose(f"obs {seq} moved {step:.3g} m in {seq - prev[0]} step(s) "
+                          f"(memory.max_pose_step_m = {self.mem.cfg.max_pose_step_m:g})")
+
+    def _track_demo(self, tr: _ActorTrack, rec: Obs, res: ObserveResult) -> None:
+        """Directed demonstrations i -> j: the walk from the best match of i (the same restart
+        rule as DGMem's trajectory buffer) to the arrival at j, extended while the actor stays
+        at j and matches it better, so that the walk ends at j's own view (where the next
+        demonstration, j -> k, starts). Kept per directed edge: the walk ending closest to j
+        (combined distance D), then the shortest."""
+        contiguous = rec.seq == tr.last_seq + 1
+        f_new = np.asarray(res.feature, np.float32)
+        if not contiguous or rec.collided or not tr.demo:
+            tr.recent.clear()
+        elif float(tr.demo[-1][0] @ f_new) < 0.999:              # the move changed the view
+            # hindsight demonstrations (GCSL, Ghosh et al. 2019): from each of the last
+            # hindsight_k views, its action toward the view reached now. ``recent`` is kept a
+            # simple path: a view seen again cuts the walk before it (those actions looped, so
+            # they were not progress), so each step costs one cosine per kept view.
+            tr.recent.append(tr.demo[-1])
+            walk = list(tr.recent)
+            for i in range(len(walk) - 1, -1, -1):
+                if float(walk[i][0] @ f_new) >= 0.999:
+                    tr.recent = deque(walk[i + 1:], maxlen=self.hindsight_k)
+                    break
+            for f0, a0 in reversed(tr.recent):                 # newest start first
+                self.steps.append((f0, a0, f_new))
+        else:
+            tr.recent.clear()
+        if not contiguous:
+            tr.demo, tr.demo_ok, tr.demo_best, tr.link = [], False, float("inf"), None
+        f = np.asarray(res.feature, np.float32)
+        if res.node is not None and res.node != res.prev_node:
+            tr.link = None
+            if (tr.demo_ok and res.prev_node is not None and contiguous
+                    and 0 < len(tr.demo) <= self.max_demo):
+                tr.link = (int(res.prev_node), int(res.node))
+                tr.link_steps = list(tr.demo)
+                self._keep_demo(tr.link, tr.link_steps, res.distance)
+            tr.demo, tr.demo_ok, tr.demo_best = [], True, res.distance
+        elif res.node is not None and res.passed and res.distance <= tr.demo_best:
+            if tr.link is not None and tr.demo:             # still arriving: extend i -> j
+                tr.link_steps += tr.demo
+                if len(tr.link_steps) <= self.max_demo:
+                    self._keep_demo(tr.link, tr.link_steps, res.distance)
+                else:
+                    tr.link = None
+            tr.demo, tr.demo_ok, tr.demo_best = [], True, res.distance   # a better start
+        tr.demo.append((f, int(rec.action)))
+        if len(tr.demo) > self.max_demo:
+            tr.demo_ok, tr.link = False, None   # too long to be a useful demonstration
+
+    def _keep_demo(self, key: tuple[int, int], steps: list[tuple[np.ndarray, int]],
+                   end_d: float) -> None:
+        if self.loop_erase:
+            steps = erase_loops(steps)
+        d = round(float(end_d), 4)
+        rank = (len(steps), d) if self.demo_rank == "length" else (d, len(steps))
+        old = self.demos.get(key)
+        if old is None or rank < old[2]:
+            self.demos[key] = (np.stack([x[0] for x in steps]),
+                               np.array([x[1] for x in steps], np.int64), rank)
+
+    def _segment(self, last: Obs, tr: _ActorTrack, bootstrap: float) -> Segment:
+        items, tr.buf = tr.buf[:self.nsteps], tr.buf[self.nsteps:]
+        recs = [p.rec for p, *_ in items]
+        # the actor's feature as sent; without one, the memory's own encoding of the image
+        # (computed once, when DGMem observed it)
+        feats = np.stack([p.rec.feature if p.rec.feature is not None else p.feature
+                          for p, *_ in items]).astype(np.float32)
+        return Segment(
+            obs=feats, goal=np.stack([p.goal_feature for p, *_ in items]),
+            actions=np.array([r.action for r in recs], np.int64),
+            logp=np.array([r.logp for r in recs], np.float32),
+            values=np.array([r.value for r in recs], np.float32),
+            rewards=np.array([x[1] for x in items], np.float32),
+            starts=np.array([r.start for r in recs], bool),
+            dones=np.array([x[2] for x in items], bool),
+            truncs=np.array([x[3] for x in items], bool),
+            versions=np.array([r.version for r in recs], np.int64),
+            h0=np.zeros(self.hidden, np.float32) if recs[0].hidden is None
+            else np.asarray(recs[0].hidden, np.float32).reshape(self.hidden),
+            bootstrap=float(bootstrap), actor=last.actor)
+
+    def imitation(self, batch_size: int) -> ImitationBatch | None:
+        """An imitation batch of directed edge demonstrations (§III-D; module docstring),
+        drawn uniformly over the directed edges still in the graph, or None yet."""
+        g = self.mem.graph
+        keys = [k for k in self.demos if k[0] in g and k[1] in g and g.edge(*k) is not None]
+        if not keys or batch_size < 1:
+            b = self.mem.sample_imitation_batch(self.rng, batch_size)
+            return None if b is None else b.to_rollout()
+        n_steps = int(round(self.step_share * batch_size)) if self.steps else 0
+        chosen = [keys[int(i)] for i in self.rng.choice(len(keys), size=batch_size - n_steps,
+                                                         p=self._demo_weights(keys))]
+        rows = [self.demos[k][:2] + (self._feature(k[1]),) for k in chosen]
+        for i in self.rng.integers(len(self.steps), size=n_steps):
+            f0, a0, f1 = self.steps[int(i)]
+            rows.append((f0[None], np.array([a0], np.int64), f1))
+        t_max = max(len(r[1]) for r in rows)
+        obs = np.zeros((batch_size, t_max, self.dim), np.float32)
+        actions = np.zeros((batch_size, t_max), np.int64)
+        mask = np.zeros((batch_size, t_max), bool)
+        goal = np.stack([r[2] for r in rows]).astype(np.float32)
+        for i, (f, a, _) in enumerate(rows):
+            obs[i, :len(a)], actions[i, :len(a)], mask[i, :len(a)] = f, a, True
+        return ImitationBatch(obs=obs, goal=goal, actions=actions, mask=mask)
+
+    def _demo_weights(self, keys: list[tuple[int, int]]) -> np.ndarray:
+        """Sampling probabilities of the directed demonstrations: half uniform, half in
+        proportion to the edge's betweenness (how many of the graph's shortest paths use it,
+        from up to ``coach.betweenness_sources`` sampled sources, recomputed when the graph has
+        changed, at most every ``coach.betweenness_every`` batches). The navigator drives shortest
+        paths, and the edges most of them share -- doorways between rooms -- are walked
+        rarely while exploring: uniformly they were 1 demonstration in ~400 and the policy
+        failed most of them (GridWorld check, docs/learning.md)."""
+        g = self.mem.graph
+        self._bw_calls += 1
+        if self._bw is None or (self._bw[0] != (g.version, g.n)
+                                and self._bw_calls >= self.betweenness_every):
+            k = min(g.n, self.betweenness_sources)
+            src = self.rng.choice(g.n, size=k, replace=False)
+            self._bw = ((g.version, g.n), exploration.edge_betweenness(g, src))
+            self._bw_calls = 0
+        bw = np.array([self._bw[1].get(k, 0.0) for k in keys], np.float64)
+        p = np.full(len(keys), 0.5 / len(keys))
+        if bw.sum() > 0:
+            p += 0.5 * bw / bw.sum()
+        else:
+            p *= 2.0
+        return p / p.sum()
+
+    def success_rate(self) -> float:
+        return float(np.mean(self.recent_success)) if self.recent_success else 0.0

@@ -1,0 +1,1 @@
+"""Looking at dgmem: benchmarks (``dgmem bench``), the live view, graph and scene plots."""
