@@ -154,7 +154,9 @@ def main() -> int:
                 t0 = time.monotonic()
                 got = run_trials(kind, args.trials, args.workers, Path(tmp), router.endpoint)
                 counts = Counter(t.outcome for t in got)
+                killed = sum(1 for t in got if t.rc is not None and t.rc < 0)
                 print(json.dumps({"kind": kind, "trials": len(got), **counts,
+                                  "killed_by_signal": killed,
                                   "max_exit_s": round(max(t.exit_s for t in got), 2),
                                   "wall_s": round(time.monotonic() - t0, 1)}), flush=True)
     finally:

@@ -14,10 +14,18 @@ handler, where taking a lock is safe. The relay also arms the process's stop dea
 process is still alive ``deadline_s`` after the first stop signal (stuck in a long search, a
 blocked send, a hung close), it writes one line to stderr and ends with
 :data:`DEADLINE_EXIT`, so no process outlives its stop request, supervised or orphaned.
+
+A stop signal that arrives while the interpreter is already finalizing (a burst of them, or
+Ctrl-C followed by the supervisor's SIGTERM, against a process that stops in a few
+milliseconds) would meet the default action, because CPython restores it for every signal
+with a Python handler as it shuts down, and the process that had stopped cleanly would be
+reported killed by that signal. So at exit (``atexit``: the main thread, after non-daemon
+threads have been joined) the stop signals are ignored; SIGKILL and the deadline still hold.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import select
 import signal
@@ -63,9 +71,17 @@ def stop_on_signals(stop: threading.Event, deadline_s: float = 0.0,
     for sig in signals:
         signal.signal(sig, flag.handler)
     signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    atexit.register(_ignore, signals)
     threading.Thread(target=_relay, args=(flag, stop, r, deadline_s),
                      name="stop-signal-relay", daemon=True).start()
     return stop
+
+
+def _ignore(signals: tuple[signal.Signals, ...]) -> None:
+    """Ignore the stop signals from here to the process's end (CPython keeps an ignore
+    disposition through finalization, where it would restore a handler to the default)."""
+    for sig in signals:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def _relay(flag: SignalFlag, stop: threading.Event, fd: int, deadline_s: float) -> None:
