@@ -76,6 +76,14 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
                 break
         time.sleep(1)
     assert stats is not None and stats["nodes"] > 0, "graph stats never answered"
+    # a node's view comes back as the JPEG its actor sent
+    view = run_dir.parent / "node0.jpg"
+    res = _dgmem("graph", "node", "0", "--out", str(view), "--timeout", "5", *sets)
+    assert res.returncode == 0, res.stderr
+    import cv2
+    import numpy as np
+    img = cv2.imdecode(np.frombuffer(view.read_bytes(), np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape[2] == 3 and img.shape[0] > 8
     # a publisher of garbage on the observation key
     cfg = load_config(overrides=sets[1::2])
     with zenoh.open(client_config(cfg.transport, endpoint)) as s:
@@ -97,6 +105,10 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
     assert summary["bad_messages"] >= 3
     for name in ("summary.json", "graph.db", "checkpoint.pt", "policy.safetensors"):
         assert (run_dir / name).is_file(), name
+    import sqlite3
+    with sqlite3.connect(run_dir / "graph.db") as db:
+        n, with_view = db.execute("SELECT count(*), count(image) FROM nodes").fetchone()
+    assert n > 10 and with_view == n                       # every node keeps its view
     for name in ("graph.png", "coverage.png", "reward.png"):
         assert (run_dir / "plots" / name).is_file(), name
     assert (run_dir / "logs" / "actor0.log").read_text().count("--- start") >= 2

@@ -194,7 +194,7 @@ class Coach:
         tr, obs, score = self._prepare(rec)
         res = self.mem.observe(rec.actor, obs, rec.pose,
                                None if rec.prev_action < 0 else rec.prev_action, score=score,
-                               truth=rec.true_pose)
+                               truth=rec.true_pose, image=_sent_view(rec))
         return self._finish(rec, tr, res)
 
     def ingest_batch(self, recs: list[Obs]) -> list[CoachOutput | InvalidInput]:
@@ -218,7 +218,7 @@ class Coach:
             out.append(_PENDING)
             items.append((rec.actor, obs, rec.pose,
                           None if rec.prev_action < 0 else rec.prev_action, score,
-                          rec.true_pose))
+                          rec.true_pose, _sent_view(rec)))
         results = self.mem.observe_batch(items)
         for i, pr in enumerate(prepared):
             if pr is None:
@@ -463,3 +463,9 @@ class Coach:
 
     def success_rate(self) -> float:
         return float(np.mean(self.recent_success)) if self.recent_success else 0.0
+
+
+def _sent_view(rec: Obs) -> bytes | None:
+    """The encoded image an actor sent beside its feature (a node admitted from this
+    observation keeps it as its view); None when DGMem observes the image itself."""
+    return rec.image if rec.feature is not None and rec.image else None

@@ -53,6 +53,11 @@ from dgmem.services.memory.visual_index import VisualIndex
 log = logging.getLogger(__name__)
 
 
+BatchItem = tuple[str, np.ndarray | bytes, Pose | Sequence[float], int | None, float | None,
+                  Sequence[float] | None, bytes | None]
+"""One item of :meth:`DGMem.observe_batch`: the arguments of :meth:`DGMem.observe`, in order."""
+
+
 class ObserveResult(NamedTuple):
     """What one observation did to the graph and to its actor's localization."""
 
@@ -138,7 +143,8 @@ class DGMem:
     # -- graph iteration (§III-B) -------------------------------------------------------
     def observe(self, actor_id: str, obs: np.ndarray | bytes, pose: Pose | Sequence[float],
                 action: int | None = None, score: float | None = None,
-                truth: Sequence[float] | None = None) -> ObserveResult:
+                truth: Sequence[float] | None = None,
+                image: bytes | None = None) -> ObserveResult:
         """Ingest one observation of ``actor_id``: localize, admit, iterate edges.
 
         ``obs`` is an HxWx3 uint8 RGB image, JPEG/PNG bytes, or a ready 1-D feature (then
@@ -151,6 +157,12 @@ class DGMem:
         observation is admitted it is stored with the new node (:meth:`node_truth`) so that
         evaluation can score the graph against the map at any odometry noise. It changes
         nothing else, and is ignored for observations that admit no node.
+
+        ``image`` is the encoded view the observation came with (the actor's JPEG, sent beside
+        its feature): a node it admits keeps those bytes as its view (:meth:`node_image`,
+        ``dgmem graph node ID --out``). They are decoded once, only then, and a view that
+        does not decode is not kept (counted as ``node_images_refused``); without ``image``, a
+        node made from an image keeps that image re-encoded, one made from a feature none.
         """
         try:
             p = as_pose(pose, self.cfg.world_bound_m)
@@ -162,18 +174,17 @@ class DGMem:
         except InvalidInput as exc:
             self._reject(exc)
             raise
-        res = self._ingest(str(actor_id), f, p, a, score, img)
+        res = self._ingest(str(actor_id), f, p, a, score, img, image)
         if t is not None and res.new_node and res.node is not None:
             self._truth[res.node] = t              # type: ignore[assignment]
             self.store.add_truth(res.node, t)      # type: ignore[arg-type]
         return res
 
-    def observe_batch(self, items: Sequence[tuple[str, np.ndarray | bytes, Pose | Sequence[float],
-                                                  int | None, float | None,
-                                                  Sequence[float] | None]]
+    def observe_batch(self, items: Sequence[BatchItem]
                       ) -> Iterator[ObserveResult | InvalidInput]:
         """:meth:`observe` for a batch of ``(actor_id, obs, pose, action, score, truth)``
-        items (the envs of one ``obs_batch``), yielding each item's result (or the
+        items, each optionally with the encoded ``image`` as a seventh (the envs of one
+        ``obs_batch``), yielding each item's result (or the
         :class:`InvalidInput` that refused it, counted and changing nothing) in order.
 
         What is batched is what pays for it: the checks of the poses and of the ready
@@ -188,7 +199,7 @@ class DGMem:
         graph, exactly as one by one."""
         bound, dim = self.cfg.world_bound_m, self.encoder.dim
         poses, pose_ok = as_poses([p if not isinstance(p, Pose) else
-                                   (p.x, p.y, p.z, p.yaw) for _, _, p, _, _, _ in items], bound)
+                                   (p.x, p.y, p.z, p.yaw) for _, _, p, _, _, _, _ in items], bound)
         ready = [i for i, it in enumerate(items)
                  if isinstance(it[1], np.ndarray) and it[1].ndim == 1 and it[1].size == dim]
         feats, feat_ok = (as_features(np.stack([items[i][1] for i in ready]), dim) if ready
@@ -196,7 +207,7 @@ class DGMem:
         row = dict(zip(ready, range(len(ready))))
         checked: list = []
         to_encode: list[int] = []
-        for i, (actor_id, obs, pose, action, score, truth) in enumerate(items):
+        for i, (actor_id, obs, pose, action, score, truth, sent) in enumerate(items):
             try:
                 p = poses[i] if pose_ok[i] else as_pose(pose, bound)
                 t = None if truth is None else tuple(float(v) for v in as_pose(truth, bound))
@@ -210,7 +221,7 @@ class DGMem:
                 else:
                     f, img = None, as_rgb(obs, self.cfg.max_image_pixels)
                     to_encode.append(i)
-                checked.append([str(actor_id), f, p, a, score, img, t])
+                checked.append([str(actor_id), f, p, a, score, img, t, sent])
             except InvalidInput as exc:
                 self._reject(exc)
                 checked.append(exc)
@@ -230,15 +241,27 @@ class DGMem:
             if isinstance(c, InvalidInput):
                 yield c
                 continue
-            actor_id, f, p, a, score, img, t = c
-            res = self._ingest(actor_id, f, p, a, score, img)
+            actor_id, f, p, a, score, img, t, sent_image = c
+            res = self._ingest(actor_id, f, p, a, score, img, sent_image)
             if t is not None and res.new_node and res.node is not None:
                 self._truth[res.node] = t
                 self.store.add_truth(res.node, t)
             yield res
 
+    def _node_view(self, img: np.ndarray | None, image: bytes | None) -> bytes | None:
+        """The JPEG a new node keeps: the bytes sent when they decode, else the decoded
+        image re-encoded, else None."""
+        if image is not None:
+            try:
+                as_rgb(image, self.cfg.max_image_pixels)
+                return bytes(image)
+            except InvalidInput:
+                self.counts["node_images_refused"] += 1
+        return None if img is None else encode_jpeg(img, self.cfg.jpeg_quality)
+
     def _ingest(self, actor_id: str, f: np.ndarray, p: np.ndarray, a: int,
-                score: float | None, img: np.ndarray | None) -> ObserveResult:
+                score: float | None, img: np.ndarray | None,
+                image: bytes | None = None) -> ObserveResult:
         cfg, g = self.cfg, self.graph
         st = self.actors.get(actor_id)
         if st is None:
@@ -255,8 +278,7 @@ class DGMem:
                 d_node = float(d_all[hit[0]])
         if passed:
             if not admission.is_redundant(nb, cfg.d_e, cfg.d_s):
-                jpeg = None if img is None else encode_jpeg(img, cfg.jpeg_quality)
-                node = g.add_node(f, p, jpeg, visits=0)
+                node = g.add_node(f, p, self._node_view(img, image), visits=0)
                 d_node, new_node = -cfg.sim_alpha, True   # C^e = 0, C^s = -1
                 self.store.add_node(g, node)
                 self.counts["admitted"] += 1

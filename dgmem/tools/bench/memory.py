@@ -110,7 +110,7 @@ def _ingest_batched(cfg: Config, enc: FeatureOnly, feats: np.ndarray, poses: np.
     mem.bulk_load(feats, poses)
     t0 = time.perf_counter()
     for i in range(0, len(stream), batch):
-        for _ in mem.observe_batch([(a, f, p, act, None, None)
+        for _ in mem.observe_batch([(a, f, p, act, None, None, None)
                                     for a, f, p, act in stream[i:i + batch]]):
             pass
     return time.perf_counter() - t0

@@ -110,7 +110,7 @@ def test_dgmem_batched_ingest_builds_the_graph_one_by_one_would():
     seq_res = [one.observe(o.actor, o.feature, o.pose, None if t == 0 else 0)
                for t, b in enumerate(stream) for o in b]
     bat_res = [r for t, b in enumerate(stream) for r in batched.observe_batch(
-        [(o.actor, o.feature, o.pose, None if t == 0 else 0, None, None) for o in b])]
+        [(o.actor, o.feature, o.pose, None if t == 0 else 0, None, None, None) for o in b])]
     assert [(r.actor, r.node, r.prev_node, r.new_node, r.edge) for r in seq_res] == \
            [(r.actor, r.node, r.prev_node, r.new_node, r.edge) for r in bat_res]  # type: ignore[union-attr]
     assert one.graph.n == batched.graph.n > 10 and set(one.graph.edges) == set(batched.graph.edges)
@@ -124,10 +124,10 @@ def test_dgmem_batched_ingest_refuses_bad_entries_alone():
     dim = 8
     mem = _memory(dim)
     good = unit(dim, 1)
-    out = list(mem.observe_batch([("a0-0", good, [0, 0, 0, 0], None, None, None),
-                                  ("a0-1", good[:-1], [0, 0, 0, 0], None, None, None),
-                                  ("a0-2", good, [np.nan, 0, 0, 0], None, None, None),
-                                  ("a0-3", good, [5, 0, 0, 0], None, None, None)]))
+    out = list(mem.observe_batch([("a0-0", good, [0, 0, 0, 0], None, None, None, None),
+                                  ("a0-1", good[:-1], [0, 0, 0, 0], None, None, None, None),
+                                  ("a0-2", good, [np.nan, 0, 0, 0], None, None, None, None),
+                                  ("a0-3", good, [5, 0, 0, 0], None, None, None, None)]))
     from dgmem.common.errors import InvalidInput
     assert [isinstance(r, InvalidInput) for r in out] == [False, True, True, False]
     assert mem.stats()["rejected"] == {"feature": 1, "pose": 1}
@@ -185,8 +185,8 @@ def test_batched_checks_agree_with_the_one_by_one_checks():
     assert not as_poses([[0.0, 1.0, 0.5], [0.0, 0.0, 0.0, 0.0]])[1].any()
     mem = _memory(8)
     f = unit(8, 0)
-    out = list(mem.observe_batch([("a-0", f * 3, [0.0, 1.0, 0.5], None, None, None),
-                                  ("a-1", f, [0.0, 0.0, 0.0, 0.0], None, None, None)]))
+    out = list(mem.observe_batch([("a-0", f * 3, [0.0, 1.0, 0.5], None, None, None, None),
+                                  ("a-1", f, [0.0, 0.0, 0.0, 0.0], None, None, None, None)]))
     assert not any(isinstance(r, InvalidInput) for r in out)
     np.testing.assert_array_equal(mem.node_pose(0), [0.0, 1.0, 0.0, 0.5])
 

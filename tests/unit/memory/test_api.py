@@ -60,3 +60,25 @@ def test_visual_search_switches_to_hnsw_beyond_the_threshold(cfg):
     new = orthogonal_features(1, 32, seed=7)[0]
     mem.observe("a", new, (500.0, 0.0, 0.0))
     assert mem.localize_image(new).node == 2000
+
+
+def test_a_node_keeps_the_view_its_actor_sent_beside_the_feature(cfg):
+    """An actor sends its feature and its JPEG: the node keeps the JPEG (what ``dgmem graph
+    node --out`` serves); an undecodable one is not kept and is counted; a batch does the same."""
+    import cv2
+    mem = feature_mem(cfg)
+    f = orthogonal_features(4, 16)
+    view = np.zeros((32, 48, 3), np.uint8)
+    view[:, :24] = (200, 30, 30)
+    ok, enc = cv2.imencode(".jpg", view)
+    jpeg = enc.tobytes()
+    mem.observe("a", f[0], (0.0, 0.0, 0.0), image=jpeg)
+    mem.observe("a", f[1], (3.0, 0.0, 0.0), 0, image=b"\xff\xd8 not a jpeg")
+    assert mem.graph.images[0] == jpeg
+    got = mem.node_image(0)
+    assert got is not None and got.shape == (32, 48, 3)
+    assert mem.node_image(1) is None and mem.counts["node_images_refused"] == 1
+    out = list(mem.observe_batch([("b-0", f[2], (6.0, 0.0, 0.0, 0.0), None, None, None, jpeg),
+                                  ("b-1", f[3], (9.0, 0.0, 0.0, 0.0), None, None, None, None)]))
+    assert [r.node for r in out] == [2, 3]                            # type: ignore[union-attr]
+    assert mem.graph.images[2] == jpeg and mem.graph.images[3] is None
