@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import struct
 
+from dgmem.common.errors import InvalidInput
+
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # JPEG start-of-frame markers (baseline, progressive, ...); C4, C8 and CC are not frames
 _SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
@@ -39,3 +41,44 @@ def sniff(data: bytes | bytearray | memoryview) -> tuple[str, int, int] | None:
                 return "jpeg", w, h
             i += 2 + length
     return None
+
+
+class BadImage(InvalidInput):
+    """An empty, wrongly shaped, undecodable or oversized image (``memory.max_image_pixels``)."""
+
+    reason = "bad_image"
+
+
+#: the pixel cap of callers without a config (memory.max_image_pixels is the configured one)
+MAX_PIXELS = 8 << 20
+
+
+class ImageTooLarge(BadImage):
+    """An image whose header claims more pixels than the cap (a decompression bomb)."""
+
+    reason = "image_too_large"
+
+
+class ImageSizeMismatch(BadImage):
+    """An image whose header disagrees with the width and height its message declares."""
+
+    reason = "size_mismatch"
+
+
+def header(data: bytes | bytearray | memoryview, max_pixels: int = MAX_PIXELS,
+           size: tuple[int, int] | None = None) -> tuple[str, int, int]:
+    """(format, width, height) of JPEG or PNG bytes, read from the header without decoding:
+    BadImage when neither, ImageTooLarge above ``max_pixels``, ImageSizeMismatch when
+    ``size`` (width, height) is given and differs."""
+    head = sniff(data)
+    if head is None:
+        raise BadImage(f"image bytes are neither JPEG nor PNG ({len(data)} bytes, starting "
+                       f"{bytes(data[:4])!r})")
+    fmt, w, h = head
+    if w < 1 or h < 1 or w * h > max_pixels:
+        raise ImageTooLarge(f"{fmt} header claims {w} x {h} pixels (at most {max_pixels} "
+                            f"pixels, memory.max_image_pixels)")
+    if size is not None and size != (w, h):
+        raise ImageSizeMismatch(f"{fmt} header says {w} x {h}, the message {size[0]} x "
+                                f"{size[1]}")
+    return head

@@ -60,6 +60,7 @@ from mcap.writer import Writer
 from dgmem.common import heartbeat, keys, wire
 from dgmem.common.config import Config, load_config
 from dgmem.common.errors import InvalidInput
+from dgmem.common.imageheader import MAX_PIXELS, BadImage, header
 from dgmem.common.messages import MESSAGES, Message, Obs, ObsBatch, describe, env_owner
 from dgmem.common.service import BadInput, run_main
 from dgmem.common.signals import stop_on_signals
@@ -160,10 +161,12 @@ class McapRecorder:
     ``handle(key, payload, recv_ns)`` decodes one sample and writes its records; it returns
     False when the message was dropped (undecodable) or is not one this recorder keeps."""
 
-    def __init__(self, out: IO[bytes], namespace: str, max_bytes: int = 16 << 20) -> None:
+    def __init__(self, out: IO[bytes], namespace: str, max_bytes: int = 16 << 20,
+                 max_image_pixels: int = MAX_PIXELS) -> None:
         self.ns = keys.check_name(namespace, "namespace")
         self.prefix = f"{keys.ROOT}/{self.ns}/"
         self.max_bytes = max_bytes
+        self.max_image_pixels = max_image_pixels
         self.writer = Writer(out)
         self.writer.start(profile="", library=LIBRARY)
         self.writer.add_metadata("dgmem", {"namespace": self.ns,
@@ -244,11 +247,14 @@ class McapRecorder:
             return False
         t = getattr(m, "t", 0.0)
         pub_ns = round(t * 1e9) if t > 0 else recv_ns
-        if kind == "obs" and isinstance(m, ObsBatch):     # K envs: one record per env
-            for o in m.obs:
-                self._write_obs(o, recv_ns, round(o.t * 1e9) if o.t > 0 else recv_ns)
-        elif kind == "obs":
-            self._write_obs(m, recv_ns, pub_ns)
+        if kind == "obs":       # K envs of an obs_batch: one record per env
+            written = 0
+            for o in (m.obs if isinstance(m, ObsBatch) else [m]):
+                if self._view_ok(key, o):
+                    self._write_obs(o, recv_ns, round(o.t * 1e9) if o.t > 0 else recv_ns)
+                    written += 1
+            if not written:
+                return False
         elif kind == "goal":
             self._write(f"/dgmem/{m.actor}/goal", "dgmem.Goal", _jsonable("goal", m),
                         recv_ns, pub_ns)
@@ -303,6 +309,18 @@ class McapRecorder:
                 self._since_nodes, self._since_edges, self._since_removed, now_ns),
                 now_ns, now_ns)
 
+    def _view_ok(self, key: str, o: Obs) -> bool:
+        """The memory service's own header check of an observation's image (JPEG or PNG, at
+        most ``memory.max_image_pixels``, the size its message declares): an observation the
+        memory would refuse for its image is counted and not recorded, so a recording holds no
+        image the memory refused."""
+        try:
+            header(o.image, self.max_image_pixels, (o.width, o.height))
+            return True
+        except BadImage as exc:
+            self.bad.drop(key, exc.reason, str(exc))
+            return False
+
     def _write_obs(self, m: Obs, log_ns: int, pub_ns: int) -> None:
         actor, seq, t_ns = m.actor, m.seq, round(m.t * 1e9)
         fmt = image_format(m.image)
@@ -354,7 +372,8 @@ def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str
         if kept is not None:
             log.warning("%s exists; moved it to %s", out, kept)
         with out.open("wb") as f:
-            rec = McapRecorder(f, ns, cfg.transport.max_message_bytes)
+            rec = McapRecorder(f, ns, cfg.transport.max_message_bytes,
+                               cfg.memory.max_image_pixels)
             sub = channel_subscriber(session, keys.everything(ns), cfg.transport.queue_size)
             print(f"recording {keys.everything(ns)} to {out}", flush=True)
             try:

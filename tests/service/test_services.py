@@ -228,3 +228,31 @@ def test_actor_service_acts_applies_weights_and_takes_goals(cfg, tmp_path):
     finally:
         actor.close()
         lrn.close()
+
+
+def test_an_edge_the_memory_prunes_is_published_as_removed(cfg, tmp_path):
+    """Edge Iteration's pruning reaches the bus: the live view and the recorder drop the edge
+    (GraphChange ``edge_removed``) instead of drawing it forever."""
+    cfg = with_overrides(cfg, memory={"prune_every": 1, "prune_ratio": 0.5})
+    bus = LocalBus()
+    mem = MemoryService(cfg, bus, tmp_path, n_actions=3, scene="studio")
+    try:
+        graph = bus.subscribe(keys.graph_changes(NS), 256)
+        pub = bus.publisher(keys.obs(NS, "a0"))
+        feats = _features(3, mem.mem.encoder.dim)
+        # a <-> b and b <-> c walked often, then one jump c -> a: the weak edge outside the
+        # spanning forest is pruned as soon as it exists
+        walk = [0, 1, 0, 1, 0, 1, 2, 1, 2, 1, 2, 0]
+        for seq, i in enumerate(walk):
+            pub.put(wire.encode(_grid_obs("a0", seq, 1.2 * i, feats[i])))
+            while mem.step():
+                pass
+        changes = []
+        while (s := graph.try_recv()) is not None:
+            changes.append(wire.decode(GraphChange, s.payload))
+        removed = [(c.a, c.b) for c in changes if c.event == "edge_removed"]
+        assert [tuple(sorted(e)) for e in removed] == [(0, 2)]
+        assert mem.mem.edge(0, 2) is None and mem.mem.edge(0, 1) is not None
+        assert mem.mem.stats()["pruned"] == 1
+    finally:
+        mem.close()

@@ -71,6 +71,7 @@ class ObserveResult(NamedTuple):
     passed: bool              # C^o >= d_c (or no score): took part in graph iteration
     distance: float           # combined distance D to ``node`` (inf when not localized now)
     feature: np.ndarray       # the observation's feature
+    pruned: tuple[tuple[int, int], ...] = ()   # edges a pruning pass after it removed
 
 
 class Localization(NamedTuple):
@@ -301,10 +302,11 @@ class DGMem:
             st.enter(node, d_node)
         elif node is not None and passed and d_node <= st.best_d:
             st.restart_here(d_node)                      # a better start for tau from here
+        pruned: tuple[tuple[int, int], ...] = ()
         if cfg.prune_every and self.counts["observations"] % cfg.prune_every == 0:
-            self.prune()
+            pruned = tuple(self.prune())
         return ObserveResult(actor_id, node, prev, new_node, edge_key, created, score, passed,
-                             d_node if node is not None else float("inf"), f)
+                             d_node if node is not None else float("inf"), f, pruned)
 
     def prune(self) -> list[tuple[int, int]]:
         """Delete weak edges that are not needed for connectivity (``edges.prune``)."""

@@ -6,6 +6,7 @@ and weight problems are fatal at start.
 """
 
 from dgmem.common.errors import DgmemError, InvalidInput
+from dgmem.common.imageheader import BadImage as BadImage  # one home: the header checks
 
 
 class BadPose(InvalidInput):
@@ -20,12 +21,6 @@ class BadFeature(InvalidInput):
     """A feature vector of the wrong length, dtype or with non-finite values."""
 
     reason = "bad_feature"
-
-
-class BadImage(InvalidInput):
-    """An empty, wrongly shaped, undecodable or oversized image (``memory.max_image_pixels``)."""
-
-    reason = "bad_image"
 
 
 class BadShape(InvalidInput):

@@ -11,42 +11,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from dgmem.common.imageheader import sniff
+from dgmem.common.imageheader import (  # noqa: F401 - re-exported for the memory's callers
+    MAX_PIXELS,
+    ImageSizeMismatch,
+    ImageTooLarge,
+    header,
+)
 from dgmem.services.memory.errors import BadImage
-
-#: the pixel cap of callers without a config (memory.max_image_pixels is the configured one)
-MAX_PIXELS = 8 << 20
-
-
-class ImageTooLarge(BadImage):
-    """An image whose header claims more pixels than the cap (a decompression bomb)."""
-
-    reason = "image_too_large"
-
-
-class ImageSizeMismatch(BadImage):
-    """An image whose header disagrees with the width and height its message declares."""
-
-    reason = "size_mismatch"
-
-
-def header(data: bytes | bytearray | memoryview, max_pixels: int = MAX_PIXELS,
-           size: tuple[int, int] | None = None) -> tuple[str, int, int]:
-    """(format, width, height) of JPEG or PNG bytes, read from the header without decoding:
-    BadImage when neither, ImageTooLarge above ``max_pixels``, ImageSizeMismatch when
-    ``size`` (width, height) is given and differs."""
-    head = sniff(data)
-    if head is None:
-        raise BadImage(f"image bytes are neither JPEG nor PNG ({len(data)} bytes, starting "
-                       f"{bytes(data[:4])!r})")
-    fmt, w, h = head
-    if w < 1 or h < 1 or w * h > max_pixels:
-        raise ImageTooLarge(f"{fmt} header claims {w} x {h} pixels (at most {max_pixels} "
-                            f"pixels, memory.max_image_pixels)")
-    if size is not None and size != (w, h):
-        raise ImageSizeMismatch(f"{fmt} header says {w} x {h}, the message {size[0]} x "
-                                f"{size[1]}")
-    return head
 
 
 def as_rgb(image: np.ndarray | bytes | bytearray | memoryview, max_pixels: int = MAX_PIXELS

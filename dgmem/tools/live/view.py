@@ -70,6 +70,7 @@ from dgmem.common import heartbeat, keys, wire
 from dgmem.common.bus import Sample
 from dgmem.common.config import Config, load_config
 from dgmem.common.errors import InvalidInput
+from dgmem.common.imageheader import BadImage, header
 from dgmem.common.messages import (
     MAX_PAGE,
     EdgesReply,
@@ -461,8 +462,17 @@ class LiveView:
             return []
         if isinstance(m, ObsBatch):             # checked: every entry is one of ident's envs
             a.process = True
-            return list(m.obs)
-        return [m]
+        return [o for o in (m.obs if isinstance(m, ObsBatch) else [m]) if self._view_ok(s.key, o)]
+
+    def _view_ok(self, key: str, o: Obs) -> bool:
+        """The memory service's header check of the image (as the recorder does): a frame the
+        memory would refuse for its image is counted and not shown."""
+        try:
+            header(o.image, self.cfg.memory.max_image_pixels, (o.width, o.height))
+            return True
+        except BadImage as exc:
+            self.bad.drop(key, exc.reason, str(exc))
+            return False
 
     def _send_map(self) -> None:
         b = self.map_builder

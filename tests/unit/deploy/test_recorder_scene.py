@@ -49,3 +49,38 @@ def test_snapshots_and_cumulative_changes():
     snaps = [g for g in got if g[0] == SCENE_TOPIC]
     assert snaps[1][1] == 11 and snaps[1][2] == [f"node/{i}" for i in range(5)]
     assert snaps[-1][2] == [f"node/{i}" for i in range(6)]          # the last message
+
+
+def _obs(actor: str, seq: int, image: bytes, width: int = 16, height: int = 16) -> bytes:
+    from dgmem.common.messages import Obs
+    return wire.encode(Obs(actor=actor, seq=seq, t=1.0 + seq, image=image, width=width,
+                           height=height, pose=[0.0, 0.0, 0.0, 0.0], prev_action=-1,
+                           collided=False, action=0, logp=-1.1, value=0.0, version=0,
+                           episode=0, subgoal=-1, start=seq == 0))
+
+
+def test_an_image_the_memory_would_refuse_is_counted_and_not_recorded():
+    """The recorder applies the memory's own header check: garbage, an image bomb's header
+    and a size that differs from the message's are dropped by reason; a good frame is kept."""
+    import struct
+    import zlib
+
+    import cv2
+    import numpy as np
+    ok, enc = cv2.imencode(".jpg", np.full((16, 16, 3), 90, np.uint8))
+    good = enc.tobytes()
+    ihdr = struct.pack(">IIBBBBB", 30000, 30000, 8, 2, 0, 0, 0)
+    bomb = (b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + ihdr
+            + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr)))
+    buf = io.BytesIO()
+    rec = McapRecorder(buf, NS, max_image_pixels=1 << 20)
+    key = keys.obs(NS, "a0")
+    assert rec.handle(key, _obs("a0", 0, good), 5 * S)
+    assert not rec.handle(key, _obs("a0", 1, b"\x00garbage"), 6 * S)
+    assert not rec.handle(key, _obs("a0", 2, bomb), 7 * S)
+    assert not rec.handle(key, _obs("a0", 3, good, width=32), 8 * S)
+    rec.finish()
+    assert rec.bad.counts == {"bad_image": 1, "image_too_large": 1, "size_mismatch": 1}
+    buf.seek(0)
+    cams = [m for _, ch, m in make_reader(buf).iter_messages(topics=["/dgmem/a0/camera"])]
+    assert len(cams) == 1 and rec.counts["/dgmem/obs"] == 1
