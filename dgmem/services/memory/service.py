@@ -349,9 +349,9 @@ class MemoryService:
                 event="edge", t=self.clock(), node=-1, pose=[0.0] * 4, a=res.edge[0],
                 b=res.edge[1], count=0 if e is None else e.count, nodes=mem.graph.n,
                 edges=len(mem.graph.edges))))
-        for a, b in res.pruned:      # Edge Iteration's pruning: the live view drops the line
+        for ea, eb in res.pruned:    # Edge Iteration's pruning: the live view drops the line
             self._graph.put(wire.encode(GraphChange(
-                event="edge_removed", t=self.clock(), node=-1, pose=[0.0] * 4, a=a, b=b,
+                event="edge_removed", t=self.clock(), node=-1, pose=[0.0] * 4, a=ea, b=eb,
                 count=0, nodes=mem.graph.n, edges=len(mem.graph.edges))))
         for g in out.goals:          # on the env's actor's key (an env's own key for K = 1)
             owner = self._owner.get(g.actor, g.actor)
