@@ -6,6 +6,7 @@ import os
 import time
 
 from dgmem.common import heartbeat
+from tests.wait import wait_until
 
 
 def test_beats_are_throttled_carry_counters_and_read_back(tmp_path):
@@ -29,8 +30,10 @@ def test_a_long_operation_keeps_beating_and_a_missing_path_is_a_no_op(tmp_path):
     hb.beat(force=True)
     os.utime(hb.path, (1.0, 1.0))               # as if the last beat were long ago
     with hb.long_operation("a test", max_s=5.0):
-        time.sleep(0.3)
-        assert time.time() - heartbeat.read(hb.path)[0] < 0.2
+        # the main thread is busy elsewhere; the helper thread rewrites the file meanwhile
+        beats: set[float] = set()
+        wait_until(lambda: beats.add(heartbeat.read(hb.path)[0]) or len(beats - {1.0}) >= 2,
+                   10, "two beats from the long operation's thread")
     none = heartbeat.Heartbeat(None)
     none.beat(force=True)
     with none.long_operation("nothing"):
