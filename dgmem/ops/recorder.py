@@ -314,6 +314,8 @@ class McapRecorder:
         most ``memory.max_image_pixels``, the size its message declares): an observation the
         memory would refuse for its image is counted and not recorded, so a recording holds no
         image the memory refused."""
+        if not o.image:         # as the memory: an image-less obs (a feature only) passes
+            return True
         try:
             header(o.image, self.max_image_pixels, (o.width, o.height))
             return True

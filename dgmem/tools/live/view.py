@@ -467,6 +467,8 @@ class LiveView:
     def _view_ok(self, key: str, o: Obs) -> bool:
         """The memory service's header check of the image (as the recorder does): a frame the
         memory would refuse for its image is counted and not shown."""
+        if not o.image:         # as the memory: an image-less obs (a feature only) passes
+            return True
         try:
             header(o.image, self.cfg.memory.max_image_pixels, (o.width, o.height))
             return True
