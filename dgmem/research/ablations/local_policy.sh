@@ -19,10 +19,13 @@ mkdir -p "$out"
 done_steps=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['env_steps'])" \
   "$run/summary.json" 2>/dev/null || echo 0)
 if [ "$done_steps" -lt "$steps" ]; then
+  # SEED is the training seed (train.seed), on the preset's own layout; LAYOUT_SEED, when
+  # set, builds another layout of the house (dgmem train --seed)
   "$DGMEM" train --scene studio --steps "$((steps - done_steps))" --run-dir "$run" \
-    --seed "$seed" --json "$@" > "$out/train.json" 2>> "$run.log"
+    ${LAYOUT_SEED:+--seed "$LAYOUT_SEED"} --set train.seed="$seed" --json "$@" \
+    > "$out/train.json" 2>> "$run.log"
 fi
-"$DGMEM" eval --run-dir "$run" --probe edges --probe-edges 100 --json > "$out/probe.json" 2>/dev/null
+"$DGMEM" eval --run-dir "$run" --probe edges --probe-edges 100 --json > "$out/probe.json" 2>> "$run.log"
 # tuning episodes (seed 0) unless HELDOUT=1: the house's shipped held-out set (seed 1)
 if [ "${HELDOUT:-0}" = 1 ]; then
   episodes=(--episodes-file "$ROOT/dgmem/navigation/episodes/studio.json")
@@ -30,8 +33,8 @@ else
   episodes=(--episodes "${EPISODES:-50}" --seed 0)
 fi
 "$DGMEM" eval --run-dir "$run" "${episodes[@]}" --json \
-  --set eval.odometry=false --set eval.controller=policy > "$out/nav_images.json" 2>/dev/null
-python3 - "$out" "$run" <<'PY'
+  --set eval.odometry=false --set eval.controller=policy > "$out/nav_images.json" 2>> "$run.log"
+python3 - "$out" "$run" "$seed" "${HELDOUT:-0}" <<'PY'
 import json, sys, pathlib
 out, run = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
 last = lambda p: json.loads(p.read_text().strip().splitlines()[-1])
@@ -47,7 +50,9 @@ row = {"variant": out.name, "env_steps": tr["env_steps"], "nodes": tr["nodes"],
        "il_accuracy": mean("il_accuracy"), "il_accuracy_heldout": mean("il_accuracy_heldout"),
        "probe": probe["arrival_rate"], "probe_position": probe["position"]["arrival_rate"],
        "probe_moves": probe["moves"]["arrival_rate"], "probe_turns": probe["turns"]["arrival_rate"],
-       "nav_success": nav["success"], "nav_spl": nav["spl"], "episodes": nav["episodes"]}
+       "nav_success": nav["success"], "nav_spl": nav["spl"], "episodes": nav["episodes"],
+       "nav_success_ci95": nav.get("success_ci95"), "training_seed": int(sys.argv[3]),
+       "episode_set": "held-out (shipped, seed 1)" if sys.argv[4] == "1" else "tuning (seed 0)"}
 (out / "summary.json").write_text(json.dumps(row, indent=1) + "\n")
 print(json.dumps(row))
 PY

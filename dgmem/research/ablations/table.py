@@ -24,7 +24,9 @@ def row(summary: dict) -> str:
     cells = []
     for _, key, fmt in COLUMNS:
         v = summary.get(key)
-        cells.append("-" if v is None else fmt.format(v))
+        cell = "-" if v is None else fmt.format(v)
+        ci = summary.get("nav_success_ci95") if key == "nav_success" else None
+        cells.append(f"{cell} ({ci[0]:.2f}-{ci[1]:.2f})" if ci else cell)
     return "| " + " | ".join(cells) + " |"
 
 
