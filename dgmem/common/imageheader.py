@@ -82,3 +82,16 @@ def header(data: bytes | bytearray | memoryview, max_pixels: int = MAX_PIXELS,
         raise ImageSizeMismatch(f"{fmt} header says {w} x {h}, the message {size[0]} x "
                                 f"{size[1]}")
     return head
+
+
+def view_refusal(image: bytes, width: int, height: int, max_pixels: int) -> BadImage | None:
+    """Why the memory service would refuse an observation for its image (the header check of
+    :func:`header` against the message's own width and height), or None. An empty image (an
+    observation that carries a feature only) passes, as it does in the memory."""
+    if not image:
+        return None
+    try:
+        header(image, max_pixels, (width, height))
+    except BadImage as exc:
+        return exc
+    return None

@@ -60,7 +60,7 @@ from mcap.writer import Writer
 from dgmem.common import heartbeat, keys, wire
 from dgmem.common.config import Config, load_config
 from dgmem.common.errors import InvalidInput
-from dgmem.common.imageheader import MAX_PIXELS, BadImage, header
+from dgmem.common.imageheader import MAX_PIXELS, view_refusal
 from dgmem.common.messages import MESSAGES, Message, Obs, ObsBatch, describe, env_owner
 from dgmem.common.service import BadInput, run_main
 from dgmem.common.signals import stop_on_signals
@@ -314,14 +314,10 @@ class McapRecorder:
         most ``memory.max_image_pixels``, the size its message declares): an observation the
         memory would refuse for its image is counted and not recorded, so a recording holds no
         image the memory refused."""
-        if not o.image:         # as the memory: an image-less obs (a feature only) passes
-            return True
-        try:
-            header(o.image, self.max_image_pixels, (o.width, o.height))
-            return True
-        except BadImage as exc:
-            self.bad.drop(key, exc.reason, str(exc))
-            return False
+        refused = view_refusal(o.image, o.width, o.height, self.max_image_pixels)
+        if refused is not None:
+            self.bad.drop(key, refused.reason, str(refused))
+        return refused is None
 
     def _write_obs(self, m: Obs, log_ns: int, pub_ns: int) -> None:
         actor, seq, t_ns = m.actor, m.seq, round(m.t * 1e9)

@@ -70,7 +70,7 @@ from dgmem.common import heartbeat, keys, wire
 from dgmem.common.bus import Sample
 from dgmem.common.config import Config, load_config
 from dgmem.common.errors import InvalidInput
-from dgmem.common.imageheader import BadImage, header
+from dgmem.common.imageheader import view_refusal
 from dgmem.common.messages import (
     MAX_PAGE,
     EdgesReply,
@@ -467,14 +467,10 @@ class LiveView:
     def _view_ok(self, key: str, o: Obs) -> bool:
         """The memory service's header check of the image (as the recorder does): a frame the
         memory would refuse for its image is counted and not shown."""
-        if not o.image:         # as the memory: an image-less obs (a feature only) passes
-            return True
-        try:
-            header(o.image, self.cfg.memory.max_image_pixels, (o.width, o.height))
-            return True
-        except BadImage as exc:
-            self.bad.drop(key, exc.reason, str(exc))
-            return False
+        refused = view_refusal(o.image, o.width, o.height, self.cfg.memory.max_image_pixels)
+        if refused is not None:
+            self.bad.drop(key, refused.reason, str(refused))
+        return refused is None
 
     def _send_map(self) -> None:
         b = self.map_builder
