@@ -93,3 +93,11 @@ class MapBuilder:
             log.warning("no house map for the live view: %s: %s", type(exc).__name__, exc)
         finally:
             self.done.set()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for the build to end; True when it has. A process must
+        not exit while the build runs: native code (pybullet, torch) still working on a daemon
+        thread at interpreter exit aborts the process (SIGABRT, "terminate called without an
+        active exception") instead of letting it exit 0."""
+        self._thread.join(timeout)
+        return not self._thread.is_alive()

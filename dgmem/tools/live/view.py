@@ -564,6 +564,8 @@ class LiveView:
             self.obs_sub.undeclare()
         self.server.stop()
         logging.getLogger(SDK_LOSSY_LOGGER).removeHandler(self.lossy)
+        if self.map_builder is not None:     # a stop during the map's build waits for it
+            self.map_builder.wait(self.cfg.stack.stop_deadline_s)
 
 
 def _image_format(data: bytes) -> str:
