@@ -35,6 +35,7 @@ from dgmem.common import heartbeat, keys, wire
 from dgmem.common.bus import Bus
 from dgmem.common.config import Config
 from dgmem.common.errors import InvalidInput
+from dgmem.common.imageheader import view_refusal
 from dgmem.common.messages import (
     EdgeInfo,
     EdgesReply,
@@ -57,7 +58,7 @@ from dgmem.common.service import BadInput, Every, QueueDrops
 from dgmem.services.memory.coach import Coach, CoachOutput
 from dgmem.services.memory.dgmem import DGMem
 from dgmem.services.memory.errors import Busy
-from dgmem.services.memory.images import encode_jpeg, header
+from dgmem.services.memory.images import encode_jpeg
 from dgmem.services.memory.runs import open_memory
 from dgmem.services.memory.store import WriterLock
 
@@ -274,8 +275,10 @@ class MemoryService:
                 if claimed != owner:     # "a-1" of actor "a" vs a one-env actor named "a-1"
                     raise wire.WireError("bad_field", f"env {rec.actor!r} belongs to actor "
                                                       f"{claimed!r}")
-                if rec.image:           # the header, before anything decodes it (a bomb)
-                    header(rec.image, self.cfg.memory.max_image_pixels, (rec.width, rec.height))
+                refused = view_refusal(rec.image, rec.width, rec.height,   # before decoding
+                                       self.cfg.memory.max_image_pixels)        # (a bomb)
+                if refused is not None:
+                    raise refused
             except (wire.WireError, InvalidInput) as exc:
                 self.bad.drop(sender, getattr(exc, "reason", None) or type(exc).__name__,
                               str(exc))
