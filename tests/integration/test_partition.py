@@ -173,8 +173,15 @@ def test_an_actor_partitioned_for_30_s_rejoins_and_what_it_lost_is_counted(netns
             obs_at_restore = view.value("memory/main", "observations")
             wait_until(lambda: view.last_seq() > last_before + 50, 90,
                        "the far actor's observations after the link returned", interval=0.5)
+            # counted in its own heartbeat file (no bus in between), then in its metrics
+            try:
+                wait_until(lambda: _counter(beat_file, "obs_unrouted") > 0, 10,
+                           "the far actor counting what it sent with no route", interval=0.5)
+            except AssertionError as exc:
+                raise AssertionError((str(exc), heartbeat.read(beat_file),
+                                      (far_dir / "actor.log").read_text()[-3000:])) from None
             wait_until(lambda: view.value("actor/part0", "obs_unrouted") > 0, 30,
-                       "the far actor counting what it sent with no route", interval=0.5)
+                       "the far actor's metrics with what it sent with no route", interval=0.5)
             wait_until(lambda: view.value("memory/main", "obs_gaps") > 0, 30,
                        "the memory counting the gap", interval=0.5)
             wait_until(lambda: view.value("memory/main", "observations") > obs_at_restore
@@ -200,8 +207,12 @@ def test_an_actor_partitioned_for_30_s_rejoins_and_what_it_lost_is_counted(netns
 
 
 def _steps(beat_file: Path) -> float:
+    return _counter(beat_file, "env_steps")
+
+
+def _counter(beat_file: Path, name: str) -> float:
     got = heartbeat.read(beat_file)
-    return -1.0 if got is None else float(got[1].get("env_steps", -1.0))
+    return -1.0 if got is None else float(got[1].get(name, -1.0))
 
 
 def _try_open(cfg):  # noqa: ANN001, ANN202

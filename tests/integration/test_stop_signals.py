@@ -62,6 +62,16 @@ def _pids(run_dir: Path) -> list[int]:
     return [int(p) for p in out.split() if int(p) != os.getpid()]
 
 
+def _describe(pid: int) -> str:
+    """A live process, for a failure message: its pid, state and command line."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return f"{pid} (gone)"
+    return f"{pid} [{state}] {argv[:160]}"
+
+
 def _kill(run_dir: Path) -> None:
     for pid in _pids(run_dir):
         try:
@@ -131,12 +141,15 @@ def _one_stop(tmp: Path, i: int, how: str) -> str:
             if summary["stop_kills"] or summary["stop_overruns"]:
                 return f"missed stop deadlines: {summary['stop_kills']} killed"
             return "ok"
+        # the supervisor's death sends each child SIGTERM (PR_SET_PDEATHSIG): each must be gone
+        # by its own stop deadline (then it exits 75 itself), with 3 s for the kernel to reap
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
         try:
-            wait_until(lambda: not _pids(run_dir), 5.0, "every child to exit")
+            wait_until(lambda: not _pids(run_dir), STOP_DEADLINE_S + 3.0, "every child to exit")
         except AssertionError:
-            return f"alive 5 s after the supervisor died: {_pids(run_dir)}"
+            return f"alive {STOP_DEADLINE_S + 3.0:g} s after the supervisor died: " + \
+                "; ".join(_describe(p) for p in _pids(run_dir))
         return "ok"
     finally:
         if proc.poll() is None:

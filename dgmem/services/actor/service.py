@@ -204,6 +204,7 @@ class ActorService:
         self._env_index = {e: k for k, e in enumerate(ids)}
         self.seqs = [0] * self.envs
         self.unrouted = 0                     # obs sent while no route to the memory existed
+        self.unrouted_since = 0.0             # when the route went (0.0: it is there)
         self.prevs = [-1] * self.envs
         self.observations: list[Observation | None] = [None] * self.envs
         self._token = self.bus.token(keys.alive(self.ns, "actor", ident))
@@ -245,7 +246,15 @@ class ActorService:
             # no route to the memory (a partition): the observations are dropped, deliberately
             # and counted, not buffered; the memory sees the gap in seq (obs_gaps) and loses
             # only the transitions across it
+            if not self.unrouted_since:
+                log.warning("no route to the memory: observations are dropped, and counted "
+                            "(obs_unrouted), until it returns")
+                self.unrouted_since = time.time()
             self.unrouted += len(recs)
+        elif self.unrouted_since:
+            log.warning("the route to the memory is back after %.1f s; %d observations "
+                        "dropped in all", time.time() - self.unrouted_since, self.unrouted)
+            self.unrouted_since = 0.0
         self._obs_pub.put(wire.encode(recs[0] if self.envs == 1
                                       else ObsBatch(actor=self.ident, obs=recs)))
         acted = False
@@ -264,6 +273,7 @@ class ActorService:
             if self.after_step is not None:
                 self.after_step(k)
         self._beat.counters["env_steps"] = self.steps     # what the supervisor counts
+        self._beat.counters["obs_unrouted"] = self.unrouted
         if self._tick():
             self._publish_metrics()
         return acted
