@@ -214,6 +214,10 @@ class CoachConfig:
     demo_rank: str = doc("which walk a directed edge keeps: 'distance' (the one ending closest "
                          "to the node, then the shortest) or 'length' (the shortest, then the "
                          "closest)")
+    demo_labels: str = doc("a demonstration step's label: 'taken' (the action taken there, the "
+                           "paper's) or 'odometry' (the action a pose controller takes from "
+                           "the step's own noisy pose toward the pose where the demonstration "
+                           "ended; the robot's turn and move from [sim])")
 
 
 @dataclass(frozen=True)
@@ -963,6 +967,8 @@ def _validate_coach(co: CoachConfig) -> list[str]:
     c.at_least(0, "subgoal_timeout")
     if co.demo_rank not in ("distance", "length"):
         c.fail(f"coach.demo_rank must be 'distance' or 'length', got {co.demo_rank!r}")
+    if co.demo_labels not in ("taken", "odometry"):
+        c.fail(f"coach.demo_labels must be 'taken' or 'odometry', got {co.demo_labels!r}")
     return c.errs
 
 

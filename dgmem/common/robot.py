@@ -52,6 +52,24 @@ def wrap_angle(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
+def action_toward(pose: np.ndarray, target: np.ndarray, turn_rad: float,
+                  near_m: float) -> int | None:
+    """The discrete action a pose controller takes from ``pose`` toward ``target`` (both
+    x, y, z, yaw in one odometry frame): farther than ``near_m``, turn toward the target's
+    position until within half a turn of it, then move ahead; nearer, turn toward its
+    heading. None when already there (within ``near_m`` and half a turn)."""
+    dx, dy = float(target[0] - pose[0]), float(target[1] - pose[1])
+    if math.hypot(dx, dy) > near_m:
+        err = wrap_angle(math.atan2(dy, dx) - float(pose[3]))
+        if abs(err) <= turn_rad / 2 + 1e-9:
+            return MOVE_AHEAD
+    else:
+        err = wrap_angle(float(target[3]) - float(pose[3]))
+        if abs(err) <= turn_rad / 2 + 1e-9:
+            return None
+    return TURN_LEFT if err > 0 else TURN_RIGHT
+
+
 @dataclass(frozen=True)
 class Observation:
     """What a robot tells its actor after each action.

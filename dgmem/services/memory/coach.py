@@ -28,6 +28,7 @@ o_{t+1} arrives (the transition's end), so each actor keeps one pending record.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 
@@ -36,6 +37,7 @@ import numpy as np
 from dgmem.common.config import Config, default_config
 from dgmem.common.errors import InvalidInput
 from dgmem.common.messages import Goal, ImitationBatch, Obs, Segment
+from dgmem.common.robot import action_toward
 from dgmem.services.memory import exploration
 from dgmem.services.memory.dgmem import DGMem, ObserveResult
 from dgmem.services.memory.errors import BadPose, BadShape
@@ -61,12 +63,12 @@ class _ActorTrack:
     buf: list[tuple[_Pending, float, bool, bool]] = field(default_factory=list)
     successes: int = 0
     goals: int = 0
-    demo: list[tuple[np.ndarray, int]] = field(default_factory=list)  # (feature, action)
+    demo: list[tuple[np.ndarray, int, np.ndarray]] = field(default_factory=list)  # (f, a, pose)
     demo_best: float = float("inf")
     demo_ok: bool = False           # the buffer starts at a localization, unbroken
     link: tuple[int, int] | None = None         # the directed edge just arrived by
-    link_steps: list[tuple[np.ndarray, int]] = field(default_factory=list)
-    recent: deque = field(default_factory=deque)   # (feature, action); maxlen: coach.hindsight_k
+    link_steps: list[tuple[np.ndarray, int, np.ndarray]] = field(default_factory=list)
+    recent: deque = field(default_factory=deque)   # (f, a, pose); maxlen: coach.hindsight_k
     seen: tuple[int, np.ndarray] | None = None     # (seq, pose) of the last pose received
 
 
@@ -110,16 +112,22 @@ class Coach:
                  hindsight_k: int | None = None, step_share: float | None = None,
                  betweenness_sources: int | None = None,
                  betweenness_every: int | None = None, loop_erase: bool | None = None,
-                 demo_rank: str | None = None, subgoal_timeout: int | None = None) -> None:
+                 demo_rank: str | None = None, subgoal_timeout: int | None = None,
+                 demo_labels: str | None = None, turn_deg: float = 30.0,
+                 move_step: float = 0.25) -> None:
         """``nsteps`` (learner.nsteps), ``goal_timeout`` (train.goal_timeout) and ``hidden``
         (learner.gru_size) shape the segments; the keyword parameters are the ``[coach]``
-        section's fields, each taken from the default config when not given.
+        section's fields, each taken from the default config when not given; ``turn_deg``
+        and ``move_step`` (the robot's, ``[sim]``) are what odometry labels assume.
         :meth:`from_config` passes them all from one config."""
         co = default_config().coach
         self.loop_erase = bool(co.loop_erase if loop_erase is None else loop_erase)
         self.subgoal_timeout = int(co.subgoal_timeout if subgoal_timeout is None
                                    else subgoal_timeout)
         self.demo_rank = str(co.demo_rank if demo_rank is None else demo_rank)
+        self.demo_labels = str(co.demo_labels if demo_labels is None else demo_labels)
+        self.turn_rad = math.radians(float(turn_deg))
+        self.near_m = float(move_step) / 2       # nearer, a move ahead cannot get closer
         self.step_demos = int(co.step_demos if step_demos is None else step_demos)
         self.hindsight_k = int(co.hindsight_k if hindsight_k is None else hindsight_k)
         self.step_share = float(co.step_share if step_share is None else step_share)
@@ -161,7 +169,9 @@ class Coach:
                    hindsight_k=co.hindsight_k, step_share=co.step_share,
                    betweenness_sources=co.betweenness_sources,
                    betweenness_every=co.betweenness_every, loop_erase=co.loop_erase,
-                   demo_rank=co.demo_rank, subgoal_timeout=co.subgoal_timeout)
+                   demo_rank=co.demo_rank, subgoal_timeout=co.subgoal_timeout,
+                   demo_labels=co.demo_labels, turn_deg=cfg.sim.turn_deg,
+                   move_step=cfg.sim.move_step)
 
     # -- goals --------------------------------------------------------------------------
     def _feature(self, node: int) -> np.ndarray:
@@ -341,6 +351,7 @@ class Coach:
         (combined distance D), then the shortest."""
         contiguous = rec.seq == tr.last_seq + 1
         f_new = np.asarray(res.feature, np.float32)
+        pose = np.asarray(rec.pose, np.float64)
         if not contiguous or rec.collided or not tr.demo:
             tr.recent.clear()
         elif float(tr.demo[-1][0] @ f_new) < 0.999:              # the move changed the view
@@ -354,8 +365,10 @@ class Coach:
                 if float(walk[i][0] @ f_new) >= 0.999:
                     tr.recent = deque(walk[i + 1:], maxlen=self.hindsight_k)
                     break
-            for f0, a0 in reversed(tr.recent):                 # newest start first
-                self.steps.append((f0, a0, f_new))
+            for f0, a0, p0 in reversed(tr.recent):             # newest start first
+                a = self._label(a0, p0, pose)
+                if a is not None:
+                    self.steps.append((f0, a, f_new))
         else:
             tr.recent.clear()
         if not contiguous:
@@ -367,30 +380,44 @@ class Coach:
                     and 0 < len(tr.demo) <= self.max_demo):
                 tr.link = (int(res.prev_node), int(res.node))
                 tr.link_steps = list(tr.demo)
-                self._keep_demo(tr.link, tr.link_steps, res.distance)
+                self._keep_demo(tr.link, tr.link_steps, res.distance, pose)
             tr.demo, tr.demo_ok, tr.demo_best = [], True, res.distance
         elif res.node is not None and res.passed and res.distance <= tr.demo_best:
             if tr.link is not None and tr.demo:             # still arriving: extend i -> j
                 tr.link_steps += tr.demo
                 if len(tr.link_steps) <= self.max_demo:
-                    self._keep_demo(tr.link, tr.link_steps, res.distance)
+                    self._keep_demo(tr.link, tr.link_steps, res.distance, pose)
                 else:
                     tr.link = None
             tr.demo, tr.demo_ok, tr.demo_best = [], True, res.distance   # a better start
-        tr.demo.append((f, int(rec.action)))
+        tr.demo.append((f, int(rec.action), pose))
         if len(tr.demo) > self.max_demo:
             tr.demo_ok, tr.link = False, None   # too long to be a useful demonstration
 
-    def _keep_demo(self, key: tuple[int, int], steps: list[tuple[np.ndarray, int]],
-                   end_d: float) -> None:
+    def _label(self, taken: int, pose: np.ndarray, target: np.ndarray) -> int | None:
+        """A demonstration step's label: the action taken there (``coach.demo_labels =
+        "taken"``, the paper's), or with "odometry" the action a pose controller takes from
+        the step's pose toward ``target``, the pose where the demonstration ended, both
+        this actor's own noisy readings in its own frame (:func:`action_toward`); None (the
+        step is dropped) when the step already stood at the target."""
+        if self.demo_labels != "odometry":
+            return taken
+        return action_toward(pose, target, self.turn_rad, self.near_m)
+
+    def _keep_demo(self, key: tuple[int, int], steps: list[tuple[np.ndarray, int, np.ndarray]],
+                   end_d: float, end_pose: np.ndarray) -> None:
+        labelled = [(f, self._label(a, p, end_pose)) for f, a, p in steps]
+        pairs = [(f, a) for f, a in labelled if a is not None]
+        if not pairs:
+            return
         if self.loop_erase:
-            steps = erase_loops(steps)
+            pairs = erase_loops(pairs)
         d = round(float(end_d), 4)
-        rank = (len(steps), d) if self.demo_rank == "length" else (d, len(steps))
+        rank = (len(pairs), d) if self.demo_rank == "length" else (d, len(pairs))
         old = self.demos.get(key)
         if old is None or rank < old[2]:
-            self.demos[key] = (np.stack([x[0] for x in steps]),
-                               np.array([x[1] for x in steps], np.int64), rank)
+            self.demos[key] = (np.stack([x[0] for x in pairs]),
+                               np.array([x[1] for x in pairs], np.int64), rank)
 
     def _segment(self, last: Obs, tr: _ActorTrack, bootstrap: float) -> Segment:
         items, tr.buf = tr.buf[:self.nsteps], tr.buf[self.nsteps:]

@@ -76,9 +76,43 @@ def test_demo_rank_length_keeps_the_shortest_walk(cfg):
     F = orthogonal_features(8, 16)
     for rank, want in (("distance", 5), ("length", 2)):
         coach = Coach.from_config(mem, with_overrides(cfg, coach={"demo_rank": rank}))
-        coach._keep_demo((0, 1), [(F[k], 0) for k in range(5)], 0.1)   # long, ends closer
-        coach._keep_demo((0, 1), [(F[k], 0) for k in range(2)], 0.3)   # short, ends farther
+        here = np.zeros(4)
+        coach._keep_demo((0, 1), [(F[k], 0, here) for k in range(5)], 0.1, here)  # long, closer
+        coach._keep_demo((0, 1), [(F[k], 0, here) for k in range(2)], 0.3, here)  # short, farther
         assert len(coach.demos[(0, 1)][1]) == want, rank
+
+
+def test_action_toward_turns_to_the_target_then_moves_and_stops_there():
+    from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT, action_toward
+    turn, near = np.radians(30), 0.125
+    at = np.array([0.0, 0.0, 0.0, 0.0])                          # facing +x
+    assert action_toward(at, np.array([1.0, 0.1, 0, 0]), turn, near) == MOVE_AHEAD   # ~6 deg
+    assert action_toward(at, np.array([0.0, 1.0, 0, 0]), turn, near) == TURN_LEFT    # +90 deg
+    assert action_toward(at, np.array([0.0, -1.0, 0, 0]), turn, near) == TURN_RIGHT
+    assert action_toward(at, np.array([-1.0, -0.01, 0, 0]), turn, near) == TURN_RIGHT  # behind
+    # on the target's position: turn to its heading, None once within half a turn of it
+    assert action_toward(at, np.array([0.05, 0.0, 0, np.radians(60)]), turn, near) == TURN_LEFT
+    assert action_toward(at, np.array([0.05, 0.0, 0, np.radians(10)]), turn, near) is None
+    # headings wrap: 350 degrees is 10 to the right
+    assert action_toward(np.array([0, 0, 0, np.radians(350)]),
+                         np.array([0, 0, 0, np.radians(-60)]), turn, near) == TURN_RIGHT
+
+
+def test_odometry_labels_replace_a_random_walks_actions_with_progress_toward_its_end(cfg):
+    """A walk that dithered (turned left, then right, then moved) toward a target straight
+    ahead is taught as moves; the last step, on the target, is dropped."""
+    from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+    from dgmem.services.memory.coach import Coach
+    mem = feature_mem(cfg)
+    F = orthogonal_features(5, 16)
+    poses = [np.array([x, 0.0, 0.0, 0.0]) for x in (0.0, 0.0, 0.0, 0.25, 0.5)]
+    walk = [(F[0], TURN_LEFT, poses[0]), (F[1], TURN_RIGHT, poses[1]),
+            (F[2], MOVE_AHEAD, poses[2]), (F[3], MOVE_AHEAD, poses[3]),
+            (F[4], MOVE_AHEAD, poses[4])]
+    for labels, want in (("taken", [1, 2, 0, 0, 0]), ("odometry", [0, 0, 0, 0])):
+        coach = Coach.from_config(mem, with_overrides(cfg, coach={"demo_labels": labels}))
+        coach._keep_demo((0, 1), walk, 0.1, poses[4])
+        assert coach.demos[(0, 1)][1].tolist() == want, labels
 
 
 def test_a_kept_subgoal_holds_until_reached_timed_out_or_the_goal_changes(cfg):
