@@ -375,8 +375,11 @@ def run(cfg: Config, out: str | Path, namespace: str | None = None, connect: str
             sub = channel_subscriber(session, keys.everything(ns), cfg.transport.queue_size)
             print(f"recording {keys.everything(ns)} to {out}", flush=True)
             try:
+                beat = heartbeat.current()
                 while not stop.is_set():
-                    heartbeat.beat()
+                    # messages taken so far, recorded or dropped: what a caller can wait for
+                    beat.counters["messages"] = sum(rec.counts.values()) + rec.bad.total
+                    beat.beat()
                     if not _drain(sub, rec, 1024):
                         time.sleep(0.002)
                 # what was queued at the stop (bounded: publishers may still be sending)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
 import signal
 import subprocess
@@ -26,7 +27,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from dgmem.common import keys, wire
+from dgmem.common import heartbeat, keys, wire
 from dgmem.common.config import Config, load_config
 from dgmem.common.errors import InvalidInput
 from dgmem.common.messages import Goal, GraphChange, Metrics, Obs
@@ -38,6 +39,7 @@ from dgmem.ops.replay import InvalidRecording, protobuf_class, replay
 from dgmem.services.actor.sim.world import make_robot
 from dgmem.services.memory.dgmem import DGMem
 from dgmem.services.memory.scorers import make_scorer
+from tests.wait import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -100,11 +102,19 @@ class _Lines:
         raise AssertionError(f"no line starting {prefix!r} within {timeout}s: {self.lines}")
 
 
-def _start_recorder(out: Path, endpoint: str, log: Path) -> subprocess.Popen:
+def _start_recorder(out: Path, endpoint: str, log: Path,
+                    beat: Path | None = None) -> subprocess.Popen:
+    env = None if beat is None else {**os.environ, heartbeat.ENV: str(beat)}
     return subprocess.Popen(
         [sys.executable, "-m", "dgmem.ops.recorder", "--out", str(out), "--namespace", NS,
          "--connect", endpoint], cwd=ROOT, stdout=subprocess.PIPE, stderr=log.open("w"),
-        text=True)
+        text=True, env=env)
+
+
+def _taken(beat: Path) -> float:
+    """Messages the recorder took so far (its heartbeat's counter), -1 before its first."""
+    got = heartbeat.read(beat)
+    return -1.0 if got is None else float(got[1].get("messages", -1.0))
 
 
 def _stop(proc: subprocess.Popen, sig: int) -> int:
@@ -130,7 +140,8 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
     proc = None
     with zenoh.open(router_config(cfg.transport, endpoint)):
         try:
-            proc = _start_recorder(out, endpoint, tmp_path / "recorder.log")
+            beat = tmp_path / "recorder.beat"
+            proc = _start_recorder(out, endpoint, tmp_path / "recorder.log", beat)
             lines = _Lines(proc)
             lines.wait_for("recording ", 30)
             with open_client(cfg.transport, endpoint) as session:
@@ -160,7 +171,8 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
                     role, ident = ("actor", "a0") if i % 2 == 0 else ("memory", "main")
                     m.put(wire.encode(Metrics(role=role, id=ident, t=time.time(),
                                               values={"steps": float(i)})))
-                time.sleep(1.5)                 # loopback delivery is milliseconds
+                sent = 2 * STEPS + 1 + N_GOALS + N_GRAPH + N_METRICS
+                wait_until(lambda: _taken(beat) >= sent, 30, f"the recorder taking {sent}")
             assert _stop(proc, signal.SIGINT) == 0, (tmp_path / "recorder.log").read_text()
             summary = lines.wait_for("recorded ", 5)
         finally:
