@@ -8,6 +8,7 @@ serves the endless training episode and the navigator's subgoal switches alike.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -60,20 +61,48 @@ class PolicyNet(nn.Module):
             y, hn = self.gru(x, h.unsqueeze(0).contiguous())
             return self.pi(y), self.v(y).squeeze(-1), hn[0]
         if starts is None:
-            starts = torch.zeros(B, T, dtype=torch.bool, device=x.device)
-        # Run cuDNN/MKL GRU over the stretches between resets: resets are rare (goal changes),
-        # so this is a handful of calls instead of a Python loop over every step.
-        cuts = torch.nonzero(starts.any(dim=0)).flatten().tolist()
-        bounds = sorted(set([0] + cuts)) + [T]
-        h = h0
-        outs = []
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            keep = (~starts[:, a]).to(x.dtype).unsqueeze(-1)
-            out, hn = self.gru(x[:, a:b], (h * keep).unsqueeze(0).contiguous())
-            h = hn[0]
-            outs.append(out)
-        y = torch.cat(outs, dim=1)
+            return self._heads(*self.gru(x, h0.unsqueeze(0).contiguous()))
+        y, h = self._stretches(x, h0, starts)
         return self.pi(y), self.v(y).squeeze(-1), h
+
+    def _heads(self, y: torch.Tensor, hn: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.pi(y), self.v(y).squeeze(-1), hn[0]
+
+    def _stretches(self, x: torch.Tensor, h0: torch.Tensor, starts: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The GRU over every sequence's stretches between its own resets, all in one packed
+        call: each stretch starts from zeros (a reset) or, the first, from the sequence's
+        ``h0``. Resets come every few steps (subgoal changes) at different times in different
+        sequences, so cutting all sequences at the union of their resets made about one GRU
+        call per step; here the stretches are the batch and the steps run inside the GRU."""
+        B, T, W = x.shape
+        st = starts.detach().cpu().numpy().astype(bool)
+        st[:, 0] = True                       # every sequence's first stretch starts at 0
+        seq, first = np.nonzero(st)           # row-major: by sequence, then by time
+        ends = np.empty_like(first)
+        ends[:-1] = first[1:]
+        last = np.r_[seq[1:] != seq[:-1], True]          # the last stretch of each sequence
+        ends[last] = T
+        lengths = ends - first
+        S, longest = len(first), int(lengths.max())
+        steps = np.arange(longest)
+        flat = seq[:, None] * T + np.minimum(first[:, None] + steps, T - 1)    # [S, longest]
+        valid = steps[None, :] < lengths[:, None]
+        xs = x.reshape(B * T, W)[torch.from_numpy(flat.reshape(-1))].reshape(S, longest, W)
+        h_init = torch.zeros(S, h0.shape[1], dtype=x.dtype, device=x.device)
+        at0 = first == 0
+        keep = (~starts[:, 0]).to(x.dtype).unsqueeze(-1)      # a reset at step 0 zeroes h0
+        h_init[torch.from_numpy(np.nonzero(at0)[0])] = (h0 * keep)[torch.from_numpy(seq[at0])]
+        packed = nn.utils.rnn.pack_padded_sequence(xs, torch.from_numpy(lengths),
+                                                   batch_first=True, enforce_sorted=False)
+        out, hn = self.gru(packed, h_init.unsqueeze(0))
+        ys, _ = nn.utils.rnn.pad_packed_sequence(out, batch_first=True, total_length=longest)
+        sel = torch.from_numpy(valid.reshape(-1))
+        y = torch.empty(B * T, ys.shape[-1], dtype=ys.dtype, device=ys.device)
+        y[torch.from_numpy(flat.reshape(-1)[valid.reshape(-1)])] = ys.reshape(S * longest, -1)[sel]
+        h = hn[0][torch.from_numpy(np.nonzero(last)[0])]          # sequences in order 0..B-1
+        return y.reshape(B, T, -1), h
 
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, goal: torch.Tensor, h: torch.Tensor,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -15,6 +16,7 @@ import zenoh
 
 from dgmem.common.config import load_config
 from dgmem.common.transport import client_config, free_port
+from tests.wait import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.integration
@@ -105,7 +107,6 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
     assert summary["bad_messages"] >= 3
     for name in ("summary.json", "graph.db", "checkpoint.pt", "policy.safetensors"):
         assert (run_dir / name).is_file(), name
-    import sqlite3
     with sqlite3.connect(run_dir / "graph.db") as db:
         n, with_view = db.execute("SELECT count(*), count(image) FROM nodes").fetchone()
     assert n > 10 and with_view == n                       # every node keeps its view
@@ -135,6 +136,17 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
     assert res.returncode == 1 and len(res.stderr.strip().splitlines()) == 1
 
 
+def _committed_nodes(db: Path) -> int:
+    """Nodes the memory service has committed to ``db`` (0 before the file exists)."""
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1) as conn:
+            return int(conn.execute("SELECT COUNT(*) FROM nodes").fetchone()[0])
+    except sqlite3.Error:
+        return 0
+
+
 def test_a_killed_memory_service_restarts_and_reopens_its_graph(tmp_path):
     port = free_port()
     sets = ["--set", f"transport.router=tcp/127.0.0.1:{port}", "--set", "learner.nsteps=128",
@@ -153,7 +165,9 @@ def test_a_killed_memory_service_restarts_and_reopens_its_graph(tmp_path):
             if res.returncode == 0 and json.loads(res.stdout.splitlines()[-1])["nodes"] > 5:
                 break
             time.sleep(1)
-        time.sleep(1.5)                            # past one commit interval
+        # the kill must come after a commit: the restarted service must find nodes on disk
+        wait_until(lambda: _committed_nodes(run_dir / "graph.db") > 5, 60,
+                   "more than 5 nodes committed to graph.db", interval=0.2)
         mem = _pids(f"dgmem.services.memory .*--run-dir {run_dir}")
         assert mem, "memory service not found"
         os.kill(mem[0], signal.SIGKILL)
