@@ -42,8 +42,8 @@ for B, T, every in ((2, 256, 8), (2, 256, 32), (8, 64, 8)):
     for r in range(8):
         for name, f in (("old", old_forward), ("new", net.forward)):
             t0 = time.perf_counter()
-            l, v, h = f(obs, goal, h0, starts)
-            (l.sum() + v.sum()).backward()
+            logits, v, _ = f(obs, goal, h0, starts)
+            (logits.sum() + v.sum()).backward()
             net.zero_grad(set_to_none=True)
             if r:                         # the first round warms up
                 t[name] += time.perf_counter() - t0
