@@ -16,15 +16,18 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
+import math
 import re
 import tomllib
+import types
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Any, Union, get_type_hints
 
 from dgmem.common.errors import ConfigError
+from dgmem.common.house_changes import OPTIONAL_PARAMS, check_change
 
 MAX_ENVS = 64
 """Largest ``sim.envs_per_actor`` (``dgmem.common.messages.MAX_ENVS``: an obs_batch's entries)."""
@@ -43,6 +46,26 @@ log = logging.getLogger(__name__)
 def doc(text: str) -> Any:
     """A required field with a one-line docstring kept as metadata (shown by ``dgmem config``)."""
     return field(metadata={"doc": text})
+
+
+@dataclass(frozen=True)
+class SimChange:
+    """One ``[[sim.changes]]`` table: a change of the simulated house at a step of the run
+    (dgmem/common/house_changes.py lists the kinds; docs/simulator.md, "Changing the house").
+    The kind-specific fields are optional: each kind needs its own and allows no others."""
+
+    at_step: int = doc("the run's global env-step count (all actors together, the learner's "
+                       "and memory's count) at which the change applies")
+    kind: str = doc("close_door, open_door, move_furniture, add_furniture or block")
+    target: str = doc("what changes: door:N, wall:A-B, furniture:N, model:NAME or room:N "
+                      "(`dgmem scene targets PRESET` lists a house's)")
+    x: float | None = doc("move_furniture, add_furniture, block: world x of the centre, metres")
+    y: float | None = doc("move_furniture, add_furniture, block: world y of the centre, metres")
+    yaw_deg: float | None = doc("move_furniture, add_furniture: heading in degrees")
+    width: float | None = doc("open_door of a wall: the new doorway's width, metres")
+    offset: float | None = doc("open_door of a wall: its centre's distance from the shared "
+                               "wall's midpoint along the wall, metres (signed)")
+    size: list[float] | None = doc("block: the box's [sx, sy, sz] in metres")
 
 
 @dataclass(frozen=True)
@@ -71,6 +94,8 @@ class SimConfig:
                               "on in one batched call and sent as one obs_batch message; a "
                               "real robot actor is always 1. Default 4: the most trained env "
                               "steps/s of 2 actors on 2 cores (`dgmem bench stack`, README)")
+    changes: list[SimChange] = doc("[[sim.changes]]: the house's changes during the run, each "
+                                   "applied once at its step; [] (the paper's static house)")
 
 
 @dataclass(frozen=True)
@@ -489,7 +514,17 @@ class Config:
         object.__setattr__(self.memory, "_learner_beta", self.learner.beta)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """Plain data, as TOML holds it: a list item's unset optional field is left out
+        (TOML has no null), so the dict saves and loads back to the same config."""
+        return _drop_none(dataclasses.asdict(self))
+
+
+def _drop_none(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _drop_none(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list):
+        return [_drop_none(x) for x in v]
+    return v
 
 
 SECTIONS: dict[str, type] = {f.name: f.type for f in dataclasses.fields(Config)}  # type: ignore[misc]
@@ -504,6 +539,9 @@ def _check_value(section: str, key: str, value: Any, typ: Any) -> tuple[Any, str
     """Coerce/validate one value against its declared type; return (value, error)."""
     where = f"{section}.{key}"
     origin = getattr(typ, "__origin__", None)
+    inner_type = _optional_of(typ)
+    if inner_type is not None:                   # ``X | None``: only list items omit it
+        return (None, None) if value is None else _check_value(section, key, value, inner_type)
     if typ is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return value, f"{where} must be a number, got {value!r}"
@@ -532,6 +570,64 @@ def _check_value(section: str, key: str, value: Any, typ: Any) -> tuple[Any, str
             out.append(cv)
         return out, None
     return value, None
+
+
+def _optional_of(typ: Any) -> Any:
+    """``X`` when ``typ`` is ``X | None``, else None."""
+    if isinstance(typ, types.UnionType) or getattr(typ, "__origin__", None) is Union:
+        args = [a for a in typ.__args__ if a is not type(None)]
+        if len(args) == 1 and len(typ.__args__) == 2:
+            return args[0]
+    return None
+
+
+def _table_list_of(typ: Any) -> Any:
+    """The dataclass ``X`` when ``typ`` is ``list[X]`` (a TOML list of tables, ``[[a.b]]``),
+    else None."""
+    if getattr(typ, "__origin__", None) is list:
+        (inner,) = typ.__args__
+        if dataclasses.is_dataclass(inner):
+            return inner
+    return None
+
+
+def _build_items(cls: type, raw: Any, where: str, errors: list[str]) -> list[Any] | None:
+    """A list of tables (``[[sim.changes]]``), every item checked as strictly as a section:
+    unknown keys, missing fields (a field typed ``X | None`` may be left out: None), types.
+    Errors name the item, ``sim.changes[2].at_step``; None when any item is bad."""
+    if not isinstance(raw, list):
+        errors.append(f"{where} must be a list of tables ([[{where}]]), got {raw!r}")
+        return None
+    hints = get_type_hints(cls)
+    out: list[Any] = []
+    ok = True
+    for k, item in enumerate(raw):
+        at = f"{where}[{k}]"
+        if not isinstance(item, dict):
+            errors.append(f"{at} must be a table, got {item!r}")
+            ok = False
+            continue
+        unknown = sorted(set(item) - set(hints))
+        if unknown:
+            errors.append(f"{at}: unknown key {', '.join(unknown)} (known: "
+                          f"{', '.join(f.name for f in dataclasses.fields(cls))})")
+            ok = False
+        values: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):
+            if f.name not in item:
+                if _optional_of(hints[f.name]) is None:
+                    errors.append(f"{at} lacks {f.name}")
+                    ok = False
+                values[f.name] = None
+                continue
+            value, err = _check_value(at, f.name, item[f.name], hints[f.name])
+            if err:
+                errors.append(err)
+                ok = False
+            values[f.name] = value
+        if ok:
+            out.append(cls(**values))
+    return out if ok else None
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any], source: str, errors: list[str]) -> None:
@@ -611,6 +707,10 @@ def _build(cls: type, raw: Any, where: str, errors: list[str]) -> Any:
             continue
         if _sub_table(hints[f.name]):
             value = _build(hints[f.name], raw[f.name], f"{where}.{f.name}", errors)
+            err = None if value is not None else "(reported)"
+        elif _table_list_of(hints[f.name]) is not None:
+            value = _build_items(_table_list_of(hints[f.name]), raw[f.name],
+                                 f"{where}.{f.name}", errors)
             err = None if value is not None else "(reported)"
         else:
             value, err = _check_value(where, f.name, raw[f.name], hints[f.name])
@@ -704,6 +804,29 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = (),
     return Config(**sections)
 
 
+def load_changes(path: str | Path) -> list[SimChange]:
+    """The ``[[sim.changes]]`` tables of a changes file (``--changes FILE``: the same tables a
+    config file would hold, and nothing else), every item checked as :func:`load_config`
+    checks them; one ConfigError with every problem otherwise."""
+    raw = _read_toml(Path(path))
+    errors: list[str] = []
+    others = [f"{sec}.{key}" if isinstance(tab, dict) else sec
+              for sec, tab in raw.items()
+              for key in (tab if isinstance(tab, dict) else [""]) if f"{sec}.{key}" !=
+              "sim.changes"]
+    if others:
+        errors.append(f"{path}: a changes file holds only [[sim.changes]] tables, got "
+                      f"{', '.join(others)}")
+    items = raw.get("sim", {}).get("changes", []) if isinstance(raw.get("sim"), dict) else []
+    built = _build_items(SimChange, items, "sim.changes", errors)
+    for k, ch in enumerate(built or []):
+        errors += _validate_change(f"sim.changes[{k}]", ch)
+    if errors:
+        raise ConfigError("; ".join(f"{path}: {e}" if not e.startswith(str(path)) else e
+                                    for e in errors))
+    return list(built or [])
+
+
 @functools.lru_cache(maxsize=1)
 def default_config() -> Config:
     """The default file's config, loaded once (for code built without a config in hand)."""
@@ -791,7 +914,33 @@ def _validate_sim(s: SimConfig) -> list[str]:
     c.within(1, MAX_ENVS, "envs_per_actor")
     if s.turn_deg >= 360:
         c.fail(f"sim.turn_deg must be < 360, got {s.turn_deg}")
+    for k, ch in enumerate(s.changes):
+        c.errs += _validate_change(f"sim.changes[{k}]", ch)
+    if s.changes and s.scene_file:
+        c.fail("sim.changes need a preset house (their targets are its doors, walls, rooms "
+               f"and furniture), not sim.scene_file = {s.scene_file!r}")
     return c.errs
+
+
+def _validate_change(where: str, ch: SimChange) -> list[str]:
+    """One ``[[sim.changes]]`` item: its kind, target form and parameters
+    (dgmem/common/house_changes.py), and their ranges. Whether the target exists is the
+    built house's to say (dgmem/services/actor/sim/changes.py)."""
+    given = {name: getattr(ch, name) for name in OPTIONAL_PARAMS
+             if getattr(ch, name) is not None}
+    errs = check_change(where, ch.kind, ch.target, given)
+    if ch.at_step < 0:
+        errs.append(f"{where}.at_step must be >= 0, got {ch.at_step}")
+    for name in ("x", "y", "yaw_deg", "offset"):
+        v = given.get(name)
+        if isinstance(v, float) and not math.isfinite(v):
+            errs.append(f"{where}.{name} must be finite, got {v}")
+    if ch.width is not None and not 0.0 < ch.width < 1e3:
+        errs.append(f"{where}.width must be > 0 metres, got {ch.width}")
+    if ch.size is not None and (len(ch.size) != 3 or
+                                not all(0.0 < v < 1e3 for v in ch.size)):
+        errs.append(f"{where}.size must be [sx, sy, sz], each > 0 metres, got {ch.size}")
+    return errs
 
 
 def _validate_gridworld(g: GridWorldConfig) -> list[str]:
