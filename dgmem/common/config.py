@@ -94,6 +94,10 @@ class SimConfig:
                               "on in one batched call and sent as one obs_batch message; a "
                               "real robot actor is always 1. Default 4: the most trained env "
                               "steps/s of 2 actors on 2 cores (`dgmem bench stack`, README)")
+    trap_area_m2: float = doc("a change is refused when it would leave the robot less "
+                              "navigable floor than this to reach, square metres (a trap; "
+                              "cutting the house in two is allowed): below every preset "
+                              "room's (the smallest, in the cottage, 4.7)")
     changes: list[SimChange] = doc("[[sim.changes]]: the house's changes during the run, each "
                                    "applied once at its step; [] (the paper's static house)")
 
@@ -909,7 +913,7 @@ def _validate_sim(s: SimConfig) -> list[str]:
     c.nonempty("preset")
     c.at_least(-1, "seed")
     c.positive("move_step", "turn_deg", "robot_radius", "robot_height", "camera_height",
-               "occupancy_res", "coverage_cell")
+               "occupancy_res", "coverage_cell", "trap_area_m2")
     c.at_least(0.0, "odom_noise_tau")
     c.within(1, MAX_ENVS, "envs_per_actor")
     if s.turn_deg >= 360:

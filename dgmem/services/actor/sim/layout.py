@@ -103,7 +103,7 @@ def _grow_slots(rng: np.random.Generator, cols: int, rows: int, n: int,
     return chosen
 
 
-def _shared_wall(a: Room, b: Room, eps: float = 1e-6) -> tuple[str, float, float, float] | None:
+def shared_wall(a: Room, b: Room, eps: float = 1e-6) -> tuple[str, float, float, float] | None:
     """(axis, fixed coordinate, lo, hi) of the wall ``a`` and ``b`` share, if long enough."""
     if abs(a.x1 - b.x0) < eps or abs(b.x1 - a.x0) < eps:
         x = a.x1 if abs(a.x1 - b.x0) < eps else a.x0
@@ -119,7 +119,7 @@ def _shared_wall(a: Room, b: Room, eps: float = 1e-6) -> tuple[str, float, float
 
 
 def _make_door(rng: np.random.Generator, a: Room, b: Room) -> Door:
-    axis, fixed, lo, hi = _shared_wall(a, b)  # type: ignore[misc]
+    axis, fixed, lo, hi = shared_wall(a, b)  # type: ignore[misc]
     width = float(rng.uniform(0.95, 1.2))
     width = min(width, hi - lo - 2 * DOOR_MARGIN - 2 * WALL_T)
     pos = float(rng.uniform(lo + WALL_T + DOOR_MARGIN + width / 2,
@@ -215,7 +215,7 @@ def generate_layout(preset: Preset, seed: int | None = None) -> HouseLayout:
 
     # Doors: a random spanning tree over shared walls (connectivity), then loops.
     pairs_ab = [(a, b) for a in range(len(rooms)) for b in range(a + 1, len(rooms))
-                if _shared_wall(rooms[a], rooms[b]) is not None]
+                if shared_wall(rooms[a], rooms[b]) is not None]
     parent = list(range(len(rooms)))
 
     def find(i: int) -> int:

@@ -17,7 +17,7 @@ import time
 import cv2
 import numpy as np
 
-from dgmem.common.config import SimConfig
+from dgmem.common.config import SimChange, SimConfig
 from dgmem.common.errors import InvalidInput
 from dgmem.common.robot import (
     ACTION_NAMES,
@@ -30,6 +30,7 @@ from dgmem.common.robot import (
     check_action,
     wrap_angle,
 )
+from dgmem.services.actor.sim.changes import apply_change
 from dgmem.services.actor.sim.odometry import make_odometry
 from dgmem.services.actor.sim.pb import p
 from dgmem.services.actor.sim.scene import Scene
@@ -99,6 +100,7 @@ class SimRobot:
         self.odometry = make_odometry(cfg.odom_model, cfg.odom_noise_tau, self.rng)
         self.steps = 0
         self.collisions = 0
+        self.house_version = 0          # changes applied to the house (apply_change)
         self._last_collided = False
         self._image = self.camera.render(self.x, self.y, self.yaw)
 
@@ -181,6 +183,19 @@ class SimRobot:
         self._last_collided = False
         self._image = self.camera.render(self.x, self.y, self.yaw)
         return self.observe()
+
+    # -- a changing house ----------------------------------------------------------------
+    def apply_change(self, change: SimChange, name: str = "change") -> None:
+        """Change the house this robot lives in (``changes.apply_change``: a door closes, a
+        doorway opens, furniture moves or arrives, a box blocks a way), never onto the robot
+        or trapping it; the next observation already sees it. Raises ``InvalidInput`` (one
+        line; ``changes.RobotInTheWay`` when the robot stands where an object would go) and
+        changes nothing then. Holders of a ``GroundTruth`` or ``Expert`` of this house
+        rebuild them when :attr:`house_version` moves."""
+        apply_change(self.scene, change, occupant=self, name=name)
+        self._ignore = set(self.scene.floor_bodies) | {self.body}
+        self.house_version += 1
+        self._image = self.camera.render(self.x, self.y, self.yaw)
 
     def render_at(self, x: float, y: float, yaw: float) -> np.ndarray:
         """The camera image from any pose, without moving (goal images for evaluation)."""

@@ -17,9 +17,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from dgmem.common.config import SimChange
 from dgmem.common.errors import SceneError
 from dgmem.services.actor.sim.furniture import Placement, plan_furniture
-from dgmem.services.actor.sim.layout import WALL_T, HouseLayout, generate_layout
+from dgmem.services.actor.sim.layout import (
+    WALL_T,
+    Door,
+    HouseLayout,
+    WallSegment,
+    generate_layout,
+)
 from dgmem.services.actor.sim.pb import p, pybullet_data, quiet_native_output
 from dgmem.services.actor.sim.presets import get_preset
 from dgmem.services.actor.sim.textures import SIZE, room_textures
@@ -64,6 +71,16 @@ class Scene:
     agent_bodies: list[int] = field(default_factory=list)      # robots; not part of the map
     height_limit: float = WALL_HEIGHT + 1.0        # ground-truth rays start here, going down
     renderer: int = p.ER_TINY_RENDERER
+    # What a change of the house (changes.py) needs to find and redo bodies: the wall skins
+    # standing now, each with its body; each room's wall texture; the body of each furniture
+    # piece (parallel to ``furniture``); the panel closing each closed door; the doorways the
+    # changes opened; and the changes applied so far, in order.
+    wall_pieces: list[tuple[WallSegment, int]] = field(default_factory=list)
+    wall_textures: list[int] = field(default_factory=list)
+    furniture_bodies: list[int] = field(default_factory=list)
+    closed_doors: dict[int, int] = field(default_factory=dict)
+    new_doors: list[Door] = field(default_factory=list)
+    applied_changes: list[SimChange] = field(default_factory=list)
 
     def close(self) -> None:
         try:
@@ -113,26 +130,31 @@ def _load_texture(client: Client, tmpdir: str, name: str,
     return client.loadTexture(path)
 
 
-def _place_model(client: Client, pl: Placement) -> int:
+def place_model(client: Client, pl: Placement) -> int:
+    """Load one planned furniture piece, its footprint centred on the plan, on the floor."""
     m = pl.model
-    quat = client.getQuaternionFromEuler([0, 0, pl.yaw])
     if m.source == "box":
         return _box(client, pl.x, pl.y, m.sz / 2, m.sx / 2, m.sy / 2, m.sz / 2, rgba=m.rgba,
                     yaw=pl.yaw)
     src = m.source.format(idx=pl.variant)
     if src.endswith(".sdf"):
         body = client.loadSDF(src, globalScaling=m.scale)[0]
-        client.resetBasePositionAndOrientation(body, [0, 0, 0], quat)
     else:
-        body = client.loadURDF(src, [0, 0, 0], quat, useFixedBase=True, globalScaling=m.scale)
-    lo, hi = _body_aabb(client, body)
-    pos, _ = client.getBasePositionAndOrientation(body)
-    # shift so the footprint is centred on the plan and the object stands on the floor
-    dx = pl.x - (lo[0] + hi[0]) / 2
-    dy = pl.y - (lo[1] + hi[1]) / 2
-    dz = -lo[2] + 0.001
-    client.resetBasePositionAndOrientation(body, [pos[0] + dx, pos[1] + dy, pos[2] + dz], quat)
+        body = client.loadURDF(src, [0, 0, 0], useFixedBase=True, globalScaling=m.scale)
+    pose_body(client, body, pl.x, pl.y, pl.yaw)
     return body
+
+
+def pose_body(client: Client, body: int, x: float, y: float, yaw: float) -> None:
+    """Stand ``body`` on the floor facing ``yaw``, its footprint (bounding box) centred on
+    (x, y): how furniture is placed, and moved by a change of the house."""
+    quat = client.getQuaternionFromEuler([0, 0, yaw])
+    client.resetBasePositionAndOrientation(body, [0, 0, 0], quat)
+    lo, hi = _body_aabb(client, body)
+    dx = x - (lo[0] + hi[0]) / 2
+    dy = y - (lo[1] + hi[1]) / 2
+    dz = -lo[2] + 0.001
+    client.resetBasePositionAndOrientation(body, [dx, dy, dz], quat)
 
 
 def _body_aabb(client: Client, body: int) -> tuple[np.ndarray, np.ndarray]:
@@ -174,16 +196,14 @@ def _build_house(client: Client, chosen: int, preset, layout: HouseLayout, tmpdi
         cx, cy = room.center
         scene.floor_bodies.append(_box(client, cx, cy, -FLOOR_T / 2, (room.x1 - room.x0) / 2,
                                        (room.y1 - room.y0) / 2, FLOOR_T / 2, texture=ftex))
+    scene.wall_textures = [wtex for wtex, _ in tex_ids]
     for w in layout.walls:
-        wtex, _ = tex_ids[w.room]
-        scene.obstacle_bodies.append(
-            _box(client, w.cx, w.cy, WALL_HEIGHT / 2, w.hx, w.hy, WALL_HEIGHT / 2, texture=wtex))
+        body = wall_body(client, w, scene.wall_textures[w.room])
+        scene.obstacle_bodies.append(body)
+        scene.wall_pieces.append((w, body))
     # Door lintels make doorways read as doorways in the images (above the robot's reach).
     for d in layout.doors:
-        along = d.width / 2
-        hx, hy = (WALL_T, along) if d.axis == "y" else (along, WALL_T)
-        scene.floor_bodies.append(_box(client, d.x, d.y, WALL_HEIGHT - 0.2, hx, hy, 0.2,
-                                       rgba=(0.95, 0.95, 0.92, 1), solid=False))
+        scene.floor_bodies.append(lintel_body(client, d))
     x0, y0, x1, y1 = layout.bounds
     ceil = np.clip(232 + rng.normal(0, 4, (SIZE, SIZE, 3)), 0, 255).astype(np.uint8)
     ctex = _load_texture(client, tmpdir, "ceiling", ceil)
@@ -192,8 +212,32 @@ def _build_house(client: Client, chosen: int, preset, layout: HouseLayout, tmpdi
                                    solid=False))
     scene.furniture = plan_furniture(layout, preset.objects_per_m2, layout.seed)
     for pl in scene.furniture:
-        scene.obstacle_bodies.append(_place_model(client, pl))
+        body = place_model(client, pl)
+        scene.obstacle_bodies.append(body)
+        scene.furniture_bodies.append(body)
     return scene
+
+
+def wall_body(client: Client, w: WallSegment, texture: int) -> int:
+    """The solid body of one wall skin, full height, in its room's texture."""
+    return _box(client, w.cx, w.cy, WALL_HEIGHT / 2, w.hx, w.hy, WALL_HEIGHT / 2,
+                texture=texture)
+
+
+def lintel_body(client: Client, d: Door) -> int:
+    """The visual-only lintel above a doorway (it never blocks the robot or the rays)."""
+    along = d.width / 2
+    hx, hy = (WALL_T, along) if d.axis == "y" else (along, WALL_T)
+    return _box(client, d.x, d.y, WALL_HEIGHT - 0.2, hx, hy, 0.2,
+                rgba=(0.95, 0.95, 0.92, 1), solid=False)
+
+
+def box_body(client: Client, cx: float, cy: float, hx: float, hy: float, height: float,
+             rgba: tuple[float, float, float, float], yaw: float = 0.0,
+             solid: bool = True, z0: float = 0.0) -> int:
+    """A plain box standing on ``z0`` (a door panel, an obstacle, a lintel)."""
+    return _box(client, cx, cy, z0 + height / 2, hx, hy, height / 2, rgba=rgba, yaw=yaw,
+                solid=solid)
 
 
 def load_scene_file(path: str | Path, renderer: str = "tiny") -> Scene:
