@@ -56,6 +56,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     es.add_argument("--seed", type=int, required=True, help="draws the episodes")
     es.add_argument("--layout-seed", type=int, default=None, help="default: the preset's")
     es.add_argument("--out", required=True, metavar="JSON")
+    es.add_argument("--changes", metavar="FILE", default=None,
+                    help="a TOML file of [[sim.changes]]: the set of the changed house (the "
+                         "same pairs, still-reachable ones and the unreachable apart)")
+    es.add_argument("--through-opening", type=int, default=0, metavar="N",
+                    help="with --changes: instead, N pairs whose shortest path runs through a "
+                         "doorway the changes opened")
     add_config_args(es)
     es.set_defaults(func=cmd_episodes)
 
@@ -150,7 +156,12 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 def cmd_episodes(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise InvalidInput(f"--episodes must be >= 1, got {args.episodes}")
+    if args.through_opening < 0 or (args.through_opening and not args.changes):
+        raise InvalidInput(f"--through-opening N needs --changes FILE and N >= 1, got "
+                           f"{args.through_opening}")
     cfg = scene_config(config_from(args), args.scene, args.layout_seed)
+    if args.changes:
+        return _changed_episodes(args, cfg)
     from dgmem.navigation.episodes import make_episode_set, write_episode_set
     from dgmem.services.actor.sim.groundtruth import GroundTruth
     from dgmem.services.actor.sim.world import make_robot
@@ -167,6 +178,55 @@ def cmd_episodes(args: argparse.Namespace) -> int:
         robot.close()
     write_episode_set(Path(args.out), data)
     print(f"{len(data['episodes'])} episodes of {args.scene} (seed {args.seed}) -> {args.out}")
+    return 0
+
+
+def _changed_episodes(args: argparse.Namespace, cfg: Config) -> int:
+    """``dgmem episodes --changes FILE``: the changed house's set (navigation/changed_episodes)."""
+    import numpy as np
+
+    from dgmem.common.config import load_changes
+    from dgmem.navigation.changed_episodes import still_reachable_set, through_opening_set
+    from dgmem.navigation.episodes import draw_episodes, write_episode_set
+    from dgmem.services.actor.sim.changes import check_changes, new_openings, walled_up
+    from dgmem.services.actor.sim.groundtruth import GroundTruth
+    from dgmem.services.actor.sim.presets import get_preset
+    from dgmem.services.actor.sim.world import check_schedule, make_robot
+    changes = load_changes(args.changes)
+    check_schedule(cfg.sim, changes)          # one line, exit 2, before any drawing
+    s = cfg.sim
+    layout = s.seed if s.seed >= 0 else get_preset(args.scene).seed
+    bins = list(cfg.eval.distance_bins)
+    robot = make_robot(s, seed=args.seed)
+    try:
+        def truth() -> GroundTruth:
+            return GroundTruth(robot.scene, s.occupancy_res, s.robot_radius, s.robot_height)
+
+        def free(x: float, y: float) -> bool:
+            return not robot.collides(x, y)
+        # the pairs the unchanged house's file holds, drawn in the unchanged house
+        before = [] if args.through_opening else draw_episodes(
+            truth(), args.episodes, bins, np.random.default_rng(args.seed), free)
+        check_changes(robot, changes)
+        after = truth()
+        if args.through_opening:
+            openings = new_openings(robot.scene)
+            if not openings:
+                raise InvalidInput(f"--through-opening: the changes in {args.changes} open no "
+                                   f"new doorway")
+            data = through_opening_set(after, walled_up(after, robot.scene, s, openings),
+                                       args.scene, layout, args.through_opening, args.seed,
+                                       bins, changes, free)
+        else:
+            data = still_reachable_set(before, after, args.scene, layout, args.seed, bins,
+                                       changes, free)
+    finally:
+        robot.close()
+    write_episode_set(Path(args.out), data)
+    cut = len(data.get("unreachable", []))
+    print(f"{len(data['episodes'])} episodes of {args.scene} after {len(changes)} changes "
+          f"(seed {args.seed}; {data['selection']}"
+          + (f", {cut} cut off, listed apart" if cut else "") + f") -> {args.out}")
     return 0
 
 

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from dgmem.cli.options import Parser, add_config_args, config_from
+from dgmem.common.config import load_changes, with_overrides
 from dgmem.common.errors import InvalidInput
 from dgmem.services.actor.sim.presets import scene_config
 
@@ -23,8 +24,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ss.add_argument("--out", required=True, metavar="DIR", help="output directory")
     ss.add_argument("--seed", type=int, default=None, help="layout seed (default: the preset's)")
     ss.add_argument("--views", type=int, default=6, help="number of camera views")
+    ss.add_argument("--changes", metavar="FILE", default=None,
+                    help="a TOML file of [[sim.changes]]: also draw the house after them "
+                         "(map_after.png, views_after.png)")
     add_config_args(ss)
     ss.set_defaults(func=cmd_scene_show)
+
+    st = scene_sub.add_parser("targets", help="list what a change can name: doors, walls, "
+                                              "rooms, furniture, models")
+    st.add_argument("scene", metavar="PRESET")
+    st.add_argument("--seed", type=int, default=None, help="layout seed (default: the preset's)")
+    st.add_argument("--changes", metavar="FILE", default=None,
+                    help="list the targets after these [[sim.changes]]")
+    add_config_args(st)
+    st.set_defaults(func=cmd_scene_targets)
 
     sw = scene_sub.add_parser("walk", help="drive the robot through a list of actions")
     sw.add_argument("scene", metavar="PRESET|FILE")
@@ -47,15 +60,36 @@ def cmd_scene_show(args: argparse.Namespace) -> int:
     cfg = scene_config(config_from(args), args.scene, args.seed)
     if args.views < 1:
         raise InvalidInput(f"--views must be >= 1, got {args.views}")
-    from dgmem.services.actor.sim.world import make_robot
+    from dgmem.services.actor.sim.world import check_schedule, make_robot
     from dgmem.tools.scene_show import show_scene
+    changes = load_changes(args.changes) if args.changes else []
+    check_schedule(cfg.sim, changes)          # one line, exit 2, before anything is written
     robot = make_robot(cfg.sim)
     try:
-        paths = show_scene(robot, cfg.sim, Path(args.out), n_views=args.views)
+        paths = show_scene(robot, cfg.sim, Path(args.out), n_views=args.views, changes=changes)
     finally:
         robot.close()
     for kind, path in paths.items():
         print(f"{kind}: {path}")
+    return 0
+
+
+def cmd_scene_targets(args: argparse.Namespace) -> int:
+    cfg = scene_config(config_from(args), args.scene, args.seed)
+    if cfg.sim.scene_file:
+        raise InvalidInput(f"changes name a preset house's doors, walls and furniture; "
+                           f"{args.scene!r} is a scene file")
+    changes = load_changes(args.changes) if args.changes else []
+    from dgmem.services.actor.sim.changes import check_changes
+    from dgmem.services.actor.sim.targets import list_targets
+    from dgmem.services.actor.sim.world import make_robot
+    robot = make_robot(with_overrides(cfg, sim={"width": 8, "height": 8}).sim)
+    try:
+        check_changes(robot, changes)
+        for target, text in list_targets(robot.scene):
+            print(f"{target}\t{text}")
+    finally:
+        robot.close()
     return 0
 
 

@@ -8,7 +8,9 @@ and goal images. A file records:
 - ``scene``, ``layout_seed`` and ``scene_digest``: which house. The digest is a SHA-256 of
   the house's reachable occupancy grid (``GroundTruth.reachable``), so a file made for another
   house, another layout seed or another robot radius is refused with one line instead of
-  silently scoring episodes that start inside a wall;
+  silently scoring episodes that start inside a wall. A changed house (``[[sim.changes]]``)
+  also hashes its changes, and its file lists them under ``changes``
+  (``dgmem/navigation/changed_episodes.py``);
 - ``seed`` and ``distance_bins``: how the episodes were drawn (:func:`draw_episodes`:
   start and goal poses sampled from the reachable floor, geodesic distance cycling through the
   ranges); the same seed gives the same episodes as ``dgmem eval --seed``;
@@ -22,10 +24,11 @@ Evaluation only: this module reads ground truth, and nothing in memory or learne
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,13 +41,25 @@ EPISODE_DIR = Path(__file__).parent / "episodes"   # the shipped sets, one per h
 Episode = tuple[tuple[float, float, float], tuple[float, float, float], float]
 
 
-def scene_digest(gt: Any) -> str:
-    """SHA-256 of the reachable occupancy grid (with its shape and resolution)."""
+def scene_digest(gt: Any, changes: Sequence[Any] = ()) -> str:
+    """SHA-256 of the reachable occupancy grid (with its shape and resolution), and of the
+    house's applied changes (``[[sim.changes]]`` items, in the order applied) when there are
+    any: a changed house's digest differs from the unchanged one's even where the grid comes
+    out the same (a moved toy the grid does not resolve), and a house without changes keeps
+    the digest it always had."""
     h = hashlib.sha256()
     h.update(np.asarray(gt.reachable.shape, np.int64).tobytes())
     h.update(np.float64(gt.res).tobytes())
     h.update(np.packbits(np.asarray(gt.reachable, bool)).tobytes())
+    if changes:
+        h.update(b"changes")
+        h.update(json.dumps(changes_json(changes), sort_keys=True).encode())
     return h.hexdigest()
+
+
+def changes_json(changes: Sequence[Any]) -> list[dict[str, Any]]:
+    """The changes as plain objects, their unset parameters left out (as in TOML)."""
+    return [{k: v for k, v in dataclasses.asdict(c).items() if v is not None} for c in changes]
 
 
 def draw_episodes(gt: Any, n: int, bins: list[float], rng: np.random.Generator,
@@ -108,11 +123,12 @@ def _triple(v: object, what: str) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def load_episode_set(path: Path, gt: Any | None = None, scene: str | None = None
-                     ) -> tuple[dict[str, Any], list[Episode]]:
+def load_episode_set(path: Path, gt: Any | None = None, scene: str | None = None,
+                     changes: Sequence[Any] = ()) -> tuple[dict[str, Any], list[Episode]]:
     """(header, episodes) of an episode-set file; :class:`InvalidInput` (one line) for a
-    missing, malformed or foreign file. With ``gt`` the house's digest must match, and every
-    start and goal must lie on its reachable floor; with ``scene`` the scene name too."""
+    missing, malformed or foreign file. With ``gt`` the house's digest (with ``changes``, the
+    changes applied to it) must match, and every start and goal must lie on its reachable
+    floor; with ``scene`` the scene name too."""
     try:
         data = json.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -128,10 +144,10 @@ def load_episode_set(path: Path, gt: Any | None = None, scene: str | None = None
     if scene is not None and data.get("scene") != scene:
         raise InvalidInput(f"episode set {path} is for scene {data.get('scene')!r}, "
                            f"this run's is {scene!r}")
-    if gt is not None and data.get("scene_digest") != scene_digest(gt):
+    if gt is not None and data.get("scene_digest") != scene_digest(gt, changes):
         raise InvalidInput(f"episode set {path} was made for another layout of "
                            f"{data.get('scene')!r} (scene digest differs: layout seed, robot "
-                           f"radius or occupancy resolution changed)")
+                           f"radius, occupancy resolution or the house's changes differ)")
     out: list[Episode] = []
     for k, e in enumerate(eps):
         if not isinstance(e, dict):

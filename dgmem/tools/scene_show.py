@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from dgmem.common.config import SimConfig
+from dgmem.common.config import SimChange, SimConfig
+from dgmem.services.actor.sim.changes import check_changes
 from dgmem.services.actor.sim.groundtruth import FLOOR, OBSTACLE, VOID, GroundTruth
 from dgmem.services.actor.sim.robot import SimRobot
 
@@ -71,19 +73,37 @@ def view_strip(robot: SimRobot, poses: list[tuple[float, float, float]], tile: i
     return np.concatenate(tiles, axis=1)
 
 
+def _furniture(robot: SimRobot) -> set[int]:
+    """The bodies drawn as furniture: in a preset house everything solid but its walls and
+    door panels (boxes a change put down included); in a user scene, everything."""
+    scene = robot.scene
+    if scene.layout is None:
+        return set(scene.obstacle_bodies)
+    walls = {body for _, body in scene.wall_pieces} | set(scene.closed_doors.values())
+    return set(scene.obstacle_bodies) - walls
+
+
 def show_scene(robot: SimRobot, cfg: SimConfig, out: Path, n_views: int = 6,
-               seed: int = 0) -> dict[str, str]:
-    """Write ``map.png`` and ``views.png`` into ``out``; return their paths."""
+               seed: int = 0, changes: Sequence[SimChange] = ()) -> dict[str, str]:
+    """Write ``map.png`` and ``views.png`` into ``out``; with ``changes`` also
+    ``map_after.png`` and ``views_after.png``, the house once they all applied (in their
+    order), from the same poses. Returns the paths written."""
     out.mkdir(parents=True, exist_ok=True)
     gt = GroundTruth(robot.scene, cfg.occupancy_res, cfg.robot_radius, cfg.robot_height)
     rng = np.random.default_rng(seed)
     poses = [gt.sample_pose(rng) for _ in range(n_views)]
-    furniture = set(robot.scene.obstacle_bodies)
-    if robot.scene.layout is not None:  # in a preset house, walls are not furniture
-        furniture = set(robot.scene.obstacle_bodies[len(robot.scene.layout.walls):])
-    m = map_image(gt, furniture, poses, spawn=(robot.x, robot.y, robot.yaw))
-    v = view_strip(robot, poses)
-    paths = {"map": str(out / "map.png"), "views": str(out / "views.png")}
-    cv2.imwrite(paths["map"], cv2.cvtColor(m, cv2.COLOR_RGB2BGR))
-    cv2.imwrite(paths["views"], cv2.cvtColor(v, cv2.COLOR_RGB2BGR))
+    start = (robot.x, robot.y, robot.yaw)
+    paths: dict[str, str] = {}
+    suffixes = [""] + (["_after"] if changes else [])
+    for suffix in suffixes:
+        if suffix:
+            check_changes(robot, changes)
+        for kind in ("map", "views"):
+            paths[kind + suffix] = str(out / f"{kind}{suffix}.png")
+        gt_now = GroundTruth(robot.scene, cfg.occupancy_res, cfg.robot_radius,
+                             cfg.robot_height)
+        m = map_image(gt_now, _furniture(robot), poses, spawn=start)
+        cv2.imwrite(paths["map" + suffix], cv2.cvtColor(m, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(paths["views" + suffix],
+                    cv2.cvtColor(view_strip(robot, poses), cv2.COLOR_RGB2BGR))
     return paths

@@ -28,10 +28,12 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Protocol
 
+import numpy as np
+
 from dgmem.common.config import SimChange, SimConfig
 from dgmem.common.errors import InvalidInput
 from dgmem.services.actor.sim.furniture import CATALOG, Placement
-from dgmem.services.actor.sim.groundtruth import GroundTruth
+from dgmem.services.actor.sim.groundtruth import OBSTACLE, GroundTruth
 from dgmem.services.actor.sim.layout import WALL_T, Door, Room, WallSegment, shared_wall
 from dgmem.services.actor.sim.scene import (
     WALL_HEIGHT,
@@ -369,3 +371,27 @@ def check_changes(robot: ChangeTarget, changes: Sequence[SimChange]) -> None:
             robot.apply_change(changes[i], name=f"sim.changes[{i}]")
         except RobotInTheWay as exc:
             raise InvalidInput(f"{exc} (its start pose)") from None
+
+
+def new_openings(scene: Scene) -> list[Door]:
+    """The doorways changes opened that are open now (a reopened door of the layout is not
+    new: the house had it)."""
+    base = len(scene.layout.doors) if scene.layout is not None else 0
+    return [d for k, d in enumerate(scene.new_doors) if base + k not in scene.closed_doors]
+
+
+def walled_up(gt: GroundTruth, scene: Scene, cfg: SimConfig,
+              openings: Sequence[Door]) -> GroundTruth:
+    """``gt`` with ``openings`` walled up again (their gaps marked obstacle), from the same
+    spawn: the house as it would be without them, to tell which paths need them."""
+    classes = gt.classes.copy()
+    s = gt.spec
+    jj, ii = np.meshgrid(np.arange(s.cols), np.arange(s.rows))
+    xs, ys = s.x0 + (jj + 0.5) * s.res, s.y0 + (ii + 0.5) * s.res
+    for d in openings:
+        across, along = WALL_T + s.res / 2, d.width / 2 + s.res / 2
+        hx, hy = (across, along) if d.axis == "y" else (along, across)
+        classes[(np.abs(xs - d.x) <= hx) & (np.abs(ys - d.y) <= hy)] = OBSTACLE
+    spawn = scene.spawn[:2] if scene.spawn is not None else None
+    return GroundTruth(None, gt.res, cfg.robot_radius, cfg.robot_height, classes=classes,
+                       spec=s, spawn_xy=spawn)
