@@ -24,7 +24,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, cast
+from typing import Any, Callable, cast
 
 import numpy as np
 import torch
@@ -36,6 +36,7 @@ from dgmem.common.robot import Robot
 from dgmem.common.runs import GRIDWORLD
 from dgmem.common.scalars import Scalars, tb_dir
 from dgmem.models.policy import policy_for
+from dgmem.ops.house_changes import HouseChanges
 from dgmem.services.actor.core import ActorCore
 from dgmem.services.actor.service import ActorService
 from dgmem.services.learner.checkpoint import atomic_write
@@ -112,6 +113,8 @@ class Trainer:
     def __init__(self, cfg: Config, run_dir: Path, world: World, scene: str) -> None:
         self.cfg, self.world = cfg, world
         self.step0 = 0                  # steps before this process: see ``env_steps``
+        self.changes: HouseChanges | None = None    # the house's [[sim.changes]], if any
+        self.run_step0 = 0              # the run's steps before this process (its checkpoint)
         self.bus = LocalBus()
         lc, seed = cfg.learner, cfg.train.seed
         mem = open_memory(cfg, run_dir, scene=scene, n_actions=world.n_actions)
@@ -149,7 +152,10 @@ class Trainer:
 
     def round(self) -> bool:
         """One step of every actor, then the memory and the learner; True when the learner
-        made a PPO update in this round."""
+        made a PPO update in this round. Changes of the house due at the run's step are
+        applied first (:mod:`dgmem.ops.house_changes`)."""
+        if self.changes is not None:
+            self.changes.step(self.run_steps)
         for a in self.actors:
             a.step()
         while self.memory.step():
@@ -166,6 +172,12 @@ class Trainer:
             for k in range(self.envs):
                 self.world.reset(i * self.envs + k)
             a.rename(f"actor{i}-e{episode}")
+
+    @property
+    def run_steps(self) -> int:
+        """The run's global env-step count, a resumed run's earlier steps included: what a
+        change's ``at_step`` counts."""
+        return self.run_step0 + sum(a.steps for a in self.actors)
 
     @property
     def env_steps(self) -> int:
@@ -250,10 +262,19 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
     save_config(cfg, run_dir / "config.toml")
     (run_dir / "scene.txt").write_text(scene + "\n")
     torch.set_num_threads(1)
+    if cfg.sim.changes:
+        if scene == GRIDWORLD:
+            raise InvalidInput("sim.changes change a house; the GridWorld has none")
+        from dgmem.services.actor.sim.world import check_schedule
+        check_schedule(cfg.sim)
     world = make_world(cfg, scene, cfg.train.actors, cfg.train.seed)
     try:
         trainer = Trainer(cfg, run_dir, world, scene)
         try:
+            trainer.run_step0 = trainer.learner.learner.c.env_steps
+            if cfg.sim.changes:
+                trainer.changes = HouseChanges(cfg.sim.changes, cast(Any, world.robots),
+                                               run_dir, log)
             if total:
                 trainer.step0 = trainer.learner.learner.c.env_steps
                 _drop_log_rows_after(run_dir / "train_log.jsonl", trainer.step0)
@@ -261,6 +282,8 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
                             scene, progress, progress_desc)
             if total:
                 summary["resumed_at_steps"] = trainer.step0
+            if trainer.changes is not None:
+                summary["house_changes"] = trainer.changes.events
         finally:
             trainer.close()
         st = trainer.memory.mem.stats()

@@ -1,0 +1,87 @@
+"""The run's ``[[sim.changes]]`` applied to the simulated houses of an in-process run.
+
+"At step N" is the run's global env-step count: all actors together, counted from the start
+of the run, a resumed run included (the steps its checkpoint holds). Each robot of the run
+(every env of every actor) has its own pybullet house and its own
+:class:`~dgmem.services.actor.sim.changes.ChangeSchedule`: a change waits, for that robot
+alone, while it stands where the change would put an object.
+
+What was applied is kept in ``<run>/house_changes.json`` (written atomically after every
+change), so a resumed run rebuilds each changed house before its first step and never
+applies a change twice. The events also go into the run's summary (``house_changes``).
+
+Only the simulator and this runner read the schedule: the memory and the learner never see
+it, so what they learn of a change they learn from the robot's observations.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from dgmem.common.config import SimChange
+from dgmem.common.errors import InvalidInput
+from dgmem.services.actor.sim.changes import ChangeSchedule, ChangeTarget
+from dgmem.services.learner.checkpoint import atomic_write
+
+FILE = "house_changes.json"
+
+
+class HouseChanges:
+    """Every robot's schedule, their state on disk, and the events applied so far."""
+
+    def __init__(self, changes: Sequence[SimChange], robots: Sequence[ChangeTarget],
+                 run_dir: Path, log: Callable[[str], None] = print) -> None:
+        self.changes, self.robots, self.log = list(changes), list(robots), log
+        self.path = run_dir / FILE
+        state = self._load()
+        applied: list[list[int]] = state.get("applied", [])
+        self.events: list[dict[str, Any]] = list(state.get("events", []))
+        self.schedules = [ChangeSchedule(self.changes, applied[k] if k < len(applied) else ())
+                          for k in range(len(self.robots))]
+        restored = [s.restore(r) for s, r in zip(self.schedules, self.robots)]
+        if any(restored):
+            self.log(f"house changes: rebuilt {sum(map(len, restored))} applied before the "
+                     f"restart ({self.path.name})")
+
+    def _load(self) -> dict[str, Any]:
+        if not self.path.exists():
+            return {}
+        try:
+            state = json.loads(self.path.read_text())
+            ok = (isinstance(state, dict) and isinstance(state.get("applied", []), list)
+                  and all(isinstance(a, list) and all(isinstance(i, int) for i in a)
+                          for a in state.get("applied", []))
+                  and isinstance(state.get("events", []), list))
+        except (OSError, ValueError):
+            ok = False
+        if not ok:
+            raise InvalidInput(f"{self.path}: not a house-changes state file")
+        return state
+
+    def step(self, env_step: int) -> list[dict[str, Any]]:
+        """Apply what is due at ``env_step`` to every robot; the events applied now."""
+        now = []
+        for k, (s, r) in enumerate(zip(self.schedules, self.robots)):
+            if not s.due(env_step):
+                continue
+            for i in s.step(r, env_step):
+                c = self.changes[i]
+                now.append({"index": i, "robot": k, "env_step": int(env_step),
+                            "at_step": c.at_step, "kind": c.kind, "target": c.target})
+        if now:
+            self.events += now
+            state = {"applied": [sorted(s.applied) for s in self.schedules],
+                     "events": self.events}
+            atomic_write(self.path, (json.dumps(state, indent=1) + "\n").encode())
+            for e in now:
+                self.log(f"house change at step {e['env_step']}: sim.changes[{e['index']}] "
+                         f"{e['kind']} {e['target']} (robot {e['robot']})")
+        return now
+
+    @property
+    def pending(self) -> bool:
+        """Whether some robot still has a change to apply."""
+        return any(len(s.applied) < len(self.changes) for s in self.schedules)

@@ -1,0 +1,82 @@
+"""A changing house in a training run: ``[[sim.changes]]`` applied at the run's global step,
+once, kept across a resume, and reported in the summary (in one process, real pybullet)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dgmem.common.config import SimChange, with_overrides
+from dgmem.common.errors import InvalidInput
+from dgmem.ops.house_changes import FILE
+from dgmem.ops.train import train
+from dgmem.services.actor.sim.presets import scene_config
+
+pytestmark = pytest.mark.slow
+
+AT = 40
+
+
+def _change(at_step: int, kind: str, target: str) -> SimChange:
+    return SimChange(at_step, kind, target, x=None, y=None, yaw_deg=None, width=None,
+                     offset=None, size=None)
+
+
+def _cfg(cfg, changes):  # noqa: ANN001, ANN202
+    c = scene_config(cfg, "bungalow", None)
+    return with_overrides(c, sim={"changes": changes, "width": 32, "height": 32,
+                                  "envs_per_actor": 1},
+                          learner={"nsteps": 16}, train={"actors": 1})
+
+
+def test_a_door_closes_at_its_step_once_and_stays_closed_after_a_resume(cfg, tmp_path):
+    run = tmp_path / "run"
+    c = _cfg(cfg, [_change(AT, "close_door", "door:0")])
+    seen: list[set[int]] = []
+    lines: list[str] = []
+
+    def doors(world) -> None:  # noqa: ANN001
+        seen.append(set(world.robots[0].scene.closed_doors))
+
+    first = train(c, run, "bungalow", 2 * AT, log=lines.append, on_world=doors)
+    (event,) = first["house_changes"]
+    assert (event["index"], event["kind"], event["target"]) == (0, "close_door", "door:0")
+    assert AT <= event["env_step"] <= AT + 1          # the round in which the step came
+    assert seen == [{0}]
+    state = json.loads((run / FILE).read_text())
+    assert state["applied"] == [[0]]
+    assert any("house change at step" in ln for ln in lines)
+
+    # resumed: the rebuilt house gets the door closed again before its first step, and the
+    # change is not applied a second time
+    lines.clear()
+    again = train(c, run, "bungalow", AT, log=lines.append, on_world=doors)
+    assert again["house_changes"] == first["house_changes"]
+    assert seen[-1] == {0}
+    assert any("rebuilt 1" in ln for ln in lines)
+    assert not any("house change at step" in ln for ln in lines)
+
+
+def test_a_house_without_changes_writes_no_state_and_reports_none(cfg, tmp_path):
+    summary = train(_cfg(cfg, []), tmp_path / "run", "bungalow", 20, log=lambda m: None)
+    assert "house_changes" not in summary and not (tmp_path / "run" / FILE).exists()
+
+
+def test_a_bad_change_is_refused_before_the_run_starts(cfg, tmp_path):
+    bad = _cfg(cfg, [_change(5, "close_door", "door:99")])
+    with pytest.raises(InvalidInput, match="door:99"):
+        train(bad, tmp_path / "run", "bungalow", 20, log=lambda m: None)
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+    with pytest.raises(InvalidInput, match="GridWorld"):
+        train(with_overrides(cfg, sim={"changes": [_change(5, "close_door", "door:0")]}),
+              tmp_path / "gw", "gridworld", 20, log=lambda m: None)
+
+
+def test_a_corrupt_state_file_is_one_clear_error(cfg, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / FILE).write_text('{"applied": [["x"]]}')
+    c = _cfg(cfg, [_change(AT, "close_door", "door:0")])
+    with pytest.raises(InvalidInput, match="not a house-changes state file"):
+        train(c, run, "bungalow", 20, log=lambda m: None)
