@@ -137,6 +137,13 @@ class MemoryConfig:
     max_traj_len: int = doc("longest edge trajectory kept, in actions")
     prune_every: int = doc("observations between edge-pruning passes; 0 disables pruning")
     prune_ratio: float = doc("prune an edge whose count < ratio * its neighbourhood's max")
+    edge_fail_limit: int = doc("failed traversals of an edge, with none walked since, that "
+                               "remove it, even from the spanning forest (a door that closed); "
+                               "0: never (frozen trust, the paper's static house)")
+    edge_attempt_steps: int = doc("steps a robot localized at an edge's source and aimed at its "
+                                  "destination may take before the attempt counts as failed")
+    edge_bump_cone_deg: float = doc("a bump counts against the edge aimed at when the robot "
+                                    "faced within this angle of its destination's pose")
     jpeg_quality: int = doc("JPEG quality of stored node images")
     commit_interval_s: float = doc("longest wait of a graph change before its commit, seconds")
     ann_threshold: int = doc("node count above which visual search uses an HNSW index")
@@ -994,7 +1001,11 @@ def _validate_memory(m: MemoryConfig) -> list[str]:
                     f"localizes, got {m.d_locate}")
     if m.max_traj_len < 1:
         errs.append(f"memory.max_traj_len must be >= 1, got {m.max_traj_len}")
-    for name in ("prune_every", "ann_threshold"):
+    if m.edge_attempt_steps < 1:
+        errs.append(f"memory.edge_attempt_steps must be >= 1, got {m.edge_attempt_steps}")
+    if not 0 < m.edge_bump_cone_deg <= 180:
+        errs.append(f"memory.edge_bump_cone_deg must be in (0, 180], got {m.edge_bump_cone_deg}")
+    for name in ("prune_every", "ann_threshold", "edge_fail_limit"):
         if getattr(m, name) < 0:
             errs.append(f"memory.{name} must be >= 0, got {getattr(m, name)}")
     if not 1 <= m.jpeg_quality <= 100:
@@ -1322,3 +1333,18 @@ def with_overrides(cfg: Config, **sections: dict[str, Any]) -> Config:
     if errs:
         raise ConfigError("; ".join(errs))
     return out
+
+
+def without_house_changes(cfg: Config) -> Config:
+    """``cfg`` with ``sim.changes`` emptied: what the memory and the learner run on. The change
+    schedule is the simulator's alone; what they learn of a change they must learn from the
+    robots' observations, so their processes drop it from the config they load and their
+    services refuse a config that still has it (:func:`refuse_house_changes`)."""
+    return with_overrides(cfg, sim={"changes": []}) if cfg.sim.changes else cfg
+
+
+def refuse_house_changes(cfg: Config, who: str) -> None:
+    """ValueError when ``cfg`` carries the house's change schedule: ``who`` must not see it."""
+    if cfg.sim.changes:
+        raise ValueError(f"the {who} must not know the house's change schedule "
+                         f"(sim.changes): give it without_house_changes(cfg)")

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from dgmem.common.bus import LocalBus
-from dgmem.common.config import Config, save_config, with_overrides
+from dgmem.common.config import Config, save_config, with_overrides, without_house_changes
 from dgmem.common.errors import InvalidInput
 from dgmem.common.robot import Robot
 from dgmem.common.runs import GRIDWORLD
@@ -117,11 +117,12 @@ class Trainer:
         self.run_step0 = 0              # the run's steps before this process (its checkpoint)
         self.bus = LocalBus()
         lc, seed = cfg.learner, cfg.train.seed
-        mem = open_memory(cfg, run_dir, scene=scene, n_actions=world.n_actions)
+        blind = without_house_changes(cfg)      # the memory and learner never see the schedule
+        mem = open_memory(blind, run_dir, scene=scene, n_actions=world.n_actions)
         enc = mem.encoder
         self.actors: list[ActorService] = []
         try:
-            self.memory = MemoryService(cfg, self.bus, run_dir, mem=mem,
+            self.memory = MemoryService(blind, self.bus, run_dir, mem=mem,
                                         n_actions=world.n_actions)
             # actors before the learner: they receive its first broadcast like every later one
             self.envs = K = cfg.sim.envs_per_actor
@@ -131,7 +132,7 @@ class Trainer:
                 self.actors.append(ActorService(
                     cfg, self.bus, world.robots[i * K:(i + 1) * K], f"actor{i}", core,
                     after_step=functools.partial(self._visit, i * K)))
-            self.learner = LearnerService(cfg, self.bus, run_dir, feature_dim=enc.dim,
+            self.learner = LearnerService(blind, self.bus, run_dir, feature_dim=enc.dim,
                                           n_actions=world.n_actions)
         except BaseException:
             mem.close()

@@ -80,3 +80,19 @@ def test_a_corrupt_state_file_is_one_clear_error(cfg, tmp_path):
     c = _cfg(cfg, [_change(AT, "close_door", "door:0")])
     with pytest.raises(InvalidInput, match="not a house-changes state file"):
         train(c, run, "bungalow", 20, log=lambda m: None)
+
+
+def test_the_memory_and_learner_refuse_a_config_with_the_schedule(cfg, tmp_path):
+    """What they learn of a change they learn from observations: the services refuse the
+    schedule at run time, and their processes drop it from the config they load."""
+    from dgmem.common.bus import LocalBus
+    from dgmem.common.config import without_house_changes
+    from dgmem.services.learner.service import LearnerService
+    from dgmem.services.memory.service import MemoryService
+    c = _cfg(cfg, [_change(AT, "close_door", "door:0")])
+    with pytest.raises(ValueError, match="must not know the house's change schedule"):
+        MemoryService(c, LocalBus(), tmp_path / "m", n_actions=3)
+    with pytest.raises(ValueError, match="must not know the house's change schedule"):
+        LearnerService(c, LocalBus(), tmp_path / "l", feature_dim=8, n_actions=3)
+    assert without_house_changes(c).sim.changes == [] and c.sim.changes
+    assert without_house_changes(cfg) is cfg

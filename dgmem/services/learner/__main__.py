@@ -3,6 +3,7 @@
 import threading
 from pathlib import Path
 
+from dgmem.common.config import without_house_changes
 from dgmem.common.robot import ACTION_NAMES
 from dgmem.common.service import base_parser, run_main, run_service, setup
 from dgmem.common.signals import stop_on_signals
@@ -13,7 +14,7 @@ def main() -> int:
     p.add_argument("--n-actions", type=int, default=len(ACTION_NAMES),
                    help="the robots' number of actions (default: the house robots' set)")
     args = p.parse_args()
-    cfg = setup(args)
+    cfg = without_house_changes(setup(args))     # the schedule is the simulator's
     import torch
 
     from dgmem.common.runs import memory_config, run_scene

@@ -43,7 +43,7 @@ import torch
 
 from dgmem.common import heartbeat, keys, wire
 from dgmem.common.bus import Bus, Query, Subscription
-from dgmem.common.config import Config, TransportConfig, learner_config
+from dgmem.common.config import Config, TransportConfig, learner_config, refuse_house_changes
 from dgmem.common.messages import ImitationBatch, Metrics, Segment, WeightsAnnounce, WeightsChunk
 from dgmem.common.scalars import Scalars, tb_dir
 from dgmem.common.service import BadInput, Every, QueueDrops
@@ -141,6 +141,7 @@ class LearnerService:
     def __init__(self, cfg: Config, bus: Bus, run_dir: Path, ident: str = "main", *,
                  feature_dim: int, n_actions: int,
                  clock: Callable[[], float] = time.monotonic) -> None:
+        refuse_house_changes(cfg, "learner")
         self.cfg, self.bus, self.run_dir, self.ident, self.clock = cfg, bus, run_dir, ident, clock
         ns = cfg.transport.namespace
         self.feature_dim, self.n_actions = int(feature_dim), int(n_actions)

@@ -42,6 +42,7 @@ from dgmem.services.memory import exploration
 from dgmem.services.memory.dgmem import DGMem, ObserveResult
 from dgmem.services.memory.errors import BadPose, BadShape
 from dgmem.services.memory.images import as_rgb
+from dgmem.services.memory.trust import EdgeTrust
 
 
 @dataclass
@@ -157,6 +158,8 @@ class Coach:
         # track (an actor cut off by a partition is forgotten when its token goes), bounded
         self.obs_gaps = 0
         self._last_seq: OrderedDict[str, int] = OrderedDict()
+        m = mem.cfg
+        self.trust = EdgeTrust(m.edge_fail_limit, m.edge_attempt_steps, m.edge_bump_cone_deg)
 
     @classmethod
     def from_config(cls, mem: DGMem, cfg: Config, seed: int | None = None) -> Coach:
@@ -263,6 +266,8 @@ class Coach:
         goals: list[Goal] = []
         segments: list[Segment] = []
         reward, ended = 0.0, False
+        if self.trust.enabled:
+            res = self._judge_edge(rec, tr, res)
         if tr.pending is not None and rec.seq == tr.last_seq + 1:
             # the transition pending -> this observation is complete: reward it (Eq. 3-5)
             done = trunc = False
@@ -300,6 +305,20 @@ class Coach:
         tr.pending = _Pending(rec, self._feature(rec.subgoal), res.feature)
         return CoachOutput(res, reward, goals, segments)
 
+    def _judge_edge(self, rec: Obs, tr: _ActorTrack, res: ObserveResult) -> ObserveResult:
+        """Edge trust (:mod:`dgmem.services.memory.trust`): the move that led to ``rec`` was
+        acted localized at ``res.prev_node`` toward the subgoal the actor's previous record
+        says it used; an edge it failed too often is removed, and reported with the pruned
+        ones (the service publishes both as ``edge_removed``)."""
+        prev = tr.pending.rec if tr.pending is not None else None
+        aimed = prev.subgoal if prev is not None and rec.seq == tr.last_seq + 1 else -1
+        g = self.mem.graph
+        gone = self.trust.step(rec.actor, res.prev_node, int(aimed), res.node, res.edge,
+                               bool(rec.collided), np.asarray(rec.pose, np.float64),
+                               lambda a, b: g.edge(a, b) is not None, self.mem.node_pose)
+        gone = [k for k in gone if self.mem.remove_edge(*k)]
+        return res._replace(pruned=res.pruned + tuple(gone)) if gone else res
+
     def _keep_subgoal(self, tr: _ActorTrack, res: ObserveResult, changed: bool) -> bool:
         """With ``coach.subgoal_timeout`` > 0, an actor keeps its subgoal until it localizes
         there, the goal changes, or that many steps pass; otherwise (0) the subgoal is the
@@ -326,6 +345,7 @@ class Coach:
         """Drop ``actor``'s track (pending transition, unfinished segment, goal episode) and
         DGMem's state of it; True when there was any. Its demonstrations already kept stay."""
         had = self.tracks.pop(actor, None) is not None
+        self.trust.forget(actor)
         return self.mem.forget_actor(actor) or had
 
     def _check_step(self, tr: _ActorTrack, seq: int, pose: np.ndarray) -> None:

@@ -34,7 +34,7 @@ from dgmem.models.encoders.base import Encoder
 from dgmem.services.memory import admission, edges, exploration, imitation
 from dgmem.services.memory.actors import ActorState
 from dgmem.services.memory.errors import BadFeature, BadImage, BadPose, UnknownNode
-from dgmem.services.memory.graph import Edge, Graph
+from dgmem.services.memory.graph import Edge, Graph, edge_key
 from dgmem.services.memory.images import as_rgb, decode_jpeg, encode_jpeg
 from dgmem.services.memory.rewards import GoalEpisode, Reward, transition_reward
 from dgmem.services.memory.scorers import Scorer
@@ -316,6 +316,16 @@ class DGMem:
         self.counts["pruned"] += len(removed)
         return removed
 
+    def remove_edge(self, a: int, b: int) -> bool:
+        """Delete the edge (a, b), whatever its count and even if the graph splits: a robot
+        kept failing to walk it (:mod:`dgmem.services.memory.trust`). True when it existed."""
+        if self.graph.edge(a, b) is None:
+            return False
+        self.graph.remove_edge(a, b)
+        self.store.delete_edge(edge_key(a, b))
+        self.counts["distrusted"] += 1
+        return True
+
     def bulk_load(self, features: np.ndarray, poses: np.ndarray,
                   visits: np.ndarray | None = None) -> np.ndarray:
         """Append nodes without admission checks (benchmarks, imports); returns their ids.
@@ -481,7 +491,8 @@ class DGMem:
                 "actors": len(self.actors), "observations": self.counts["observations"],
                 "admitted": self.counts["admitted"],
                 "semantic_rejects": self.counts["semantic_rejects"],
-                "pruned": self.counts["pruned"], "rejected": dict(self.rejected),
+                "pruned": self.counts["pruned"], "distrusted": self.counts["distrusted"],
+                "rejected": dict(self.rejected),
                 "visual_index": "hnsw" if self.visual.uses_ann else "exact",
                 # a store without stats (an older GraphStore) reports none
                 "store": getattr(self.store, "stats", dict)()}

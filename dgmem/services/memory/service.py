@@ -33,7 +33,7 @@ import numpy as np
 
 from dgmem.common import heartbeat, keys, wire
 from dgmem.common.bus import Bus
-from dgmem.common.config import Config
+from dgmem.common.config import Config, refuse_house_changes
 from dgmem.common.errors import InvalidInput
 from dgmem.common.imageheader import view_refusal
 from dgmem.common.messages import (
@@ -147,6 +147,7 @@ class MemoryService:
     def __init__(self, cfg: Config, bus: Bus, run_dir: Path, ident: str = "main", *,
                  scene: str | None = None, n_actions: int, mem: DGMem | None = None,
                  clock: Callable[[], float] = time.time) -> None:
+        refuse_house_changes(cfg, "memory service")
         self.cfg, self.bus, self.ident, self.clock = cfg, bus, ident, clock
         self.ns = ns = cfg.transport.namespace
         # the one writer of run_dir/graph.db: a second memory service on it exits here
@@ -393,6 +394,8 @@ class MemoryService:
                     "actors_tracked": len(self._recent),
                     "queries": self.counts["queries"], "queries_busy": self._handler.busy,
                     "obs_gaps": self.coach.obs_gaps,
+                    "edge_failures": self.coach.trust.failures,
+                    "edges_distrusted": self.coach.trust.removed,
                     "store_commit_failures": st["store"].get("commit_failures", 0),  # type: ignore[attr-defined]
                     "store_pending_nodes": st["store"].get("pending_nodes", 0),  # type: ignore[attr-defined]
                     "actors_evicted": sum(self.evicted.values())})))

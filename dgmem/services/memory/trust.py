@@ -1,0 +1,117 @@
+"""Edge trust: a robot that keeps failing to walk an edge removes it (a door that closed).
+
+The paper's Edge Iteration (§III-B) only ever adds evidence for an edge: its count c_ij
+grows each time a robot's localization moves from i to j, and pruning removes weak edges
+but keeps a maximum-count spanning forest, so that the graph never splits. In a house that
+changes, that keeps forever the busiest edge of all, the one through a doorway that has since
+been shut. Evidence *against* an edge has to come from what the robot senses: here, from
+attempts to walk it.
+
+An **attempt** at the edge i -> j is a robot localized at i with subgoal j (the coach's plan
+step), a neighbour of i. It succeeds when the robot's localization moves to j (DGMem counts
+the transition). It **fails** when, still localized at i and aimed at j, the robot
+
+- bumps while facing j's pose (within ``memory.edge_bump_cone_deg``): something stands
+  between it and j, or
+- has spent ``memory.edge_attempt_steps`` steps on it.
+
+One visit to i gives at most one failure per destination (a robot pressing against a shut
+door counts once, not once a step); it counts again after the robot has been localized
+elsewhere and come back. A walk of the edge, in either direction, by any robot, clears its
+failures: an edge that is there gets walked. After ``memory.edge_fail_limit`` failures with
+no walk between them the edge is removed, even from the spanning forest: the graph may split,
+and a robot reopens the edge by walking it again (normal edge creation). 0 disables this
+(frozen trust, the paper's static house).
+
+Nothing here knows the change schedule or the ground truth: only localization (from images
+and the noisy pose), the collision flag the robot reports, and the plan's subgoal.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dgmem.services.memory.graph import edge_key
+
+
+@dataclass
+class _Visit:
+    """One stay of an actor at node ``i``: the destination aimed at, for how long, and the
+    destinations already failed during this stay."""
+
+    i: int
+    j: int = -1
+    steps: int = 0
+    spent: set[int] = field(default_factory=set)
+
+
+class EdgeTrust:
+    """Failures per edge since it was last walked, and each actor's attempt in progress."""
+
+    def __init__(self, fail_limit: int, attempt_steps: int, bump_cone_deg: float) -> None:
+        self.fail_limit = int(fail_limit)
+        self.attempt_steps = int(attempt_steps)
+        self.cone = math.radians(float(bump_cone_deg))
+        self.fails: dict[tuple[int, int], int] = {}
+        self.visits: dict[str, _Visit] = {}
+        self.failures = 0          # failed attempts counted, ever
+        self.removed = 0           # edges removed for them, ever
+
+    @property
+    def enabled(self) -> bool:
+        return self.fail_limit > 0
+
+    def step(self, actor: str, at: int | None, aimed: int, now: int | None,
+             walked: tuple[int, int] | None, collided: bool, pose: np.ndarray,
+             has_edge: Callable[[int, int], bool],
+             node_pose: Callable[[int], np.ndarray]) -> list[tuple[int, int]]:
+        """One observation of ``actor``: it acted localized at ``at`` aimed at ``aimed`` (-1:
+        no subgoal) and is now localized at ``now``; ``walked`` is the edge DGMem counted
+        for that move, if any; ``collided`` the robot's bump flag, ``pose`` its pose. Returns
+        the edges to remove now."""
+        if walked is not None:
+            self.fails.pop(edge_key(*walked), None)
+        if not self.enabled or at is None:
+            self.visits.pop(actor, None)
+            return []
+        visit = self.visits.get(actor)
+        if visit is None or visit.i != at:
+            visit = self.visits[actor] = _Visit(at)
+        if now is not None and now != at:
+            self.visits.pop(actor, None)         # it moved on (to j or elsewhere): no verdict
+            return []
+        if aimed < 0 or aimed == at or not has_edge(at, aimed) or aimed in visit.spent:
+            return []
+        if aimed != visit.j:
+            visit.j, visit.steps = aimed, 0
+        visit.steps += 1
+        bumped = collided and self._facing(pose, node_pose(aimed))
+        if not bumped and visit.steps < self.attempt_steps:
+            return []
+        visit.spent.add(aimed)
+        self.failures += 1
+        key = edge_key(at, aimed)
+        self.fails[key] = self.fails.get(key, 0) + 1
+        if self.fails[key] < self.fail_limit:
+            return []
+        del self.fails[key]
+        self.removed += 1
+        return [key]
+
+    def _facing(self, pose: np.ndarray, target: np.ndarray) -> bool:
+        dx, dy = float(target[0] - pose[0]), float(target[1] - pose[1])
+        if math.hypot(dx, dy) < 1e-6:
+            return False
+        err = math.remainder(math.atan2(dy, dx) - float(pose[3]), 2 * math.pi)
+        return abs(err) <= self.cone
+
+    def forget(self, actor: str) -> None:
+        self.visits.pop(actor, None)
+
+    def forget_edge(self, a: int, b: int) -> None:
+        """The edge left the graph another way (pruned): its failures go with it."""
+        self.fails.pop(edge_key(a, b), None)
