@@ -41,6 +41,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                          "allows; docs/learning.md)")
     ev.add_argument("--episodes-file", default=None, metavar="JSON",
                     help="an episode set (dgmem episodes) instead of episodes from --seed")
+    ev.add_argument("--changes", default=None, metavar="TOML",
+                    help="evaluate in the house changed by these [[sim.changes]] (all applied "
+                         "before the first episode; an --episodes-file must be the changed "
+                         "house's, dgmem episodes --changes)")
     ev.add_argument("--probe", default=None, metavar="NAME",
                     help="instead of episodes, a probe of the learned policy: 'edges' (walk "
                          "sampled stored edges both ways from the source node's true pose)")
@@ -114,12 +118,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from dgmem.navigation.oracle import parse_oracles
     oracles = parse_oracles(args.oracle)              # a bad name: one line, exit 2
     goal = read_goal_image(args.goal_image) if args.goal_image else None
+    from dgmem.common.config import load_changes
+    changes = load_changes(args.changes) if args.changes else []   # bad: one line, exit 2
     from dgmem.ops.progressbar import ProgressBar
     with ProgressBar(None, "eval", "episode") as bar:     # stderr: stdout stays the result
         r = evaluate(Path(args.run_dir), args.episodes, args.scene, args.seed, args.set, goal,
                      oracles=oracles,
                      episodes_file=Path(args.episodes_file) if args.episodes_file else None,
-                     progress=bar.callback())
+                     progress=bar.callback(), changes=changes)
     if not args.json:
         print(f"{r['episodes']} episodes in {r['scene']}: success {r['success']:.3f} "
               f"SPL {r['spl']:.3f} DTS {r['dts']:.2f} m")

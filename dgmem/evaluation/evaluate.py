@@ -15,14 +15,14 @@ JSON says where the navigation loses.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from dgmem.common.config import Config, load_config, with_overrides
+from dgmem.common.config import Config, SimChange, load_config, with_overrides
 from dgmem.common.errors import InvalidInput
 from dgmem.models.policy import PolicyNet, policy_for
 from dgmem.models.weights import apply_weights, read_metadata
@@ -114,14 +114,16 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
              goal_image: np.ndarray | None = None,
              oracles: frozenset[str] = frozenset(),
              episodes_file: Path | None = None,
-             progress: Callable[[int, int], None] | None = None) -> dict[str, object]:
+             progress: Callable[[int, int], None] | None = None,
+             changes: Sequence[SimChange] = ()) -> dict[str, object]:
     """ImageNav episodes of a run; ``oracles`` (``dgmem.navigation.oracle.ORACLES``) replace the
     navigator's localization and/or its local policy by ground truth on the same episodes.
 
     Every failed episode gets a cause (``eval_oracle.failure_cause``) and the first few are
     drawn into ``run_dir/plots/``. ``episodes_file``: an episode-set file
     (``dgmem.navigation.episodes``) instead of episodes drawn from ``seed``; ``episodes`` then takes
-    its first so many."""
+    its first so many. ``changes``: ``[[sim.changes]]`` applied, in order, to the house before
+    the first episode (the changed house's reachable floor and expert follow)."""
     from dgmem.navigation.oracle import ORACLES
     oracles = frozenset(oracles)
     if oracles - ORACLES:
@@ -137,6 +139,9 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
             (".urdf", ".obj", ".sdf")) else {"scene_file": scene}).sim
         robot = make_robot(sim, seed=seed)
         try:
+            if changes:
+                from dgmem.services.actor.sim.changes import check_changes
+                check_changes(robot, changes)       # all applied, the robot at its start
             if goal_image is not None and goal_image.shape != (sim.height, sim.width, 3):
                 raise InvalidInput(f"goal image is {goal_image.shape[1]}x{goal_image.shape[0]}, "
                                    f"the camera is {sim.width}x{sim.height}")
@@ -146,13 +151,15 @@ def evaluate(run_dir: Path, episodes: int | None = None, scene: str | None = Non
                 from dgmem.services.actor.sim.groundtruth import GroundTruth
                 gt = GroundTruth(robot.scene, sim.occupancy_res, sim.robot_radius,
                                  sim.robot_height)
-                header, fixed = load_episode_set(episodes_file, gt, scene)
+                header, fixed = load_episode_set(episodes_file, gt, scene, changes)
                 seed = int(header.get("seed", seed))
                 fixed = fixed[:episodes] if episodes else fixed
             out = _run_episodes(cfg, sim, mem, policy, robot, episodes, seed, goal_image,
                                 oracles, run_dir, fixed, progress=progress)
             if episodes_file is not None:
                 out["episodes_file"] = str(episodes_file)
+            if changes:
+                out["house_changes"] = len(changes)
         finally:
             robot.close()
     finally:

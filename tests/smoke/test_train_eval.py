@@ -217,3 +217,29 @@ def test_train_eval_every_writes_a_learning_curve(tmp_path: Path):
                                 str(tmp_path / "x"), "--eval-every", "-5"), "--eval-every")
     assert_one_line_error(dgmem("train", "--scene", "gridworld", "--steps", "10", "--run-dir",
                                 str(tmp_path / "y"), "--eval-every", "5"), "GridWorld")
+
+
+def test_eval_in_a_changed_house_scores_its_own_episode_set_only(run_dir: Path, tmp_path: Path):
+    """``dgmem eval --changes``: the studio with its door shut, scored on the changed house's
+    episodes; either one without the other is refused in one line, exit 2."""
+    changes = tmp_path / "shut.toml"
+    changes.write_text('[[sim.changes]]\nat_step = 0\nkind = "close_door"\ntarget = "door:0"\n')
+    plain, shut = tmp_path / "plain.json", tmp_path / "shut.json"
+    for out, extra in ((plain, []), (shut, ["--changes", str(changes)])):
+        res = dgmem("episodes", "--scene", "studio", "--episodes", "6", "--seed", "5",
+                    "--out", str(out), *extra)
+        assert res.returncode == 0, res.stderr
+    kept = json.loads(shut.read_text())["episodes"]
+    assert 0 < len(kept) <= 6
+    r = dgmem("eval", "--run-dir", str(run_dir), "--episodes-file", str(shut), "--changes",
+              str(changes), "--json", "--set", "eval.max_steps=30")
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["house_changes"] == 1 and got["episodes"] == len(kept)
+    for file, extra in ((shut, []), (plain, ["--changes", str(changes)])):
+        bad = dgmem("eval", "--run-dir", str(run_dir), "--episodes-file", str(file), *extra)
+        assert_one_line_error(bad, "scene digest differs")
+    garbage = tmp_path / "garbage.toml"
+    garbage.write_text('[[sim.changes]]\nat_step = -1\nkind = "melt"\ntarget = "door:0"\n')
+    assert_one_line_error(dgmem("eval", "--run-dir", str(run_dir), "--changes", str(garbage)),
+                          "sim.changes[0]")
