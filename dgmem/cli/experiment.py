@@ -16,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``experiment``."""
     ex = sub.add_parser("experiment", help="the paper's tables: exploration, navigation "
                                            "baselines, pose noise (resumable)")
-    ex.add_argument("which", choices=("explore", "navigate", "noise"))
+    ex.add_argument("which", choices=("explore", "navigate", "noise", "lifelong"))
     ex.add_argument("--presets", default=None, metavar="A,B",
                     help="houses (default: experiment.presets, all eight)")
     ex.add_argument("--methods", default=None, metavar="A,B",
@@ -28,6 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ex.add_argument("--steps", type=int, default=None,
                     help="env steps per cell (default: experiment.explore_steps / "
                          "navigate_steps)")
+    ex.add_argument("--rows", default=None, metavar="A,B",
+                    help="lifelong: the changes (default: every row; "
+                         "dgmem/research/experiments/lifelong.py)")
     ex.add_argument("--taus", default=None, metavar="0,0.1",
                     help="noise: tau values (default: experiment.noise_taus)")
     ex.add_argument("--models", default=None, metavar="reading,drift",
@@ -75,6 +78,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, args.set, profiles=[PROFILE, QUICK_PROFILE] if args.quick
                      else [PROFILE])
     x = cfg.experiment
+    if args.which == "lifelong":
+        return _lifelong(cfg, args)
     if args.render:
         print(render(Path(args.results)))
         return 0
@@ -138,3 +143,32 @@ def _child_argv(args: argparse.Namespace, cell) -> list[str]:  # noqa: ANN001 - 
     for s in args.set:
         argv += ["--set", s]
     return argv
+
+
+def _lifelong(cfg, args: argparse.Namespace) -> int:  # noqa: ANN001 - a Config
+    """``dgmem experiment lifelong``: every row and seed not yet done, then the tables."""
+    from dgmem.research.experiments import lifelong
+    rows = _split(args.rows, "rows") or list(lifelong.ROWS)
+    bad = [r for r in rows if r not in lifelong.ROWS]
+    if bad:
+        raise InvalidInput(f"--rows: unknown row {', '.join(bad)} (known: "
+                           f"{', '.join(lifelong.ROWS)})")
+    seeds = _split(args.seeds, "seeds", int) or list(cfg.experiment.seeds)
+    if any(s < 0 for s in seeds):
+        raise InvalidInput("--seeds must be >= 0")
+    if args.steps is not None and args.steps < 1:
+        raise InvalidInput(f"--steps must be >= 1, got {args.steps}")
+    results, runs = Path(args.results), Path(args.runs)
+    for name in rows:
+        exp = lifelong.Lifelong(cfg, lifelong.ROWS[name], results, runs, budget=args.steps)
+        if args.list:
+            for seed in seeds:
+                for method, since in exp.points(seed):
+                    done = exp.cell(method, seed, since).exists()
+                    print(f"{'done' if done else 'todo'}  {name} {method} s{seed} +{since}")
+            continue
+        if not args.render:
+            for seed in seeds:
+                exp.run_seed(seed)
+        print(lifelong.render(results, name), end="")
+    return 0

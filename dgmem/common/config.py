@@ -330,6 +330,11 @@ class ExperimentConfig:
     explore_steps: int = doc("environment steps of one exploration cell (all actors)")
     navigate_steps: int = doc("environment steps of DGMem's training and of the RL and DAgger "
                               "baselines in one navigation cell (all actors)")
+    lifelong_after_steps: int = doc("lifelong: env steps of training in the changed house")
+    lifelong_every: int = doc("lifelong: env steps between evaluations after the change")
+    lifelong_episodes: int = doc("lifelong: episodes drawn per row (the still-joined ones scored)")
+    lifelong_episode_seed: int = doc("lifelong: the episode seed of every row's pairs")
+    lifelong_fail_limit: int = doc("lifelong: memory.edge_fail_limit of the 'trust' method")
     coverage_every: int = doc("environment steps between two samples of the coverage curve")
     eval_episodes: int = doc("episodes of the house's episode-set file each navigation cell "
                              "is scored on (its first so many)")
@@ -1247,7 +1252,8 @@ def _validate_experiment(x: ExperimentConfig) -> list[str]:
     c = _Checks("experiment", x)
     c.at_least(1, "explore_steps", "navigate_steps", "coverage_every", "eval_episodes",
                "curiosity_epochs", "bc_demos", "bc_batch", "bc_max_epochs", "bc_patience",
-               "dagger_iterations", "dagger_epochs")
+               "dagger_iterations", "dagger_epochs", "lifelong_every", "lifelong_episodes")
+    c.at_least(0, "lifelong_after_steps", "lifelong_fail_limit", "lifelong_episode_seed")
     c.positive("curiosity_lr", "bc_lr")
     c.at_least(0.0, "ppo_lr")
     c.within(0.0, 0.9, "bc_holdout")

@@ -220,6 +220,35 @@ def test_bad_experiment_input_is_one_line_and_exit_2(tmp_path: Path):
                           "--steps")
     assert_one_line_error(dgmem("experiment", "explore", "--jobs", "0", *_dirs(tmp_path)),
                           "--jobs")
+    assert_one_line_error(dgmem("experiment", "lifelong", "--rows", "earthquake",
+                                *_dirs(tmp_path)), "earthquake")
+
+
+def test_lifelong_quick_scores_every_point_applies_the_change_and_keeps_finished_points(
+        tmp_path: Path):
+    """The closed-door row at CI size: the base run, before / after the change for trust and
+    frozen at each point since it, and the retrained run; the continued runs closed the door
+    at the base run's last step; a second call computes nothing."""
+    args = ["experiment", "lifelong", "--quick", "--seeds", "0", *_dirs(tmp_path)]
+    res = dgmem(*args, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    cells = tmp_path / "res" / "lifelong" / "closed_door" / "cells"
+    names = sorted(p.stem for p in cells.glob("*.json"))
+    assert names == sorted(["before__s0__0", "trust__s0__0", "frozen__s0__0", "trust__s0__64",
+                            "frozen__s0__64", "retrain__s0__256"]), names
+    rows = {n: json.loads((cells / f"{n}.json").read_text()) for n in names}
+    assert all(0 <= r["success"] <= 1 and r["episodes"] >= 1 for r in rows.values())
+    assert rows["trust__s0__64"]["env_steps"] == 256 + 64
+    runs = tmp_path / "runs" / "lifelong" / "closed_door"
+    for method, at in (("trust", 256), ("frozen", 256), ("retrain", 0)):
+        events = json.loads((runs / f"{method}-s0" / "house_changes.json").read_text())["events"]
+        assert {(e["kind"], e["target"], e["env_step"]) for e in events} == {
+            ("close_door", "door:0", at)}, (method, events)
+    assert not (runs / "base-s0" / "house_changes.json").exists()
+    table = (tmp_path / "res" / "lifelong" / "closed_door" / "results.md").read_text()
+    assert "| trust | 64 | 1 |" in table and "| before | 0 | 1 |" in table
+    again = dgmem(*args, timeout=300)
+    assert again.returncode == 0 and "training" not in again.stdout + again.stderr
 
 
 def test_jobs_run_cells_side_by_side_each_in_its_own_process_with_the_same_rows(tmp_path: Path):

@@ -6,9 +6,9 @@ import numpy as np
 
 from dgmem.services.memory.trust import EdgeTrust
 
-I, J, K = 0, 1, 2
-POSES = {I: np.array([0.0, 0.0, 0.0, 0.0]), J: np.array([1.0, 0.0, 0.0, 0.0]),
-         K: np.array([0.0, 1.0, 0.0, 0.0])}
+SRC, DST, OTHER = 0, 1, 2
+POSES = {SRC: np.array([0.0, 0.0, 0.0, 0.0]), DST: np.array([1.0, 0.0, 0.0, 0.0]),
+         OTHER: np.array([0.0, 1.0, 0.0, 0.0])}
 FACING_J = np.array([0.0, 0.0, 0.0, 0.0])            # at i, yaw 0: j is straight ahead
 FACING_AWAY = np.array([0.0, 0.0, 0.0, np.pi])
 
@@ -17,16 +17,16 @@ def _trust(limit: int = 3, steps: int = 30) -> EdgeTrust:
     return EdgeTrust(limit, steps, 45.0)
 
 
-def _step(t: EdgeTrust, *, at=I, aimed=J, now=I, walked=None, bump=False,  # noqa: ANN001
+def _step(t: EdgeTrust, *, at=SRC, aimed=DST, now=SRC, walked=None, bump=False,  # noqa: ANN001
           pose=FACING_J, actor="a"):
-    edges = {(I, J), (I, K)}
+    edges = {(SRC, DST), (SRC, OTHER)}
     return t.step(actor, at, aimed, now, walked, bump, pose,
                   lambda a, b: (min(a, b), max(a, b)) in edges, POSES.__getitem__)
 
 
 def _visit_and_bump(t: EdgeTrust, bumps: int = 1) -> list:
     """Come to i (from k), then bump toward j ``bumps`` times."""
-    _step(t, at=K, aimed=I, now=I, walked=(K, I))
+    _step(t, at=OTHER, aimed=SRC, now=SRC, walked=(OTHER, SRC))
     out = []
     for _ in range(bumps):
         out += _step(t, bump=True)
@@ -36,41 +36,41 @@ def _visit_and_bump(t: EdgeTrust, bumps: int = 1) -> list:
 def test_a_bump_toward_the_destination_on_each_of_three_visits_removes_the_edge():
     t = _trust(limit=3)
     assert _visit_and_bump(t) == [] and _visit_and_bump(t) == []
-    assert _visit_and_bump(t) == [(I, J)]
+    assert _visit_and_bump(t) == [(SRC, DST)]
     assert (t.failures, t.removed, t.fails) == (3, 1, {})
 
 
 def test_pressing_against_it_counts_once_per_visit():
     t = _trust(limit=3)
     assert _visit_and_bump(t, bumps=10) == []
-    assert t.fails == {(I, J): 1}
+    assert t.fails == {(SRC, DST): 1}
 
 
 def test_a_walk_of_the_edge_either_way_by_any_actor_clears_its_failures():
     t = _trust(limit=3)
     _visit_and_bump(t)
     _visit_and_bump(t)
-    _step(t, actor="b", at=J, aimed=I, now=I, walked=(J, I))     # another robot walked it
+    _step(t, actor="b", at=DST, aimed=SRC, now=SRC, walked=(DST, SRC))     # another robot walked it
     assert t.fails == {}
     assert _visit_and_bump(t) == [] and _visit_and_bump(t) == []
-    assert _visit_and_bump(t) == [(I, J)]
+    assert _visit_and_bump(t) == [(SRC, DST)]
 
 
 def test_a_bump_facing_away_is_no_evidence_and_a_timeout_is():
     t = _trust(limit=1, steps=5)
-    _step(t, at=K, aimed=I, now=I, walked=(K, I))
+    _step(t, at=OTHER, aimed=SRC, now=SRC, walked=(OTHER, SRC))
     assert _step(t, bump=True, pose=FACING_AWAY) == []
     assert t.failures == 0
     got = [_step(t, pose=FACING_AWAY) for _ in range(4)]
-    assert got[-1] == [(I, J)] and not any(got[:-1])     # steps 2..5 of the attempt
+    assert got[-1] == [(SRC, DST)] and not any(got[:-1])     # steps 2..5 of the attempt
 
 
 def test_moving_on_ends_the_attempt_without_a_verdict_and_nothing_counts_when_off():
     t = _trust(limit=1, steps=3)
-    _step(t, at=K, aimed=I, now=I, walked=(K, I))
+    _step(t, at=OTHER, aimed=SRC, now=SRC, walked=(OTHER, SRC))
     _step(t)
     _step(t)
-    assert _step(t, now=K, walked=(I, K)) == []           # it went to k instead: no verdict
+    assert _step(t, now=OTHER, walked=(SRC, OTHER)) == []    # it went elsewhere: no verdict
     assert t.failures == 0
     off = _trust(limit=0)
     for _ in range(5):
@@ -81,7 +81,7 @@ def test_moving_on_ends_the_attempt_without_a_verdict_and_nothing_counts_when_of
 def test_no_subgoal_a_subgoal_that_is_no_neighbour_or_no_localization_is_no_attempt():
     t = _trust(limit=1)
     assert _step(t, aimed=-1, bump=True) == []
-    assert _step(t, aimed=I, bump=True) == []                 # aimed where it stands
+    assert _step(t, aimed=SRC, bump=True) == []                 # aimed where it stands
     assert _step(t, aimed=5, bump=True) == []                 # not an edge of i
     assert _step(t, at=None, now=None, bump=True) == []
     assert t.failures == 0
