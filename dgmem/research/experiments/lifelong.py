@@ -45,6 +45,8 @@ from dgmem.common.errors import InvalidInput
 from dgmem.services.learner.checkpoint import atomic_write
 
 METHODS = ("trust", "frozen", "retrain")
+Truth = tuple[float, float, float, float]
+"""A node's true pose (x, y, z, yaw)."""
 STALE_M = 1.0
 """An edge is stale when the change lengthens its nodes' geodesic by more than this (metres)."""
 
@@ -177,7 +179,7 @@ class Lifelong:
                 run, eps, ch = self.retrained(seed), after, changes
             else:
                 run, eps, ch = self.continued(method, seed, since), after, changes
-            row = self._score(run, eps, ch)
+            row = self._score(run, eps, ch, seed, from_base=method != "retrain")
             row.update(row=self.row.name, preset=self.row.preset, method=method, seed=seed,
                        since_change=since, env_steps=_run_steps(run))
             atomic_write(cell, (json.dumps(row, indent=1) + "\n").encode())
@@ -187,13 +189,28 @@ class Lifelong:
             done += 1
         return done
 
-    def _score(self, run: Path, episodes: Path, changes: Sequence[SimChange]
-               ) -> dict[str, Any]:
+    def _score(self, run: Path, episodes: Path, changes: Sequence[SimChange], seed: int,
+               from_base: bool = True) -> dict[str, Any]:
+        """Success and SPL on ``episodes``, and the graph's edges against the base run's at
+        the change: the stale ones still there, and the survival of the others (what
+        neither the change nor a mistake should remove; pruning removes some in every
+        method). A run not grown from the base run (``from_base`` False: retrained) has
+        other node ids: only its own stale edges are counted."""
         from dgmem.evaluation.evaluate import evaluate
         r = evaluate(run, episodes_file=episodes, changes=changes)
-        stale, edges = stale_edges(run, self.cfg, changes or self.row.sim_changes(0))
-        return {k: r[k] for k in ("success", "spl", "episodes", "success_ci95") if k in r} | {
-            "stale_edges": stale, "edges": edges, "nodes": r["nodes"]}
+        edges, truth = graph_edges(run)
+        stale = stale_of(edges, truth, self.cfg, self.row.sim_changes(0))
+        out: dict[str, Any] = {k: r[k] for k in ("success", "spl", "episodes", "success_ci95")
+                               if k in r}
+        out |= {"edges": len(edges), "stale_edges": len(stale), "nodes": r["nodes"]}
+        if not from_base:
+            return out
+        base_edges, base_truth = graph_edges(self.runs / f"base-s{seed}")
+        base_stale = stale_of(base_edges, base_truth, self.cfg, self.row.sim_changes(0))
+        kept = base_edges - base_stale
+        return out | {"base_stale_edges": len(base_stale),
+                      "base_stale_left": len(base_stale & edges),
+                      "base_other_edges": len(kept), "base_other_left": len(kept & edges)}
 
 
 def _run_steps(run: Path) -> int:
@@ -205,21 +222,23 @@ def _run_steps(run: Path) -> int:
         return 0
 
 
-def stale_edges(run: Path, cfg: Config, changes: Sequence[SimChange]) -> tuple[int, int]:
-    """(stale, all) edges of the run's graph: stale when the changes lengthen the geodesic
-    between the two nodes' true positions by more than :data:`STALE_M`, or cut them apart.
-    Evaluation only (ground truth)."""
+def graph_edges(run: Path) -> tuple[set[tuple[int, int]], dict[int, Truth]]:
+    """The run's edges and its nodes' true poses (evaluation only)."""
     from dgmem.evaluation.evaluate import load_run
+    _, _, mem, _ = load_run(run)
+    try:
+        return set(mem.graph.edges), mem.nodes_truth()
+    finally:
+        mem.close()
+
+
+def stale_of(edges: set[tuple[int, int]], truth: dict[int, Truth], cfg: Config,
+             changes: Sequence[SimChange]) -> set[tuple[int, int]]:
+    """The stale ones of ``edges``: the changes lengthen the geodesic between the two nodes'
+    true positions by more than :data:`STALE_M`, or cut them apart (ground truth)."""
     from dgmem.services.actor.sim.changes import check_changes
     from dgmem.services.actor.sim.groundtruth import GroundTruth
     from dgmem.services.actor.sim.world import make_robot
-    _, _, mem, _ = load_run(run)
-    try:
-        truth = mem.nodes_truth()
-        pairs = [(e.a, e.b) for e in mem.graph.edges.values() if e.a in truth and e.b in truth]
-        edges = len(mem.graph.edges)
-    finally:
-        mem.close()
     s = with_overrides(cfg, sim={"changes": []}).sim
     robot = make_robot(s)
     try:
@@ -228,13 +247,15 @@ def stale_edges(run: Path, cfg: Config, changes: Sequence[SimChange]) -> tuple[i
         gts.append(GroundTruth(robot.scene, s.occupancy_res, s.robot_radius, s.robot_height))
     finally:
         robot.close()
-    stale = 0
-    for a, b in pairs:
-        pa, pb = truth[a][:2], truth[b][:2]
+    out = set()
+    for a, b in edges:
+        if a not in truth or b not in truth:
+            continue
+        pa, pb = (truth[a][0], truth[a][1]), (truth[b][0], truth[b][1])
         d0, d1 = (gt.geodesic(pa, pb) for gt in gts)
         if math.isfinite(d0) and (not math.isfinite(d1) or d1 > d0 + STALE_M):
-            stale += 1
-    return stale, edges
+            out.add((a, b))
+    return out
 
 
 def summarize(results: Path, row: str) -> list[dict[str, Any]]:
@@ -253,19 +274,30 @@ def summarize(results: Path, row: str) -> list[dict[str, Any]]:
                     "success": float(np.mean([r["success"] for r in rs])),
                     "spl": float(np.mean([r["spl"] for r in rs])),
                     "stale_edges": float(np.mean([r["stale_edges"] for r in rs])),
-                    "edges": float(np.mean([r["edges"] for r in rs]))})
+                    "edges": float(np.mean([r["edges"] for r in rs])),
+                    "stale_removed": _share(rs, "base_stale_left", "base_stale_edges"),
+                    "others_kept": 1.0 - _share(rs, "base_other_left", "base_other_edges")})
     return out
+
+
+def _share(rows: list[dict[str, Any]], left: str, of: str) -> float:
+    """1 - (the pooled share of ``of`` still there): what was removed; nan when none."""
+    total = sum(int(r.get(of, 0)) for r in rows)
+    return 1.0 - sum(int(r.get(left, 0)) for r in rows) / total if total else float("nan")
 
 
 def render(results: Path, row: str) -> str:
     """The row's table (markdown), written to ``results.md`` beside its cells."""
     lines = [f"# Lifelong: {row} ({ROWS[row].preset})", "",
+             "Stale edges: the graph's edges the change made wrong (ground truth); removed: "
+             "the share of the base graph's stale edges gone; kept: the share of its other "
+             "edges still there (pooled over seeds).", "",
              "| method | steps since the change | seeds | success | SPL | stale edges | "
-             "edges |", "|---|---|---|---|---|---|---|"]
+             "edges | stale removed | others kept |", "|---|---|---|---|---|---|---|---|---|"]
     for p in summarize(results, row):
         lines.append(f"| {p['method']} | {p['since_change']} | {p['seeds']} | "
                      f"{p['success']:.3f} | {p['spl']:.3f} | {p['stale_edges']:.1f} | "
-                     f"{p['edges']:.0f} |")
+                     f"{p['edges']:.0f} | {p['stale_removed']:.2f} | {p['others_kept']:.2f} |")
     text = "\n".join(lines) + "\n"
     (results / "lifelong" / row / "results.md").write_text(text)
     return text
