@@ -36,8 +36,8 @@ from dgmem.common.robot import Robot
 from dgmem.common.runs import GRIDWORLD
 from dgmem.common.scalars import Scalars, tb_dir
 from dgmem.models.policy import policy_for
-from dgmem.ops.house_changes import HouseChanges
 from dgmem.services.actor.core import ActorCore
+from dgmem.services.actor.house_changes import HouseChanges
 from dgmem.services.actor.service import ActorService
 from dgmem.services.learner.checkpoint import atomic_write
 from dgmem.services.learner.service import LearnerService
@@ -154,7 +154,7 @@ class Trainer:
     def round(self) -> bool:
         """One step of every actor, then the memory and the learner; True when the learner
         made a PPO update in this round. Changes of the house due at the run's step are
-        applied first (:mod:`dgmem.ops.house_changes`)."""
+        applied first (:mod:`dgmem.services.actor.house_changes`)."""
         if self.changes is not None:
             self.changes.step(self.run_steps)
         for a in self.actors:

@@ -9,8 +9,8 @@ import pytest
 
 from dgmem.common.config import SimChange, with_overrides
 from dgmem.common.errors import InvalidInput
-from dgmem.ops.house_changes import FILE
 from dgmem.ops.train import train
+from dgmem.services.actor.house_changes import FILE
 from dgmem.services.actor.sim.presets import scene_config
 
 pytestmark = pytest.mark.slow

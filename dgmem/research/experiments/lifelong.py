@@ -28,11 +28,11 @@ continued runs keep learning at the rate the base run ended on.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 import shutil
+import subprocess
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,12 +71,6 @@ ROWS = {
 }
 
 
-def _quiet(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-    """Call ``fn`` with its stdout swallowed (the CLI functions print their JSON)."""
-    with contextlib.redirect_stdout(io.StringIO()):
-        return fn(*args, **kwargs)
-
-
 class Lifelong:
     """One row's runs, episode sets and points, for any seeds."""
 
@@ -99,7 +93,6 @@ class Lifelong:
     def episode_sets(self) -> tuple[Path, Path]:
         """(before, after): the pairs of episode seed ``experiment.lifelong_episode_seed`` in
         the unchanged house, and those of them still joined in the changed one."""
-        from dgmem.cli import main as cli_main
         before, after = self.out / "episodes_before.json", self.out / "episodes_after.json"
         changes = self.out / "changes.toml"
         if not changes.exists():
@@ -107,13 +100,15 @@ class Lifelong:
                 f'[[sim.changes]]\nat_step = 0\nkind = "{k}"\ntarget = "{t}"\n\n'
                 for k, t in self.row.changes))
         seed = str(self.cfg.experiment.lifelong_episode_seed)
-        base = ["episodes", "--scene", self.row.preset, "--episodes", str(self.episodes),
-                "--seed", seed]
+        base = [sys.executable, "-m", "dgmem.cli", "episodes", "--scene", self.row.preset,
+                "--episodes", str(self.episodes), "--seed", seed]
         for out, extra in ((before, []), (after, ["--changes", str(changes)])):
-            if not out.exists():
-                rc = _quiet(cli_main, [*base, "--out", str(out), *extra])
-                if rc:
-                    raise InvalidInput(f"dgmem episodes failed for {out}")
+            if not out.exists():            # what a user runs (in its own process)
+                res = subprocess.run([*base, "--out", str(out), *extra], capture_output=True,
+                                     text=True)
+                if res.returncode:
+                    raise InvalidInput(f"dgmem episodes failed for {out}: "
+                                       f"{res.stderr.strip()[-300:]}")
         return before, after
 
     # -- training ---------------------------------------------------------------------------

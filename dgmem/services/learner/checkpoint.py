@@ -8,41 +8,17 @@ uses ``torch.load(weights_only=True)``, which refuses arbitrary pickled objects.
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from dgmem.common.errors import InvalidInput
+from dgmem.common.files import atomic_write
 
 
 class CheckpointError(InvalidInput):
     """A checkpoint that is missing, corrupt or does not fit the learner."""
-
-
-def atomic_write(path: str | Path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:

@@ -23,8 +23,8 @@ from typing import Any
 
 from dgmem.common.config import SimChange
 from dgmem.common.errors import InvalidInput
+from dgmem.common.files import atomic_write
 from dgmem.services.actor.sim.changes import ChangeSchedule, ChangeTarget
-from dgmem.services.learner.checkpoint import atomic_write
 
 FILE = "house_changes.json"
 
