@@ -68,56 +68,54 @@ warnings.filterwarnings("ignore", "invalid value encountered in dot", RuntimeWar
                         module=__name__)
 
 
-def F(doc: str, lo: float = -FMAX, hi: float = FMAX) -> Any:
+# Each field is ``Annotated[<type>, <metadata>]``: the helpers below build the metadata
+# (msgspec.Meta: bounds and the description docs/protocol.md shows), so the field's type is
+# the one mypy and msgspec both read.
+
+def F(doc: str, lo: float = -FMAX, hi: float = FMAX) -> msgspec.Meta:
     """A finite float with a description (NaN and inf fail the bounds)."""
-    return Annotated[float, msgspec.Meta(ge=max(lo, -FMAX), le=min(hi, FMAX), description=doc)]
+    return msgspec.Meta(ge=max(lo, -FMAX), le=min(hi, FMAX), description=doc)
 
 
 MAX_EXACT_INT = 2 ** 53
 """The largest integer every JSON reader keeps exactly (JavaScript numbers are doubles)."""
 
 
-def I(doc: str, lo: int | None = None, hi: int | None = None) -> Any:  # noqa: E743
+def I(doc: str, lo: int | None = None, hi: int | None = None) -> msgspec.Meta:  # noqa: E743
     """A bounded int with a description."""
     meta: dict[str, Any] = {"description": doc}
     if lo is not None:
         meta["ge"] = lo
     if hi is not None:
         meta["le"] = hi
-    return Annotated[int, msgspec.Meta(**meta)]
+    return msgspec.Meta(**meta)
 
 
-def S(doc: str, max_len: int) -> Any:
-    return Annotated[str, msgspec.Meta(max_length=max_len, description=doc)]
+def S(doc: str, max_len: int) -> msgspec.Meta:
+    return msgspec.Meta(max_length=max_len, description=doc)
 
 
-def B(doc: str, max_len: int) -> Any:
-    return Annotated[bytes, msgspec.Meta(max_length=max_len, description=doc)]
+def B(doc: str, max_len: int) -> msgspec.Meta:
+    return msgspec.Meta(max_length=max_len, description=doc)
 
 
-def Bool(doc: str) -> Any:
-    return Annotated[bool, msgspec.Meta(description=doc)]
+def Bool(doc: str) -> msgspec.Meta:
+    return msgspec.Meta(description=doc)
 
+
+Doc = Bool
+"""A description alone (an array field's, beside its :class:`Array`)."""
 
 _FINITE = Annotated[float, msgspec.Meta(ge=-FMAX, le=FMAX)]
 
 
-def Floats(doc: str, n: int) -> Any:
-    """Exactly ``n`` finite floats."""
-    return Annotated[list[_FINITE], msgspec.Meta(min_length=n, max_length=n, description=doc)]
+def Floats(doc: str, n: int) -> msgspec.Meta:
+    """Exactly ``n`` finite floats (of a ``list[_FINITE]``)."""
+    return msgspec.Meta(min_length=n, max_length=n, description=doc)
 
 
-def A(doc: str, dtype: str, rank: int) -> Any:
-    """A numpy array field of ``dtype`` and ``rank``."""
-    return Annotated[np.ndarray, msgspec.Meta(description=doc), Array(dtype, rank)]
-
-
-def OptA(doc: str, dtype: str, rank: int) -> Any:
-    return Annotated[np.ndarray | None, msgspec.Meta(description=doc), Array(dtype, rank)]
-
-
-def ActorId(doc: str = "actor id (one key chunk: letters, digits, '-', '_')") -> Any:
-    return Annotated[str, msgspec.Meta(max_length=64, pattern=CHUNK_PATTERN, description=doc)]
+def ActorId(doc: str = "actor id (one key chunk: letters, digits, '-', '_')") -> msgspec.Meta:
+    return msgspec.Meta(max_length=64, pattern=CHUNK_PATTERN, description=doc)
 
 
 #: set while ``dgmem.common.wire`` decodes: arrays then came off the wire, and one of another dtype
@@ -188,32 +186,40 @@ class Obs(Message, tag="obs"):
     where: ClassVar[str] = ("actor -> memory, `dgmem/<ns>/obs/<actor>`, one per step of an actor "
                             "with one env, reliable (K > 1 envs: `obs_batch`)")
 
-    actor: ActorId("actor id (one key chunk: letters, digits, '-', '_'); in an `obs_batch`, "
-                   "the env id `<actor>-<k>`")
-    seq: I("step number of this actor (env), from 0, +1 per step; at most 2^53 so that JSON "
-           "readers (JavaScript's doubles) keep it exact", lo=0, hi=MAX_EXACT_INT)
-    t: F("time of the observation, seconds since the epoch")
-    image: B("the camera image, JPEG (or PNG)", 8 << 20)
-    width: I("image width in pixels", lo=1, hi=8192)
-    height: I("image height in pixels", lo=1, hi=8192)
-    pose: Floats("pose estimate [x, y, z, yaw] in m and rad, relative to the actor's start "
-                 "(paper §III-A)", 4)
-    prev_action: I("action executed just before this observation; -1 for the first",
-                   lo=-1, hi=15)
-    collided: Bool("that action was blocked and the robot did not move")
-    action: I("action the policy chose at this observation (executed next)", lo=0, hi=15)
-    logp: F("behaviour log-probability of `action` (no sampled action is less likely than "
-            "e^-50; the learner's ratio exp(logp' - logp) stays finite)", lo=-50.0, hi=0.0)
-    value: F("behaviour value V(o, subgoal)", lo=-1e6, hi=1e6)
-    version: I("policy version that chose `action`", lo=0)
-    episode: I("goal episode the actor acted in (from the last goal message; 0 before any)",
-               lo=0)
-    subgoal: I("node id the policy was conditioned on; -1 none", lo=-1)
-    start: Bool("the policy's GRU state was reset before choosing `action`")
-    hidden: OptA("GRU state before choosing `action` [H] (zeros when absent)",
-                 "float32", 1) = None
-    feature: OptA("frozen-encoder feature of the image [D], when the actor computed it",
-                  "float32", 1) = None
+    actor: Annotated[
+        str, ActorId("actor id (one key chunk: letters, digits, '-', '_'); in an `obs_batch`, "
+                     "the env id `<actor>-<k>`")]
+    seq: Annotated[
+        int, I("step number of this actor (env), from 0, +1 per step; at most 2^53 so that JSON "
+               "readers (JavaScript's doubles) keep it exact", lo=0, hi=MAX_EXACT_INT)]
+    t: Annotated[float, F("time of the observation, seconds since the epoch")]
+    image: Annotated[bytes, B("the camera image, JPEG (or PNG)", 8 << 20)]
+    width: Annotated[int, I("image width in pixels", lo=1, hi=8192)]
+    height: Annotated[int, I("image height in pixels", lo=1, hi=8192)]
+    pose: Annotated[
+        list[_FINITE], Floats("pose estimate [x, y, z, yaw] in m and rad, relative to the "
+                              "actor's start (paper §III-A)", 4)]
+    prev_action: Annotated[
+        int, I("action executed just before this observation; -1 for the first", lo=-1, hi=15)]
+    collided: Annotated[bool, Bool("that action was blocked and the robot did not move")]
+    action: Annotated[
+        int, I("action the policy chose at this observation (executed next)", lo=0, hi=15)]
+    logp: Annotated[
+        float, F("behaviour log-probability of `action` (no sampled action is less likely than "
+                 "e^-50; the learner's ratio exp(logp' - logp) stays finite)", lo=-50.0, hi=0.0)]
+    value: Annotated[float, F("behaviour value V(o, subgoal)", lo=-1e6, hi=1e6)]
+    version: Annotated[int, I("policy version that chose `action`", lo=0)]
+    episode: Annotated[
+        int, I("goal episode the actor acted in (from the last goal message; 0 before any)",
+               lo=0)]
+    subgoal: Annotated[int, I("node id the policy was conditioned on; -1 none", lo=-1)]
+    start: Annotated[bool, Bool("the policy's GRU state was reset before choosing `action`")]
+    hidden: Annotated[
+        np.ndarray | None, Array("float32", 1),
+        Doc("GRU state before choosing `action` [H] (zeros when absent)")] = None
+    feature: Annotated[
+        np.ndarray | None, Array("float32", 1),
+        Doc("frozen-encoder feature of the image [D], when the actor computed it")] = None
     true_pose: Annotated[Annotated[list[_FINITE], msgspec.Meta(min_length=4, max_length=4)]
                          | None, msgspec.Meta(
         description="simulation only: the true pose [x, y, z, yaw], kept as evaluation "
@@ -252,7 +258,7 @@ class ObsBatch(Message, tag="obs_batch"):
     where: ClassVar[str] = ("actor -> memory, `dgmem/<ns>/obs/<actor>` (the process's key), "
                             "one per step of an actor with K > 1 envs, reliable")
 
-    actor: ActorId("the actor process's id (its key chunk)")
+    actor: Annotated[str, ActorId("the actor process's id (its key chunk)")]
     obs: Annotated[list[Obs], msgspec.Meta(
         min_length=1, max_length=MAX_ENVS,
         description=f"the step's observations, one per env (at most {MAX_ENVS}), each an "
@@ -277,12 +283,14 @@ class Goal(Message, tag="goal"):
     where: ClassVar[str] = ("memory -> actor, `dgmem/<ns>/goal/<actor>` (the actor process's key, "
                             "for each of its envs), reliable")
 
-    actor: ActorId("the env the goal is for: the actor's id, or `<actor>-<k>` for env k of "
-                   "an actor with several")
-    episode: I("goal episode number for this actor, +1 per new goal", lo=0)
-    goal: I("goal node id; -1 while the graph is empty", lo=-1)
-    subgoal: I("next node on the BFS path to the goal; -1 none", lo=-1)
-    feature: A("feature of the subgoal node [D] (zeros when none)", "float32", 1)
+    actor: Annotated[
+        str, ActorId("the env the goal is for: the actor's id, or `<actor>-<k>` for env k of "
+                     "an actor with several")]
+    episode: Annotated[int, I("goal episode number for this actor, +1 per new goal", lo=0)]
+    goal: Annotated[int, I("goal node id; -1 while the graph is empty", lo=-1)]
+    subgoal: Annotated[int, I("next node on the BFS path to the goal; -1 none", lo=-1)]
+    feature: Annotated[
+        np.ndarray, Doc("feature of the subgoal node [D] (zeros when none)"), Array("float32", 1)]
 
 
 # -- memory -> learner ------------------------------------------------------------------------
@@ -300,19 +308,21 @@ class Segment(Message, tag="rollout"):
     where: ClassVar[str] = ("memory -> learner, `dgmem/<ns>/rollout`, reliable: one segment of "
                             "one actor")
 
-    actor: ActorId()
-    obs: A("observation features [T, D]", "float32", 2)
-    goal: A("subgoal features [T, D]", "float32", 2)
-    actions: A("actions [T]", "int64", 1)
-    logp: A("behaviour log-probabilities [T]", "float32", 1)
-    values: A("behaviour values [T]", "float32", 1)
-    rewards: A("DGMem rewards r^d + r^n + r^s [T] (paper Eq. 5)", "float32", 1)
-    starts: A("GRU reset before step t [T]", "bool", 1)
-    dones: A("goal reached after step t [T]", "bool", 1)
-    truncs: A("goal abandoned (time-out) after step t [T]", "bool", 1)
-    versions: A("policy version per step [T]", "int64", 1)
-    h0: A("GRU state before step 0 [H]", "float32", 1)
-    bootstrap: F("behaviour value after the last step") = 0.0
+    actor: Annotated[str, ActorId()]
+    obs: Annotated[np.ndarray, Doc("observation features [T, D]"), Array("float32", 2)]
+    goal: Annotated[np.ndarray, Doc("subgoal features [T, D]"), Array("float32", 2)]
+    actions: Annotated[np.ndarray, Doc("actions [T]"), Array("int64", 1)]
+    logp: Annotated[np.ndarray, Doc("behaviour log-probabilities [T]"), Array("float32", 1)]
+    values: Annotated[np.ndarray, Doc("behaviour values [T]"), Array("float32", 1)]
+    rewards: Annotated[
+        np.ndarray, Doc("DGMem rewards r^d + r^n + r^s [T] (paper Eq. 5)"), Array("float32", 1)]
+    starts: Annotated[np.ndarray, Doc("GRU reset before step t [T]"), Array("bool", 1)]
+    dones: Annotated[np.ndarray, Doc("goal reached after step t [T]"), Array("bool", 1)]
+    truncs: Annotated[
+        np.ndarray, Doc("goal abandoned (time-out) after step t [T]"), Array("bool", 1)]
+    versions: Annotated[np.ndarray, Doc("policy version per step [T]"), Array("int64", 1)]
+    h0: Annotated[np.ndarray, Doc("GRU state before step 0 [H]"), Array("float32", 1)]
+    bootstrap: Annotated[float, F("behaviour value after the last step")] = 0.0
 
     def check(self) -> None:
         T = self.obs.shape[0]
@@ -349,10 +359,12 @@ class ImitationBatch(Message, tag="imitation"):
 
     where: ClassVar[str] = "memory -> learner, `dgmem/<ns>/imitation`, reliable (paper §III-D)"
 
-    obs: A("features along each edge's best trajectory [B, T, D]", "float32", 3)
-    goal: A("the edge's target node feature [B, D]", "float32", 2)
-    actions: A("stored actions [B, T]", "int64", 2)
-    mask: A("real (not padding) steps [B, T]", "bool", 2)
+    obs: Annotated[
+        np.ndarray, Doc("features along each edge's best trajectory [B, T, D]"),
+        Array("float32", 3)]
+    goal: Annotated[np.ndarray, Doc("the edge's target node feature [B, D]"), Array("float32", 2)]
+    actions: Annotated[np.ndarray, Doc("stored actions [B, T]"), Array("int64", 2)]
+    mask: Annotated[np.ndarray, Doc("real (not padding) steps [B, T]"), Array("bool", 2)]
 
     def check(self) -> None:
         B, T, D = self.obs.shape
@@ -369,10 +381,10 @@ class WeightsAnnounce(Message, tag="weights"):
     where: ClassVar[str] = ("learner -> actors, `dgmem/<ns>/weights/announce`: a new version "
                             "exists")
 
-    version: I("policy version", lo=0)
-    size: I("bytes of the safetensors blob", lo=1)
-    chunks: I("number of chunks", lo=1)
-    sha256: S("hex digest of the blob", 64)
+    version: Annotated[int, I("policy version", lo=0)]
+    size: Annotated[int, I("bytes of the safetensors blob", lo=1)]
+    chunks: Annotated[int, I("number of chunks", lo=1)]
+    sha256: Annotated[str, S("hex digest of the blob", 64)]
 
 
 class WeightsChunk(Message, tag="weights_chunk"):
@@ -381,10 +393,10 @@ class WeightsChunk(Message, tag="weights_chunk"):
     where: ClassVar[str] = ("learner -> actors, `dgmem/<ns>/weights/chunk` (published once) and "
                             "replies of the queryable `dgmem/<ns>/weights/fetch`")
 
-    version: I("policy version", lo=0)
-    index: I("chunk index, from 0", lo=0)
-    chunks: I("number of chunks", lo=1)
-    data: B("a slice of the safetensors blob", 16 << 20)
+    version: Annotated[int, I("policy version", lo=0)]
+    index: Annotated[int, I("chunk index, from 0", lo=0)]
+    chunks: Annotated[int, I("number of chunks", lo=1)]
+    data: Annotated[bytes, B("a slice of the safetensors blob", 16 << 20)]
 
     def check(self) -> None:
         if self.index >= self.chunks:
@@ -399,15 +411,16 @@ class GraphChange(Message, tag="graph"):
     where: ClassVar[str] = ("memory -> anyone, `dgmem/<ns>/graph/changes`, reliable: one graph "
                             "change")
 
-    event: S("`node` (admitted), `edge` (created or counted) or `edge_removed`", 16)
-    t: F("time, seconds since the epoch")
-    node: I("the node (event `node`); -1 otherwise", lo=-1)
-    pose: Floats("the node's pose estimate [x, y, z, yaw] (zeros for edges)", 4)
-    a: I("edge end (events `edge`, `edge_removed`); -1 otherwise", lo=-1)
-    b: I("other edge end; -1 otherwise", lo=-1)
-    count: I("the edge's visit count after the change (0 otherwise)", lo=0)
-    nodes: I("nodes in the graph after the change", lo=0)
-    edges: I("edges in the graph after the change", lo=0)
+    event: Annotated[str, S("`node` (admitted), `edge` (created or counted) or `edge_removed`", 16)]
+    t: Annotated[float, F("time, seconds since the epoch")]
+    node: Annotated[int, I("the node (event `node`); -1 otherwise", lo=-1)]
+    pose: Annotated[
+        list[_FINITE], Floats("the node's pose estimate [x, y, z, yaw] (zeros for edges)", 4)]
+    a: Annotated[int, I("edge end (events `edge`, `edge_removed`); -1 otherwise", lo=-1)]
+    b: Annotated[int, I("other edge end; -1 otherwise", lo=-1)]
+    count: Annotated[int, I("the edge's visit count after the change (0 otherwise)", lo=0)]
+    nodes: Annotated[int, I("nodes in the graph after the change", lo=0)]
+    edges: Annotated[int, I("edges in the graph after the change", lo=0)]
 
 
 class Metrics(Message, tag="metrics"):
@@ -415,9 +428,9 @@ class Metrics(Message, tag="metrics"):
 
     where: ClassVar[str] = "any -> anyone, `dgmem/<ns>/metrics/<role>/<id>`, best effort"
 
-    role: S("actor, memory, learner or supervisor", 32)
-    id: S("process id within the role", 64)
-    t: F("time, seconds since the epoch")
+    role: Annotated[str, S("actor, memory, learner or supervisor", 32)]
+    id: Annotated[str, S("process id within the role", 64)]
+    t: Annotated[float, F("time, seconds since the epoch")]
     values: Annotated[dict[Annotated[str, msgspec.Meta(max_length=64)], _FINITE],
                       msgspec.Meta(max_length=256, description="name -> number")]
 
@@ -442,7 +455,7 @@ class QueryError(Reply, kw_only=True):
     """The memory service could not answer (an unknown node, bad parameters)."""
 
     ok: bool = False
-    error: S("one line saying why", 400)
+    error: Annotated[str, S("one line saying why", 400)]
 
 
 class NoParams(_Checked, kw_only=True, forbid_unknown_fields=True):
@@ -450,18 +463,19 @@ class NoParams(_Checked, kw_only=True, forbid_unknown_fields=True):
 
 
 class StatsReply(Reply, kw_only=True):
-    nodes: I("nodes in the graph", lo=0)
-    edges: I("edges in the graph", lo=0)
-    edges_with_trajectory: I("edges holding a stored best trajectory", lo=0)
-    actors: I("actors the memory has tracked", lo=0)
-    observations: I("observations ingested", lo=0)
-    admitted: I("nodes admitted", lo=0)
-    semantic_rejects: I("views refused by the semantic score (C^o < d_c)", lo=0)
-    pruned: I("edges pruned", lo=0)
+    nodes: Annotated[int, I("nodes in the graph", lo=0)]
+    edges: Annotated[int, I("edges in the graph", lo=0)]
+    edges_with_trajectory: Annotated[int, I("edges holding a stored best trajectory", lo=0)]
+    actors: Annotated[int, I("actors the memory has tracked", lo=0)]
+    observations: Annotated[int, I("observations ingested", lo=0)]
+    admitted: Annotated[int, I("nodes admitted", lo=0)]
+    semantic_rejects: Annotated[int, I("views refused by the semantic score (C^o < d_c)", lo=0)]
+    pruned: Annotated[int, I("edges pruned", lo=0)]
     rejected: Annotated[dict[str, int], msgspec.Meta(
         description="observations DGMem refused, by kind (pose, pose_step, image, feature, "
                     "action)")]
-    visual_index: S("`exact` or `hnsw` (usearch, above memory.ann_threshold nodes)", 16)
+    visual_index: Annotated[
+        str, S("`exact` or `hnsw` (usearch, above memory.ann_threshold nodes)", 16)]
     dropped: Annotated[dict[str, int], msgspec.Meta(
         description="messages the memory service dropped, by reason (the wire's, e.g. "
                     "`malformed`, `bad_field`, and its own: `bad_pose`, `bad_shape`, "
@@ -481,61 +495,61 @@ class StatsReply(Reply, kw_only=True):
 
 
 class NodeInfo(msgspec.Struct, kw_only=True):
-    id: I("node id", lo=0)
-    pose: Floats("pose estimate [x, y, z, yaw]", 4)
-    visits: I("localizations at this node", lo=0)
+    id: Annotated[int, I("node id", lo=0)]
+    pose: Annotated[list[_FINITE], Floats("pose estimate [x, y, z, yaw]", 4)]
+    visits: Annotated[int, I("localizations at this node", lo=0)]
 
 
 class PageQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
     """One page of a long list (nodes by id, edges in the graph's order)."""
 
-    offset: I("first item of the page (0: from the start)", lo=0) = 0
-    limit: I("items in the page at most", lo=1, hi=MAX_PAGE) = MAX_PAGE
+    offset: Annotated[int, I("first item of the page (0: from the start)", lo=0)] = 0
+    limit: Annotated[int, I("items in the page at most", lo=1, hi=MAX_PAGE)] = MAX_PAGE
 
 
-def _Next(what: str) -> Any:
-    return Annotated[int | None, msgspec.Meta(
-        description=f"`offset` of the next page, or null after the last {what}")]
+def _Next(what: str) -> msgspec.Meta:
+    return msgspec.Meta(description=f"`offset` of the next page, or null after the last {what}")
 
 
 class NodesReply(Reply, kw_only=True):
     nodes: Annotated[list[NodeInfo], msgspec.Meta(
         max_length=MAX_PAGE, description="the page's nodes by id: `id`, `pose`, `visits`")]
-    total: I("nodes in the graph", lo=0) = 0
-    next: _Next("node") = None
+    total: Annotated[int, I("nodes in the graph", lo=0)] = 0
+    next: Annotated[int | None, _Next("node")] = None
 
 
 class EdgeInfo(msgspec.Struct, kw_only=True):
-    a: I("one end", lo=0)
-    b: I("other end", lo=0)
-    count: I("traversals counted", lo=0)
-    trajectory: I("length of the stored best trajectory in actions (0: none)", lo=0)
+    a: Annotated[int, I("one end", lo=0)]
+    b: Annotated[int, I("other end", lo=0)]
+    count: Annotated[int, I("traversals counted", lo=0)]
+    trajectory: Annotated[int, I("length of the stored best trajectory in actions (0: none)", lo=0)]
 
 
 class EdgesReply(Reply, kw_only=True):
     edges: Annotated[list[EdgeInfo], msgspec.Meta(
         max_length=MAX_PAGE, description="the page's edges: `a`, `b`, `count`, `trajectory`")]
-    total: I("edges in the graph", lo=0) = 0
-    next: _Next("edge") = None
+    total: Annotated[int, I("edges in the graph", lo=0)] = 0
+    next: Annotated[int | None, _Next("edge")] = None
 
 
 class NodeQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
-    id: I("node id", lo=0)
+    id: Annotated[int, I("node id", lo=0)]
 
 
 class NodeReply(Reply, kw_only=True):
-    id: I("node id", lo=0)
-    pose: Floats("pose estimate [x, y, z, yaw]", 4)
-    visits: I("localizations at this node", lo=0)
-    jpeg: B("the node's view, JPEG (empty when the store has none)", 8 << 20)
+    id: Annotated[int, I("node id", lo=0)]
+    pose: Annotated[list[_FINITE], Floats("pose estimate [x, y, z, yaw]", 4)]
+    visits: Annotated[int, I("localizations at this node", lo=0)]
+    jpeg: Annotated[bytes, B("the node's view, JPEG (empty when the store has none)", 8 << 20)]
 
 
 class PathQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
-    a: I("start node", lo=0)
-    b: I("goal node", lo=0)
-    radius: F("shortcut radius in m (0: plain BFS over edges)", lo=0.0, hi=100.0) = 0.0
-    min_cos: F("shortcut view agreement (cosine)", lo=-1.0, hi=1.0) = 1.0
-    hops: I("shortcuts join nodes at most this many edges apart", lo=1, hi=64) = 2
+    a: Annotated[int, I("start node", lo=0)]
+    b: Annotated[int, I("goal node", lo=0)]
+    radius: Annotated[
+        float, F("shortcut radius in m (0: plain BFS over edges)", lo=0.0, hi=100.0)] = 0.0
+    min_cos: Annotated[float, F("shortcut view agreement (cosine)", lo=-1.0, hi=1.0)] = 1.0
+    hops: Annotated[int, I("shortcuts join nodes at most this many edges apart", lo=1, hi=64)] = 2
 
 
 class PathReply(Reply, kw_only=True):
@@ -544,8 +558,8 @@ class PathReply(Reply, kw_only=True):
 
 
 class LocalizeQuery(_Checked, kw_only=True, forbid_unknown_fields=True):
-    image: B("a camera image, JPEG or PNG (its header's pixels at most "
-             "memory.max_image_pixels)", MAX_QUERY_BYTES - 64)
+    image: Annotated[bytes, B("a camera image, JPEG or PNG (its header's pixels at most "
+                              "memory.max_image_pixels)", MAX_QUERY_BYTES - 64)]
 
 
 class LocalizeReply(Reply, kw_only=True):
