@@ -84,6 +84,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise InvalidInput(f"--steps must be >= 0 (0: until stopped), got {steps}")
     if train:
         cfg = with_overrides(cfg, train=train)
+    if cfg.sim.changes:                      # an unknown target or a trap: one line, exit 2
+        from dgmem.services.actor.sim.world import check_schedule
+        check_schedule(cfg.sim)
     from dgmem.ops.supervisor import UpOptions, parse_roles, up
     live = None if args.live is None else (cfg.live.port if args.live == -1 else args.live)
     if live is not None and not 0 <= live <= 65535:

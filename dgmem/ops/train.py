@@ -22,22 +22,29 @@ import functools
 import json
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, cast
+from typing import Callable, cast
 
 import numpy as np
 import torch
 
 from dgmem.common.bus import LocalBus
-from dgmem.common.config import Config, save_config, with_overrides, without_house_changes
+from dgmem.common.config import (
+    Config,
+    SimChange,
+    save_config,
+    with_overrides,
+    without_house_changes,
+)
 from dgmem.common.errors import InvalidInput
 from dgmem.common.robot import Robot
 from dgmem.common.runs import GRIDWORLD
 from dgmem.common.scalars import Scalars, tb_dir
 from dgmem.models.policy import policy_for
 from dgmem.services.actor.core import ActorCore
-from dgmem.services.actor.house_changes import HouseChanges
+from dgmem.services.actor.house_changes import HouseChanges, actor_file, house_change_events
 from dgmem.services.actor.service import ActorService
 from dgmem.services.learner.checkpoint import atomic_write
 from dgmem.services.learner.service import LearnerService
@@ -113,7 +120,6 @@ class Trainer:
     def __init__(self, cfg: Config, run_dir: Path, world: World, scene: str) -> None:
         self.cfg, self.world = cfg, world
         self.step0 = 0                  # steps before this process: see ``env_steps``
-        self.changes: HouseChanges | None = None    # the house's [[sim.changes]], if any
         self.run_step0 = 0              # the run's steps before this process (its checkpoint)
         self.bus = LocalBus()
         lc, seed = cfg.learner, cfg.train.seed
@@ -153,10 +159,7 @@ class Trainer:
 
     def round(self) -> bool:
         """One step of every actor, then the memory and the learner; True when the learner
-        made a PPO update in this round. Changes of the house due at the run's step are
-        applied first (:mod:`dgmem.services.actor.house_changes`)."""
-        if self.changes is not None:
-            self.changes.step(self.run_steps)
+        made a PPO update in this round."""
         for a in self.actors:
             a.step()
         while self.memory.step():
@@ -173,6 +176,14 @@ class Trainer:
             for k in range(self.envs):
                 self.world.reset(i * self.envs + k)
             a.rename(f"actor{i}-e{episode}")
+
+    def schedule_changes(self, changes: Sequence[SimChange], run_dir: Path,
+                         log: Callable[[str], None]) -> None:
+        """Every actor applies the house's changes to its robots on the run's exact count
+        (:mod:`dgmem.services.actor.house_changes`), as a stack's actor does on its clock."""
+        for a in self.actors:
+            a.changes = HouseChanges(changes, a.robots, run_dir, log, actor_file(a.ident))
+            a.run_clock = lambda: self.run_steps
 
     @property
     def run_steps(self) -> int:
@@ -274,8 +285,7 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
         try:
             trainer.run_step0 = trainer.learner.learner.c.env_steps
             if cfg.sim.changes:
-                trainer.changes = HouseChanges(cfg.sim.changes, cast(Any, world.robots),
-                                               run_dir, log)
+                trainer.schedule_changes(cfg.sim.changes, run_dir, log)
             if total:
                 trainer.step0 = trainer.learner.learner.c.env_steps
                 _drop_log_rows_after(run_dir / "train_log.jsonl", trainer.step0)
@@ -283,8 +293,8 @@ def train(cfg: Config, run_dir: Path, scene: str, steps: int,
                             scene, progress, progress_desc)
             if total:
                 summary["resumed_at_steps"] = trainer.step0
-            if trainer.changes is not None:
-                summary["house_changes"] = trainer.changes.events
+            if cfg.sim.changes:
+                summary["house_changes"] = house_change_events(run_dir)
         finally:
             trainer.close()
         st = trainer.memory.mem.stats()

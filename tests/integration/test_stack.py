@@ -250,3 +250,41 @@ def test_a_mixed_run_with_the_reference_robot_driver(tmp_path, mode):
         assert "/dgmem/robot0/camera" in topics and "/dgmem/robot0/pose" in topics
     finally:
         _kill_all(run_dir, up, driver)
+
+
+def test_a_stack_closes_a_door_on_the_runs_clock_and_a_resumed_stack_keeps_it_closed(
+        tmp_path):
+    """``[[sim.changes]]`` under ``dgmem up``: the actor applies the change once the weights
+    it applied say the run reached its step, keeps it in its state file, and a resumed stack
+    rebuilds the changed house without applying it again; the summary reports it."""
+    changes = tmp_path / "changes.toml"
+    changes.write_text('[[sim.changes]]\nat_step = 600\nkind = "close_door"\n'
+                       'target = "door:0"\n')
+    port = free_port()
+    sets = ["--config", str(changes), "--set", f"transport.router=tcp/127.0.0.1:{port}",
+            "--set", "learner.nsteps=128", "--set", f"transport.namespace=h{port}",
+            "--set", "sim.envs_per_actor=1"]
+    run_dir = tmp_path / "run"
+    procs: list[subprocess.Popen] = []
+    try:
+        for steps in ("1500", "300"):
+            proc = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
+                                     "--steps", steps, "--run-dir", str(run_dir), *sets],
+                                    cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True, start_new_session=True)
+            procs.append(proc)
+            out, err = proc.communicate(timeout=300)
+            assert proc.returncode == 0, err[-2000:]
+            summary = json.loads(out.strip().splitlines()[-1])
+            (event,) = summary["house_changes"]
+            assert (event["actor"], event["kind"], event["target"]) == (
+                "actor0", "close_door", "door:0")
+            # the clock is the weights' count: at or after the step, within the run
+            assert 600 <= event["env_step"] <= 1500
+        log = (run_dir / "logs" / "actor0.log").read_text()
+        assert log.count("house change at step") == 1
+        assert "rebuilt 1 applied before the restart" in log
+        state = json.loads((run_dir / "house_changes_actor0.json").read_text())
+        assert state["applied"] == [[0]]
+    finally:
+        _kill_all(run_dir, *procs)

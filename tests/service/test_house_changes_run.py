@@ -10,7 +10,7 @@ import pytest
 from dgmem.common.config import SimChange, with_overrides
 from dgmem.common.errors import InvalidInput
 from dgmem.ops.train import train
-from dgmem.services.actor.house_changes import FILE
+from dgmem.services.actor.house_changes import actor_file
 from dgmem.services.actor.sim.presets import scene_config
 
 pytestmark = pytest.mark.slow
@@ -44,8 +44,8 @@ def test_a_door_closes_at_its_step_once_and_stays_closed_after_a_resume(cfg, tmp
     assert (event["index"], event["kind"], event["target"]) == (0, "close_door", "door:0")
     assert AT <= event["env_step"] <= AT + 1          # the round in which the step came
     assert seen == [{0}]
-    state = json.loads((run / FILE).read_text())
-    assert state["applied"] == [[0]]
+    state = json.loads((run / actor_file("actor0")).read_text())
+    assert state["applied"] == [[0]] and event["actor"] == "actor0"
     assert any("house change at step" in ln for ln in lines)
 
     # resumed: the rebuilt house gets the door closed again before its first step, and the
@@ -60,7 +60,8 @@ def test_a_door_closes_at_its_step_once_and_stays_closed_after_a_resume(cfg, tmp
 
 def test_a_house_without_changes_writes_no_state_and_reports_none(cfg, tmp_path):
     summary = train(_cfg(cfg, []), tmp_path / "run", "bungalow", 20, log=lambda m: None)
-    assert "house_changes" not in summary and not (tmp_path / "run" / FILE).exists()
+    assert "house_changes" not in summary
+    assert not list((tmp_path / "run").glob(actor_file("*")))
 
 
 def test_a_bad_change_is_refused_before_the_run_starts(cfg, tmp_path):
@@ -76,7 +77,7 @@ def test_a_bad_change_is_refused_before_the_run_starts(cfg, tmp_path):
 def test_a_corrupt_state_file_is_one_clear_error(cfg, tmp_path):
     run = tmp_path / "run"
     run.mkdir()
-    (run / FILE).write_text('{"applied": [["x"]]}')
+    (run / actor_file("actor0")).write_text('{"applied": [["x"]]}')
     c = _cfg(cfg, [_change(AT, "close_door", "door:0")])
     with pytest.raises(InvalidInput, match="not a house-changes state file"):
         train(c, run, "bungalow", 20, log=lambda m: None)

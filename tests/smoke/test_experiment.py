@@ -241,10 +241,12 @@ def test_lifelong_quick_scores_every_point_applies_the_change_and_keeps_finished
     assert rows["trust__s0__64"]["env_steps"] == 256 + 64
     runs = tmp_path / "runs" / "lifelong" / "closed_door"
     for method, at in (("trust", 256), ("frozen", 256), ("retrain", 0)):
-        events = json.loads((runs / f"{method}-s0" / "house_changes.json").read_text())["events"]
+        events = json.loads((runs / f"{method}-s0" / "summary.json").read_text())[
+            "house_changes"]
         assert {(e["kind"], e["target"], e["env_step"]) for e in events} == {
             ("close_door", "door:0", at)}, (method, events)
-    assert not (runs / "base-s0" / "house_changes.json").exists()
+        assert {e["actor"] for e in events} == {"actor0", "actor1"}     # each its own house
+    assert not list((runs / "base-s0").glob("house_changes*"))
     table = (tmp_path / "res" / "lifelong" / "closed_door" / "results.md").read_text()
     assert "| trust | 64 | 1 |" in table and "| before | 0 | 1 |" in table
     again = dgmem(*args, timeout=300)

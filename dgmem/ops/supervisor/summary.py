@@ -36,6 +36,10 @@ def write_outputs(run_dir: Path, progress: Progress, restarts: int,
     steady = steady_steps_per_s(progress.history)
     if steady is not None:
         summary["steady_steps_per_s"] = steady
+    from dgmem.services.actor.house_changes import house_change_events
+    changes = house_change_events(run_dir)      # each actor's own state file
+    if changes:
+        summary["house_changes"] = changes
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     try:
         from dgmem.tools.plots import write_plots

@@ -26,7 +26,7 @@ import torch
 
 from dgmem.common.messages import Goal
 from dgmem.models.policy import PolicyNet
-from dgmem.models.weights import apply_weights
+from dgmem.models.weights import apply_weights, read_metadata
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,7 @@ class ActorCore:
         self.policy = policy.eval()
         self.envs = int(envs)
         self.version = 0
+        self.run_steps = 0          # the run's env-step count of the newest weights applied
         self.h = policy.initial_state(self.envs)           # [K, H]
         self.starts = [True] * self.envs
         self.episodes = [0] * self.envs
@@ -101,8 +102,12 @@ class ActorCore:
         self.goal_features[env] = g.feature          # a copy into the writable [K, D] buffer
 
     def apply_weights(self, blob: bytes) -> int:
-        """Load checked weights (a :class:`WeightsError` leaves the old ones in place)."""
+        """Load checked weights (a :class:`WeightsError` leaves the old ones in place); their
+        ``env_steps`` metadata, when there, moves :attr:`run_steps` (never back)."""
         self.version = apply_weights(blob, self.policy)
+        steps = read_metadata(blob).get("env_steps", "")
+        if steps.isdigit():
+            self.run_steps = max(self.run_steps, int(steps))
         return self.version
 
     def feature(self, image: np.ndarray) -> np.ndarray:

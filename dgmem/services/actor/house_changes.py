@@ -1,7 +1,10 @@
-"""The run's ``[[sim.changes]]`` applied to the simulated houses of an in-process run.
+"""The run's ``[[sim.changes]]`` applied to the simulated houses of a run.
 
 "At step N" is the run's global env-step count: all actors together, counted from the start
-of the run, a resumed run included (the steps its checkpoint holds). Each robot of the run
+of the run, a resumed run included (the steps its checkpoint holds). ``dgmem train`` counts
+it exactly; an actor of ``dgmem up`` reads it from the newest weights it applied (the
+learner writes its count into their metadata), so there a change lands within one learner
+update of its step. Each robot of the run
 (every env of every actor) has its own pybullet house and its own
 :class:`~dgmem.services.actor.sim.changes.ChangeSchedule`: a change waits, for that robot
 alone, while it stands where the change would put an object.
@@ -29,13 +32,39 @@ from dgmem.services.actor.sim.changes import ChangeSchedule, ChangeTarget
 FILE = "house_changes.json"
 
 
+PREFIX, SUFFIX = "house_changes_", ".json"
+
+
+def actor_file(ident: str) -> str:
+    """The state file of one actor (each drives its own houses, its own schedules)."""
+    return f"{PREFIX}{ident}{SUFFIX}"
+
+
+def house_change_events(run_dir: Path) -> list[dict[str, Any]]:
+    """Every change applied in the run, from every actor's state file, by step: what the
+    run's summary reports."""
+    events = []
+    for f in sorted(run_dir.glob(actor_file("*"))):
+        try:
+            state = json.loads(f.read_text())
+        except (OSError, ValueError):
+            continue
+        for e in state.get("events", []) if isinstance(state, dict) else []:
+            if isinstance(e, dict):
+                events.append({"actor": f.name[len(PREFIX):-len(SUFFIX)], **e})
+    return sorted(events, key=lambda e: (e.get("env_step", 0), e.get("actor", ""),
+                                         e.get("robot", 0)))
+
+
 class HouseChanges:
     """Every robot's schedule, their state on disk, and the events applied so far."""
 
     def __init__(self, changes: Sequence[SimChange], robots: Sequence[ChangeTarget],
-                 run_dir: Path, log: Callable[[str], None] = print) -> None:
+                 run_dir: Path, log: Callable[[str], None] = print, file: str = FILE) -> None:
+        """``file``: the state's name in ``run_dir`` (a stack's actor keeps its own,
+        :func:`actor_file`)."""
         self.changes, self.robots, self.log = list(changes), list(robots), log
-        self.path = run_dir / FILE
+        self.path = run_dir / file
         state = self._load()
         applied: list[list[int]] = state.get("applied", [])
         self.events: list[dict[str, Any]] = list(state.get("events", []))

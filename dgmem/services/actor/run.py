@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 from pathlib import Path
 
@@ -16,6 +17,8 @@ from dgmem.models.encoders import make_encoder
 from dgmem.models.policy import policy_for
 from dgmem.services.actor.core import ActorCore
 from dgmem.services.actor.service import ActorService
+
+log = logging.getLogger("dgmem.actor")
 
 
 def make_robot_for(cfg: Config, robot: str, robot_key: str, connect: str | None, seed: int,  # noqa: ANN201
@@ -78,9 +81,16 @@ def run_actor(cfg: Config, run_dir: Path, connect: str | None, ident: str,
             assert coverage is not None
             coverage.visit(robots[k].x, robots[k].y)
 
+        changes = None
+        if robot_kind == "sim" and cfg.sim.changes:
+            from dgmem.services.actor.house_changes import HouseChanges, actor_file
+            from dgmem.services.actor.sim.world import check_schedule
+            check_schedule(cfg.sim)
+            changes = HouseChanges(cfg.sim.changes, robots, run_dir, log.info,
+                                   actor_file(ident))
         with ZenohBus.open(cfg.transport, connect, identity=ident) as bus:
             svc = ActorService(
-                cfg, bus, robots, ident, core, budget=max_steps,
+                cfg, bus, robots, ident, core, budget=max_steps, changes=changes,
                 after_step=None if coverage is None else visit,
                 extra_metrics=None if coverage is None else lambda: {"coverage": coverage.value})
             # service steps: each steps every env (the last only those within the budget)

@@ -37,6 +37,7 @@ from dgmem.common.messages import (
 from dgmem.common.robot import Observation
 from dgmem.common.service import BadInput, Every, QueueDrops
 from dgmem.services.actor.core import ActorCore, Decision
+from dgmem.services.actor.house_changes import HouseChanges
 from dgmem.services.actor.weights_rx import WINDOW, WeightsReceiver
 
 log = logging.getLogger("dgmem.actor")
@@ -153,12 +154,17 @@ class ActorService:
     def __init__(self, cfg: Config, bus: Bus, robot, ident: str, core: ActorCore, *,  # noqa: ANN001
                  after_step: Callable[[int], None] | None = None,
                  extra_metrics: Callable[[], dict[str, float]] | None = None,
-                 budget: int = 0) -> None:
+                 budget: int = 0, changes: HouseChanges | None = None,
+                 run_clock: Callable[[], int] | None = None) -> None:
         self.robots: list = list(robot) if isinstance(robot, (list, tuple)) else [robot]
         if len(self.robots) != core.envs:
             raise InvalidInput(f"{len(self.robots)} robots for an actor core of {core.envs} envs")
         self.cfg, self.bus, self.core = cfg, bus, core
         self.after_step, self.extra_metrics = after_step, extra_metrics
+        # the house's [[sim.changes]], applied on the run's env-step clock: ``run_clock``
+        # (``dgmem train`` counts exactly), else the count in the newest weights applied
+        self.changes = changes
+        self.run_clock = run_clock if run_clock is not None else lambda: self.core.run_steps
         self.budget = max(0, int(budget))
         self.ns = cfg.transport.namespace
         self.bad = BadInput()
@@ -229,6 +235,11 @@ class ActorService:
         robot was available (waited out)."""
         self._drain_goals()
         self.applied += self.weights.drain(self.core)
+        if self.changes is not None and self.changes.step(self.run_clock()):
+            # the robots' views changed where they stand: read them again before deciding
+            for k in range(self.envs):
+                if self.observations[k] is not None:
+                    self._observe(k)
         n = self.envs if not self.budget else min(self.envs, self.budget - self.steps)
         if n <= 0:
             return False

@@ -190,8 +190,10 @@ class LearnerService:
 
     def _publish_blob(self) -> Broadcast:
         lr = self.learner
+        # env_steps: the run's count at this version, the clock the actors' house changes
+        # keep (it arrives inside the blob the announcement's digest checks)
         meta = {"feature_dim": self.feature_dim, "n_actions": self.n_actions,
-                "gru_size": lr.net.gru_size}
+                "gru_size": lr.net.gru_size, "env_steps": lr.c.env_steps}
         blob = encode_weights(lr.net, lr.c.version, half=False, **meta)   # on disk: float32
         self._write("policy", lambda: atomic_write(self.run_dir / "policy.safetensors", blob))
         return Broadcast(lr.net, lr.c.version, self.cfg.transport, **meta)
