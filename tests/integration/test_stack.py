@@ -254,33 +254,42 @@ def test_a_mixed_run_with_the_reference_robot_driver(tmp_path, mode):
 
 def test_a_stack_closes_a_door_on_the_runs_clock_and_a_resumed_stack_keeps_it_closed(
         tmp_path):
-    """``[[sim.changes]]`` under ``dgmem up``: the actor applies the change once the weights
-    it applied say the run reached its step, keeps it in its state file, and a resumed stack
-    rebuilds the changed house without applying it again; the summary reports it."""
+    """``[[sim.changes]]`` under ``dgmem up``. A run trained in the unchanged house is resumed
+    in a house whose door was shut while it was stopped (``at_step = 0``): the actor applies
+    the change at its first step, once, and keeps it in its state file (a later ``at_step``
+    waits for the count in the weights it applies); resumed once more, the stack
+    rebuilds the changed house without applying the change again. The summary reports it."""
     changes = tmp_path / "changes.toml"
-    changes.write_text('[[sim.changes]]\nat_step = 600\nkind = "close_door"\n'
+    changes.write_text('[[sim.changes]]\nat_step = 0\nkind = "close_door"\n'
                        'target = "door:0"\n')
     port = free_port()
-    sets = ["--config", str(changes), "--set", f"transport.router=tcp/127.0.0.1:{port}",
+    sets = ["--set", f"transport.router=tcp/127.0.0.1:{port}",
             "--set", "learner.nsteps=128", "--set", f"transport.namespace=h{port}",
             "--set", "sim.envs_per_actor=1"]
     run_dir = tmp_path / "run"
     procs: list[subprocess.Popen] = []
     try:
-        for steps in ("1500", "300"):
+        for steps, extra in (("600", []), ("600", ["--config", str(changes)]),
+                             ("300", ["--config", str(changes)])):
             proc = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
-                                     "--steps", steps, "--run-dir", str(run_dir), *sets],
+                                     "--steps", steps, "--run-dir", str(run_dir), *extra,
+                                     *sets],
                                     cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     text=True, start_new_session=True)
             procs.append(proc)
             out, err = proc.communicate(timeout=300)
             assert proc.returncode == 0, err[-2000:]
             summary = json.loads(out.strip().splitlines()[-1])
+            if not extra:
+                assert "house_changes" not in summary
+                first_steps = int(summary["env_steps"])
+                continue
             (event,) = summary["house_changes"]
             assert (event["actor"], event["kind"], event["target"]) == (
                 "actor0", "close_door", "door:0")
-            # the clock is the weights' count: at or after the step, within the run
-            assert 600 <= event["env_step"] <= 1500
+            # at_step 0 is due whatever the clock: applied at the resumed actor's first step,
+            # before its first weights told it the run's count (so the event says 0)
+            assert event["env_step"] == 0 and first_steps > 0
         log = (run_dir / "logs" / "actor0.log").read_text()
         assert log.count("house change at step") == 1
         assert "rebuilt 1 applied before the restart" in log

@@ -97,3 +97,22 @@ def test_the_memory_and_learner_refuse_a_config_with_the_schedule(cfg, tmp_path)
         LearnerService(c, LocalBus(), tmp_path / "l", feature_dim=8, n_actions=3)
     assert without_house_changes(c).sim.changes == [] and c.sim.changes
     assert without_house_changes(cfg) is cfg
+
+
+def test_a_stack_actor_keeps_the_runs_count_from_the_weights_it_applies(cfg):
+    """The clock a ``dgmem up`` actor applies changes on: the ``env_steps`` the learner wrote
+    into the weights' metadata, moved only by weights actually applied, never back."""
+    from dgmem.models.encoders import make_encoder
+    from dgmem.models.policy import build_policy
+    from dgmem.models.weights import encode_weights
+    from dgmem.services.actor.core import ActorCore
+    enc = make_encoder(cfg.memory)
+    net = build_policy(enc.dim, 3, [16], 8)
+    core = ActorCore(enc, build_policy(enc.dim, 3, [16], 8), seed=0)
+    assert core.run_steps == 0
+    core.apply_weights(encode_weights(net, 3, env_steps=1280))
+    assert (core.version, core.run_steps) == (3, 1280)
+    core.apply_weights(encode_weights(net, 4, env_steps=640))      # never back
+    assert core.run_steps == 1280
+    core.apply_weights(encode_weights(net, 5))                      # an older learner's: none
+    assert (core.version, core.run_steps) == (5, 1280)
