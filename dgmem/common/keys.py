@@ -83,6 +83,11 @@ def metrics_all(ns: str) -> str:
     return f"{_ns(ns)}/metrics/**"
 
 
+def house(ns: str, actor: str) -> str:
+    """Actor -> anyone: the changes of its simulated houses (the recorder keeps them)."""
+    return f"{_ns(ns)}/house/{check_name(actor, 'actor id')}"
+
+
 def graph_changes(ns: str) -> str:
     """Memory -> anyone: nodes and edges as they change (the recorder keeps them)."""
     return f"{_ns(ns)}/graph/changes"

@@ -423,6 +423,24 @@ class GraphChange(Message, tag="graph"):
     edges: Annotated[int, I("edges in the graph after the change", lo=0)]
 
 
+class HouseChange(Message, tag="house"):
+    """A change of a simulated house an actor applied (``[[sim.changes]]``), for recorders
+    and viewers; no learning process reads it."""
+
+    where: ClassVar[str] = ("actor -> anyone, `dgmem/<ns>/house/<actor>`, reliable: one change "
+                            "applied to one env's house")
+
+    actor: Annotated[str, ActorId("the actor process that applied it")]
+    robot: Annotated[int, I("the env (robot) index within the actor", lo=0, hi=255)]
+    t: Annotated[float, F("time, seconds since the epoch")]
+    env_step: Annotated[int, I("the run's env-step count as the actor knew it then", lo=0,
+                               hi=MAX_EXACT_INT)]
+    index: Annotated[int, I("the change's index in sim.changes", lo=0, hi=4095)]
+    at_step: Annotated[int, I("the step it was declared for", lo=0, hi=MAX_EXACT_INT)]
+    kind: Annotated[str, S("close_door, open_door, move_furniture, add_furniture or block", 32)]
+    target: Annotated[str, S("door:N, wall:A-B, furniture:N, model:NAME or room:N", 64)]
+
+
 class Metrics(Message, tag="metrics"):
     """A process's numbers, once a second."""
 
@@ -439,7 +457,7 @@ class Metrics(Message, tag="metrics"):
 MESSAGES: dict[str, type[Message]] = {
     c.__struct_config__.tag: c  # type: ignore[misc]
     for c in (Obs, ObsBatch, Goal, Segment, ImitationBatch, WeightsAnnounce, WeightsChunk,
-              GraphChange, Metrics)
+              GraphChange, HouseChange, Metrics)
 }
 
 

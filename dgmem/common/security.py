@@ -7,7 +7,8 @@ common name is its *identity*: a role of :data:`ROLES` or an actor id. ``{id}`` 
 user name of the config becomes that identity, so one config file serves a whole stack.
 
 The router enforces :func:`acl`: everything is denied but what a role needs for its job
-(an actor puts only ``obs/<its id>``, its own metrics and liveliness token, reads its goals
+(an actor puts only ``obs/<its id>``, ``house/<its id>``, its own metrics and liveliness
+token, reads its goals
 and the weights; only the learner puts weights; only the memory answers graph queries and
 puts goals; the recorder, ``dgmem graph``, viewers and the supervisor only read). Rules are
 written for the router's two directions: what a client may send it (ingress) and what the
@@ -241,7 +242,8 @@ def acl(cfg: TransportConfig) -> dict[str, Any]:
     for actor in cfg.acl.actors:
         keys.check_name(actor, "transport.acl.actors entry")
         grants = [
-            ("put", [keys.obs(ns, actor), keys.metrics(ns, "actor", actor)]),
+            ("put", [keys.obs(ns, actor), keys.metrics(ns, "actor", actor),
+                     keys.house(ns, actor)]),
             ("read", [keys.goal(ns, actor), keys.weights_announce(ns),
                       keys.weights_chunks(ns)]),
             ("query", [keys.weights_fetch(ns)]),

@@ -103,6 +103,7 @@ DGMEM_KINDS: dict[str, tuple[str, tuple[str, ...]]] = {
     "obs": ("dgmem.Observation", ("image", "hidden")),
     "goal": ("dgmem.Goal", ("feature",)),
     "graph": ("dgmem.GraphChange", ()),
+    "house": ("dgmem.HouseChange", ()),
     "metrics": ("dgmem.Metrics", ()),
 }
 
@@ -229,7 +230,8 @@ class McapRecorder:
         key = str(key)
         parts = key[len(self.prefix):].split("/") if key.startswith(self.prefix) else []
         kind = {("obs", 2): "obs", ("goal", 2): "goal", ("graph", 2): "graph",
-                ("metrics", 3): "metrics"}.get((parts[0], len(parts)) if parts else ("", 0))
+                ("house", 2): "house", ("metrics", 3): "metrics"}.get(
+                    (parts[0], len(parts)) if parts else ("", 0))
         if kind is None:
             self.skipped[parts[0] if parts else "foreign"] += 1
             return False
@@ -238,7 +240,7 @@ class McapRecorder:
                       else wire.decode(MESSAGES[kind], payload, self.max_bytes))
             if kind == "goal" and m.actor != parts[1] and not env_owner(m.actor, parts[1]):
                 raise wire.WireError("bad_field", f"actor {m.actor!r} differs from key {key}")
-            if kind == "obs" and m.actor != parts[1]:
+            if kind in ("obs", "house") and m.actor != parts[1]:
                 raise wire.WireError("bad_field", f"actor {m.actor!r} differs from key {key}")
             if kind == "metrics" and (m.role, m.id) != (parts[1], parts[2]):
                 raise wire.WireError("bad_field", f"role/id differ from key {key}")
@@ -260,6 +262,9 @@ class McapRecorder:
                         recv_ns, pub_ns)
             self._typed(ACTORS_TOPIC, marker_update(m.actor, m.goal, m.subgoal, self.model,
                                                     recv_ns), recv_ns, pub_ns)
+        elif kind == "house":       # a change of the simulated house: when the door shut
+            self._write(f"/dgmem/{m.actor}/house_change", "dgmem.HouseChange",
+                        _jsonable("house", m), recv_ns, pub_ns)
         elif kind == "graph":
             self._write(GRAPH_TOPIC, "dgmem.GraphChange", _jsonable("graph", m), recv_ns, pub_ns)
             self.model.apply(m)

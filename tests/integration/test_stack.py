@@ -269,7 +269,7 @@ def test_a_stack_closes_a_door_on_the_runs_clock_and_a_resumed_stack_keeps_it_cl
     run_dir = tmp_path / "run"
     procs: list[subprocess.Popen] = []
     try:
-        for steps, extra in (("600", []), ("600", ["--config", str(changes)]),
+        for steps, extra in (("600", []), ("600", ["--config", str(changes), "--record"]),
                              ("300", ["--config", str(changes)])):
             proc = subprocess.Popen([sys.executable, "-m", "dgmem.cli", "up", "--actors", "1",
                                      "--steps", steps, "--run-dir", str(run_dir), *extra,
@@ -290,6 +290,13 @@ def test_a_stack_closes_a_door_on_the_runs_clock_and_a_resumed_stack_keeps_it_cl
             # at_step 0 is due whatever the clock: applied at the resumed actor's first step,
             # before its first weights told it the run's count (so the event says 0)
             assert event["env_step"] == 0 and first_steps > 0
+            if "--record" in extra:          # the recording says when and what changed
+                from mcap.reader import make_reader
+                with open(run_dir / "recording.mcap", "rb") as fh:
+                    got = [json.loads(m.data) for _s, c, m in make_reader(fh).iter_messages()
+                           if c.topic == "/dgmem/actor0/house_change"]
+                assert [(g["kind"], g["target"], g["robot"]) for g in got] == [
+                    ("close_door", "door:0", 0)]
         log = (run_dir / "logs" / "actor0.log").read_text()
         assert log.count("house change at step") == 1
         assert "rebuilt 1 applied before the restart" in log

@@ -107,7 +107,7 @@ def test_the_acl_denies_by_default_and_grants_each_role_its_job(tmp_path: Path):
     puts = {s: _granted(acl, s, "put", "ingress") for s in subjects}
     weights = {f"{P}/weights/announce", f"{P}/weights/chunk"}
     assert [s for s in subjects if puts[s] & weights] == ["learner"]
-    assert puts["actor-a0"] == {f"{P}/obs/a0", f"{P}/metrics/actor/a0"}
+    assert puts["actor-a0"] == {f"{P}/obs/a0", f"{P}/metrics/actor/a0", f"{P}/house/a0"}
     assert f"{P}/goal/*" in puts["memory"]
     answer = {s for s in subjects if _granted(acl, s, "declare_queryable", "ingress")}
     assert answer == {"memory", "learner"}
@@ -123,8 +123,8 @@ def test_robot_topics_only_with_robot_keys(tmp_path: Path):
     acl = _acl(tmp_path, "transport.acl.robots=[\"tb4\"]",
                "transport.acl.robot_keys=[\"tb4/**\"]")
     assert _granted(acl, "robots", "put", "ingress") == {"tb4/**"}
-    assert _granted(acl, "actor-a0", "put", "ingress") == {f"{P}/obs/a0",
-                                                          f"{P}/metrics/actor/a0", "tb4/**"}
+    assert _granted(acl, "actor-a0", "put", "ingress") == {
+        f"{P}/obs/a0", f"{P}/metrics/actor/a0", f"{P}/house/a0", "tb4/**"}
     assert not any("tb4/**" in _granted(acl, s, "put", "ingress")
                    for s in ("memory", "learner", "viewer"))
 

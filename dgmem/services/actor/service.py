@@ -27,6 +27,7 @@ from dgmem.common.config import Config
 from dgmem.common.errors import InvalidInput, RobotUnavailable
 from dgmem.common.messages import (
     Goal,
+    HouseChange,
     Metrics,
     Obs,
     ObsBatch,
@@ -215,6 +216,7 @@ class ActorService:
         self.observations: list[Observation | None] = [None] * self.envs
         self._token = self.bus.token(keys.alive(self.ns, "actor", ident))
         self._obs_pub = self.bus.publisher(keys.obs(self.ns, ident))
+        self._house_pub = self.bus.publisher(keys.house(self.ns, ident))
         self._goal_sub = self.bus.subscribe(keys.goal(self.ns, ident), 64 * self.envs,
                                             self.cfg.transport.queue_bytes)
         self.weights.queue_drops.watch(keys.goal(self.ns, ident), self._goal_sub, "goal")
@@ -235,11 +237,8 @@ class ActorService:
         robot was available (waited out)."""
         self._drain_goals()
         self.applied += self.weights.drain(self.core)
-        if self.changes is not None and self.changes.step(self.run_clock()):
-            # the robots' views changed where they stand: read them again before deciding
-            for k in range(self.envs):
-                if self.observations[k] is not None:
-                    self._observe(k)
+        if self.changes is not None:
+            self._apply_changes()
         n = self.envs if not self.budget else min(self.envs, self.budget - self.steps)
         if n <= 0:
             return False
@@ -288,6 +287,19 @@ class ActorService:
         if self._tick():
             self._publish_metrics()
         return acted
+
+    def _apply_changes(self) -> None:
+        """The house changes due on the run's clock: applied, published for recorders and
+        viewers, and the changed robots' views read again before deciding."""
+        assert self.changes is not None
+        events = self.changes.step(self.run_clock())
+        for e in events:
+            self._house_pub.put(wire.encode(HouseChange(
+                actor=self.ident, robot=e["robot"], t=time.time(), env_step=e["env_step"],
+                index=e["index"], at_step=e["at_step"], kind=e["kind"], target=e["target"])))
+        for k in sorted({e["robot"] for e in events}):
+            if self.observations[k] is not None:
+                self._observe(k)
 
     def _record(self, k: int, obs: Observation, d: Decision, quality: int) -> Obs:
         """Env ``k``'s observation and the policy's decision there, as the memory takes it."""
