@@ -88,6 +88,10 @@ def house(ns: str, actor: str) -> str:
     return f"{_ns(ns)}/house/{check_name(actor, 'actor id')}"
 
 
+def house_all(ns: str) -> str:
+    return f"{_ns(ns)}/house/*"
+
+
 def graph_changes(ns: str) -> str:
     """Memory -> anyone: nodes and edges as they change (the recorder keeps them)."""
     return f"{_ns(ns)}/graph/changes"

@@ -107,3 +107,42 @@ def test_the_client_subscribes_again_when_the_server_refused_a_fresh_channel():
     finally:
         c.close()
         srv.stop.set()
+
+
+def test_the_house_map_is_built_again_when_an_actor_reports_a_change():
+    """A ``house`` message for this run's ``sim.changes[0]`` (the studio's door shut): the
+    view builds its map again with the change, and the new map differs; a change the run's
+    config does not hold is counted and dropped."""
+
+    from dgmem.common import keys, wire
+    from dgmem.common.config import SimChange, with_overrides
+    from dgmem.common.messages import HouseChange
+    from dgmem.tools.live.view import LiveView
+    shut = SimChange(0, "close_door", "door:0", x=None, y=None, yaw_deg=None, width=None,
+                     offset=None, size=None)
+    cfg = with_overrides(load_config(overrides=["sim.preset=studio"]), sim={"changes": [shut]})
+    bus = LocalBus()
+    view = LiveView(cfg, bus, port=0, actors=[], robots=[])
+    try:
+        first = view.map_builder
+        assert first is not None and first.wait(120) and first.result is not None
+        pub = bus.publisher(keys.house(cfg.transport.namespace, "actor0"))
+
+        def change(index: int, kind: str = "close_door") -> bytes:
+            return wire.encode(HouseChange(actor="actor0", robot=0, t=1.0, env_step=5,
+                                           index=index, at_step=0, kind=kind,
+                                           target="door:0"))
+        pub.put(change(0, "open_door"))               # not what sim.changes[0] says
+        pub.put(change(3))                            # no such change
+        pub.put(change(0))
+        pub.put(change(0))                            # its second env: the same change
+        wait_until(lambda: view.step() or view.counts["map_rebuilds"], 10, "a rebuild")
+        again = view.map_builder
+        assert again is not first and again.wait(120) and again.result is not None
+        for _ in range(3):
+            view.step()
+        assert view.counts["map_rebuilds"] == 1 and view.bad.total == 2
+        before, after = first.result.pixels, again.result.pixels
+        assert before.shape == after.shape and (before != after).sum() > 0
+    finally:
+        view.close()

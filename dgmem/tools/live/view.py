@@ -76,6 +76,7 @@ from dgmem.common.messages import (
     EdgesReply,
     Goal,
     GraphChange,
+    HouseChange,
     Metrics,
     NodesReply,
     Obs,
@@ -98,7 +99,7 @@ MAX_ACTORS = 64
 """Actors (and metrics senders) given channels; more are counted, not served: a flood of
 made-up ids must not grow the server."""
 MAX_SENDERS = 64
-QUEUE = {"obs": 256, "graph": 65536, "goal": 1024, "metrics": 1024}
+QUEUE = {"obs": 256, "graph": 65536, "goal": 1024, "metrics": 1024, "house": 256}
 """Receive queue of each subscription, in messages (obs: only the newest frames matter)."""
 QUEUE_BYTES = 64 << 20
 SDK_LOSSY_LOGGER = "foxglove.websocket.connected_client.send_lossy"
@@ -270,6 +271,8 @@ class LiveView:
             self.map_image = CompressedImageChannel("/dgmem/map/image", context=c)
         self.map_origin = False
         self.map_sent = False
+        self.house_changes: set[int] = set()     # indices into sim.changes reported applied
+        self.map_stale = False                   # a change came: build the map again
         # Channels known in advance are declared before the server listens. foxglove-sdk
         # 0.30 sends a new channel's advertisement to connected clients before it registers
         # the channel for them, so a client that subscribes at once can be refused ("unknown
@@ -299,7 +302,9 @@ class LiveView:
                                             QUEUE_BYTES),
                      "goal": bus.subscribe(keys.goal_all(self.ns), QUEUE["goal"], QUEUE_BYTES),
                      "metrics": bus.subscribe(keys.metrics_all(self.ns), QUEUE["metrics"],
-                                              QUEUE_BYTES)}
+                                              QUEUE_BYTES),
+                     "house": bus.subscribe(keys.house_all(self.ns), QUEUE["house"],
+                                            QUEUE_BYTES)}
         self.obs_sub: Any = None
         self.obs_dropped = 0               # by obs subscriptions already undeclared
         self.snap: _Snapshot | None = None
@@ -344,6 +349,8 @@ class LiveView:
         elif name == "metrics":
             m = wire.decode(Metrics, s.payload, mx)
             self._metrics(m)
+        elif name == "house":
+            self._house(wire.decode(HouseChange, s.payload, mx), s.key)
         else:
             # kept undecoded: only the newest of each actor is decoded, when its frame is due
             # (the key names the actor; the decode checks that the message agrees)
@@ -472,6 +479,32 @@ class LiveView:
             self.bad.drop(key, refused.reason, str(refused))
         return refused is None
 
+    def _house(self, h: HouseChange, key: str) -> None:
+        """An actor applied ``sim.changes[h.index]``: the map is built again with it. One the
+        config does not hold (another schedule, a forged index) is counted and dropped."""
+        changes = self.cfg.sim.changes
+        if h.index >= len(changes) or (changes[h.index].kind, changes[h.index].target) != (
+                h.kind, h.target) or key.rsplit("/", 1)[-1] != h.actor:
+            self.bad.drop(key, "bad_field", f"house change {h.index} ({h.kind} {h.target}) "
+                                            f"is not this run's sim.changes[{h.index}]")
+            return
+        if h.index not in self.house_changes:
+            self.house_changes.add(h.index)
+            self.map_stale = self.map_builder is not None
+
+    def _rebuild_map(self) -> None:
+        """Start the map's build with every change reported, once the last build ended."""
+        b = self.map_builder
+        if not self.map_stale or b is None or not b.done.is_set():
+            return
+        self.map_stale = False
+        from dgmem.services.actor.sim.changes import application_order
+        changes = self.cfg.sim.changes
+        order = [i for i in application_order(changes) if i in self.house_changes]
+        self.map_builder = MapBuilder(self.cfg.sim, time.time_ns(), [changes[i] for i in order])
+        self.map_sent = False
+        self.counts["map_rebuilds"] += 1
+
     def _send_map(self) -> None:
         b = self.map_builder
         if b is None or not b.done.is_set() or b.result is None:
@@ -523,6 +556,8 @@ class LiveView:
         n = self._drain("graph", self.subs["graph"], 4096)
         n += self._drain("goal", self.subs["goal"], 1024)
         n += self._drain("metrics", self.subs["metrics"], 1024)
+        n += self._drain("house", self.subs["house"], 256)
+        self._rebuild_map()
         self._update_obs_subscription()
         if self.obs_sub is not None:
             n += self._drain("obs", self.obs_sub, 1024)
