@@ -144,6 +144,8 @@ class MemoryConfig:
                                   "destination may take before the attempt counts as failed")
     edge_bump_cone_deg: float = doc("a bump counts against the edge aimed at when the robot "
                                     "faced within this angle of its destination's pose")
+    edge_bump_any: bool = doc("a bump also counts against every edge of the robot's node "
+                              "whose destination it faced, not only the planned one")
     jpeg_quality: int = doc("JPEG quality of stored node images")
     commit_interval_s: float = doc("longest wait of a graph change before its commit, seconds")
     ann_threshold: int = doc("node count above which visual search uses an HNSW index")

@@ -419,6 +419,8 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
                    "steps_per_s": round((tr.env_steps - tr.step0) / max(1e-9, time.time() - t0),
                                         1),
                    "imitation_batches": tr.learner.imitation_per_update[-1],
+                   # edge trust (0 while memory.edge_fail_limit = 0): attempts failed, removed
+                   "edge_failures": coach.trust.failures, "edges_distrusted": coach.trust.removed,
                    **{k: round(v, 4) for k, v in stats.items()
                       if k != "version" and math.isfinite(v)}}
             log_f.write(json.dumps(row) + "\n")

@@ -159,7 +159,8 @@ class Coach:
         self.obs_gaps = 0
         self._last_seq: OrderedDict[str, int] = OrderedDict()
         m = mem.cfg
-        self.trust = EdgeTrust(m.edge_fail_limit, m.edge_attempt_steps, m.edge_bump_cone_deg)
+        self.trust = EdgeTrust(m.edge_fail_limit, m.edge_attempt_steps, m.edge_bump_cone_deg,
+                               m.edge_bump_any)
 
     @classmethod
     def from_config(cls, mem: DGMem, cfg: Config, seed: int | None = None) -> Coach:
@@ -315,7 +316,8 @@ class Coach:
         g = self.mem.graph
         gone = self.trust.step(rec.actor, res.prev_node, int(aimed), res.node, res.edge,
                                bool(rec.collided), np.asarray(rec.pose, np.float64),
-                               lambda a, b: g.edge(a, b) is not None, self.mem.node_pose)
+                               lambda a, b: g.edge(a, b) is not None, self.mem.node_pose,
+                               g.neighbours)
         gone = [k for k in gone if self.mem.remove_edge(*k)]
         return res._replace(pruned=res.pruned + tuple(gone)) if gone else res
 

@@ -15,13 +15,15 @@ the transition). It **fails** when, still localized at i and aimed at j, the rob
   between it and j, or
 - has spent ``memory.edge_attempt_steps`` steps on it.
 
-One visit to i gives at most one failure per destination (a robot pressing against a shut
-door counts once, not once a step); it counts again after the robot has been localized
-elsewhere and come back. A walk of the edge, in either direction, by any robot, clears its
-failures: an edge that is there gets walked. After ``memory.edge_fail_limit`` failures with
-no walk between them the edge is removed, even from the spanning forest: the graph may split,
-and a robot reopens the edge by walking it again (normal edge creation). 0 disables this
-(frozen trust, the paper's static house).
+With ``memory.edge_bump_any`` a bump also counts against every other edge of i whose
+destination the robot faced, planned or not: a shut door is bumped into by a robot that
+explores, whatever its plan. One visit to i gives at most one failure per destination (a
+robot pressing against a shut door counts once, not once a step); it counts again after the
+robot has been localized elsewhere and come back. A walk of the edge, in either direction,
+by any robot, clears its failures: an edge that is there gets walked. After
+``memory.edge_fail_limit`` failures with no walk between them the edge is removed, even from
+the spanning forest: the graph may split, and a robot reopens the edge by walking it again
+(normal edge creation). 0 disables this (frozen trust, the paper's static house).
 
 Nothing here knows the change schedule or the ground truth: only localization (from images
 and the noisy pose), the collision flag the robot reports, and the plan's subgoal.
@@ -52,10 +54,12 @@ class _Visit:
 class EdgeTrust:
     """Failures per edge since it was last walked, and each actor's attempt in progress."""
 
-    def __init__(self, fail_limit: int, attempt_steps: int, bump_cone_deg: float) -> None:
+    def __init__(self, fail_limit: int, attempt_steps: int, bump_cone_deg: float,
+                 bump_any: bool = False) -> None:
         self.fail_limit = int(fail_limit)
         self.attempt_steps = int(attempt_steps)
         self.cone = math.radians(float(bump_cone_deg))
+        self.bump_any = bool(bump_any)
         self.fails: dict[tuple[int, int], int] = {}
         self.visits: dict[str, _Visit] = {}
         self.failures = 0          # failed attempts counted, ever
@@ -68,7 +72,8 @@ class EdgeTrust:
     def step(self, actor: str, at: int | None, aimed: int, now: int | None,
              walked: tuple[int, int] | None, collided: bool, pose: np.ndarray,
              has_edge: Callable[[int, int], bool],
-             node_pose: Callable[[int], np.ndarray]) -> list[tuple[int, int]]:
+             node_pose: Callable[[int], np.ndarray],
+             neighbours: Callable[[int], list[int]] | None = None) -> list[tuple[int, int]]:
         """One observation of ``actor``: it acted localized at ``at`` aimed at ``aimed`` (-1:
         no subgoal) and is now localized at ``now``; ``walked`` is the edge DGMem counted
         for that move, if any; ``collided`` the robot's bump flag, ``pose`` its pose. Returns
@@ -84,23 +89,31 @@ class EdgeTrust:
         if now is not None and now != at:
             self.visits.pop(actor, None)         # it moved on (to j or elsewhere): no verdict
             return []
-        if aimed < 0 or aimed == at or not has_edge(at, aimed) or aimed in visit.spent:
-            return []
-        if aimed != visit.j:
-            visit.j, visit.steps = aimed, 0
-        visit.steps += 1
-        bumped = collided and self._facing(pose, node_pose(aimed))
-        if not bumped and visit.steps < self.attempt_steps:
-            return []
-        visit.spent.add(aimed)
+        failed: list[int] = []
+        if collided and self.bump_any and neighbours is not None:
+            # any edge of i the robot bumped toward, planned or not (memory.edge_bump_any)
+            failed += [j for j in neighbours(at) if j not in visit.spent and j != aimed
+                       and self._facing(pose, node_pose(j))]
+        if aimed >= 0 and aimed != at and has_edge(at, aimed) and aimed not in visit.spent:
+            if aimed != visit.j:
+                visit.j, visit.steps = aimed, 0
+            visit.steps += 1
+            if (collided and self._facing(pose, node_pose(aimed))) or \
+                    visit.steps >= self.attempt_steps:
+                failed.append(aimed)
+        return [k for k in (self._fail(at, j, visit) for j in failed) if k is not None]
+
+    def _fail(self, at: int, j: int, visit: _Visit) -> tuple[int, int] | None:
+        """One failed attempt at (at, j); the edge's key when it is to be removed."""
+        visit.spent.add(j)
         self.failures += 1
-        key = edge_key(at, aimed)
+        key = edge_key(at, j)
         self.fails[key] = self.fails.get(key, 0) + 1
         if self.fails[key] < self.fail_limit:
-            return []
+            return None
         del self.fails[key]
         self.removed += 1
-        return [key]
+        return key
 
     def _facing(self, pose: np.ndarray, target: np.ndarray) -> bool:
         dx, dy = float(target[0] - pose[0]), float(target[1] - pose[1])

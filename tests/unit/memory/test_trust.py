@@ -126,3 +126,16 @@ def test_the_coach_removes_an_edge_its_robot_keeps_bumping_toward_and_reports_it
     assert mem.edge(a, b) is None and mem.edge(a, cc) is not None
     assert (min(a, b), max(a, b)) in outs[-1].result.pruned
     assert mem.stats()["distrusted"] == 1 and coach.trust.removed == 1
+
+
+def test_with_bump_any_a_bump_counts_against_every_edge_it_faced_planned_or_not():
+    """No subgoal (exploring) and a bump facing j: only with edge_bump_any does it count; an
+    edge the robot faced away from is not blamed."""
+    def run(bump_any: bool) -> EdgeTrust:
+        t = EdgeTrust(1, 30, 45.0, bump_any=bump_any)
+        t.step("a", SRC, -1, SRC, None, True, FACING_J, lambda a, b: True,
+               POSES.__getitem__, lambda i: [DST, OTHER])
+        return t
+    assert run(False).failures == 0
+    on = run(True)
+    assert on.failures == 1 and on.removed == 1 and on.fails == {}   # limit 1: removed
