@@ -37,7 +37,7 @@ import numpy as np
 from dgmem.common.config import Config, default_config
 from dgmem.common.errors import InvalidInput
 from dgmem.common.messages import Goal, ImitationBatch, Obs, Segment
-from dgmem.common.robot import action_toward
+from dgmem.common.robot import MOVE_AHEAD, action_toward
 from dgmem.services.memory import exploration
 from dgmem.services.memory.dgmem import DGMem, ObserveResult
 from dgmem.services.memory.errors import BadPose, BadShape
@@ -314,7 +314,11 @@ class Coach:
         prev = tr.pending.rec if tr.pending is not None else None
         aimed = prev.subgoal if prev is not None and rec.seq == tr.last_seq + 1 else -1
         g = self.mem.graph
-        gone = self.trust.step(rec.actor, res.prev_node, int(aimed), res.node, res.edge,
+        # only a move ahead that moved walks an edge: a localization that changed on a turn
+        # or a blocked move jumped (beside a shut door, pose and view can match the node
+        # behind it)
+        walked = res.edge if rec.prev_action == MOVE_AHEAD and not rec.collided else None
+        gone = self.trust.step(rec.actor, res.prev_node, int(aimed), res.node, walked,
                                bool(rec.collided), np.asarray(rec.pose, np.float64),
                                lambda a, b: g.edge(a, b) is not None, self.mem.node_pose,
                                g.neighbours)

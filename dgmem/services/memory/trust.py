@@ -20,7 +20,9 @@ destination the robot faced, planned or not: a shut door is bumped into by a rob
 explores, whatever its plan. One visit to i gives at most one failure per destination (a
 robot pressing against a shut door counts once, not once a step); it counts again after the
 robot has been localized elsewhere and come back. A walk of the edge, in either direction,
-by any robot, clears its failures: an edge that is there gets walked. After
+by any robot, clears its failures: an edge that is there gets walked. Only a move ahead
+that moved walks an edge: a localization that changed on a turn or a blocked move jumped
+(beside a shut door, pose and view can match the node behind it). After
 ``memory.edge_fail_limit`` failures with no walk between them the edge is removed, even from
 the spanning forest: the graph may split, and a robot reopens the edge by walking it again
 (normal edge creation). 0 disables this (frozen trust, the paper's static house).
