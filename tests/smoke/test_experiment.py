@@ -243,8 +243,9 @@ def test_lifelong_quick_scores_every_point_applies_the_change_and_keeps_finished
     for method, at in (("trust", 256), ("frozen", 256), ("retrain", 0)):
         events = json.loads((runs / f"{method}-s0" / "summary.json").read_text())[
             "house_changes"]
-        assert {(e["kind"], e["target"], e["env_step"]) for e in events} == {
-            ("close_door", "door:0", at)}, (method, events)
+        assert {(e["kind"], e["target"]) for e in events} == {("close_door", "door:0")}
+        # each actor at its first step of the round in which the run's count came
+        assert all(at <= e["env_step"] <= at + 1 for e in events), (method, events)
         assert {e["actor"] for e in events} == {"actor0", "actor1"}     # each its own house
     assert not list((runs / "base-s0").glob("house_changes*"))
     table = (tmp_path / "res" / "lifelong" / "closed_door" / "results.md").read_text()
