@@ -109,8 +109,3 @@ class HouseChanges:
                 self.log(f"house change at step {e['env_step']}: sim.changes[{e['index']}] "
                          f"{e['kind']} {e['target']} (robot {e['robot']})")
         return now
-
-    @property
-    def pending(self) -> bool:
-        """Whether some robot still has a change to apply."""
-        return any(len(s.applied) < len(self.changes) for s in self.schedules)

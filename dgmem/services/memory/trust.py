@@ -126,7 +126,3 @@ class EdgeTrust:
 
     def forget(self, actor: str) -> None:
         self.visits.pop(actor, None)
-
-    def forget_edge(self, a: int, b: int) -> None:
-        """The edge left the graph another way (pruned): its failures go with it."""
-        self.fails.pop(edge_key(a, b), None)
