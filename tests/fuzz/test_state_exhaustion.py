@@ -55,7 +55,7 @@ def test_ten_thousand_actor_ids(cfg, tmp_path):
         grown = rss_bytes() - rss0
         m = mem.cfg.memory.max_actors
         assert len(mem.coach.tracks) <= m and len(mem.mem.actors) <= m
-        assert len(mem.mem.episodes) <= m and len(mem._goals) <= m and len(mem._recent) <= m
+        assert len(mem.mem.actors.episodes()) <= m and len(mem._goals) <= m
         st = _stats(bus, mem)
         assert st.evicted["lru"] == 10_001 - m and st.nodes == before["n"]
         after = _snapshot(mem)
@@ -90,7 +90,7 @@ def test_an_actor_that_never_stops_starting_goal_episodes(cfg, tmp_path):
         _drain(mem)
         grown = rss_bytes() - rss0
         tr = mem.coach.tracks["a0"]
-        assert tr.episode >= 9_000 and len(mem.mem.episodes) == 1
+        assert tr.episode >= 9_000 and len(mem.mem.actors.episodes()) == 1
         assert len(tr.buf) < mem.cfg.learner.nsteps and len(mem.coach.recent_success) <= 50
         assert mem.mem.graph.n <= 12 and len(mem.coach.steps) <= mem.cfg.coach.step_demos
         assert grown < RSS_BOUND, f"resident memory grew {grown / 2**20:.1f} MiB"

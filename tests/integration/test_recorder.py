@@ -254,10 +254,10 @@ def test_recorder_writes_foxglove_mcap_and_replay_rebuilds_the_graph(cfg, tmp_pa
         st, f = walks[a][i], feats[a][i]
         prev = None if st["prev_action"] < 0 else st["prev_action"]
         if f is None:
-            direct.observe(a, st["image"], st["pose"], prev)
+            direct.observe(direct.check(a, st["image"], st["pose"], prev))
         else:       # as the memory service scores an actor-computed feature
-            direct.observe(a, f, st["pose"], prev,
-                           score=float(direct.scorer.score([st["rgb"]])[0]))
+            direct.observe(direct.check(a, f, st["pose"], prev,
+                           score=float(direct.scorer.score([st["rgb"]])[0])))
     want = direct.stats()
     assert want["nodes"] > 2, want
     assert (stats["nodes"], stats["edges"]) == (want["nodes"], want["edges"])

@@ -27,7 +27,8 @@ def cfg():
                           memory={"encoder": "tiny"})
 
 
-def _actor(cfg, bus: LocalBus, envs: int, ident: str = "a0", budget: int = 0):  # noqa: ANN001, ANN202
+# noqa: ANN001, ANN202
+def _actor(cfg, bus: LocalBus, envs: int, ident: str = "a0", budget: int = 0):
     from dgmem.models.encoders import make_encoder
     from dgmem.services.actor.sim.gridworld import FourRooms
     enc = make_encoder(cfg.memory)
@@ -68,7 +69,7 @@ def test_k_envs_of_one_actor_are_k_independent_tracks_in_dgmem(cfg, tmp_path):
             segs.append(wire.decode(Segment, s.payload))
         # 40 steps per env, nsteps 16: two segments of each env, each from its own stream
         assert sorted(s.actor for s in segs) == sorted(envs * 2)
-        assert mem._owner == dict.fromkeys(envs, "a0")
+        assert mem.mem.actors.owners() == dict.fromkeys(envs, "a0")
     finally:
         actor.close()
         mem.close()
@@ -219,9 +220,9 @@ def test_an_env_id_held_by_another_actor_is_refused(cfg, tmp_path):
                                                                     unit(dim, 3))))
         drain(mem)
         assert mem.counts["obs"] == 2 and mem.bad.counts["bad_field"] == 1
-        assert mem._owner == {"a-0": "a", "a-1": "a"}
+        assert mem.mem.actors.owners() == {"a-0": "a", "a-1": "a"}
         mem._forget("a", "gone")                      # its liveliness went: both envs go
-        assert mem._owner == {} and not mem.coach.tracks and mem.evicted["gone"] == 2
+        assert mem.mem.actors.owners() == {} and not mem.coach.tracks and mem.evicted["gone"] == 2
     finally:
         mem.close()
 

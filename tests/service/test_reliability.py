@@ -45,7 +45,7 @@ def _stats(bus: LocalBus, mem: MemoryService) -> StatsReply:
 
 def _per_actor(mem: MemoryService) -> dict[str, int]:
     return {"tracks": len(mem.coach.tracks), "actors": len(mem.mem.actors),
-            "episodes": len(mem.mem.episodes), "goal_publishers": len(mem._goals)}
+            "episodes": len(mem.mem.actors.episodes()), "goal_publishers": len(mem._goals)}
 
 
 # -- per-actor state ------------------------------------------------------------------------------
@@ -66,7 +66,7 @@ def test_per_actor_state_goes_with_the_actors_liveliness_token(memory):
     tokens["a1"].undeclare()                 # a1 left (its process died or it was stopped)
     _drain(mem)
     assert "a1" not in mem.coach.tracks and "a1" not in mem.mem.actors
-    assert "a1" not in mem.mem.episodes and "a1" not in mem._goals
+    assert "a1" not in mem.mem.actors.episodes() and "a1" not in mem._goals
     assert set(mem.coach.tracks) == {"a0", "a2"}
     assert mem.evicted["gone"] == 1 and mem.mem.graph.n == nodes   # the graph keeps its nodes
     assert _stats(bus, mem).evicted == {"gone": 1}

@@ -59,18 +59,18 @@ def main() -> int:
         at_end: Counter[str] = Counter()
         real = trust.step
 
-        def watched(actor, at, aimed, now, walked, *rest):  # noqa: ANN001, ANN002, ANN202
+        def watched(visit, at, aimed, now, walked, *rest):  # noqa: ANN001, ANN002, ANN202
             if walked is not None and edge_key(*walked) in stale:
                 walks[str(edge_key(*walked))] += 1
             for k in stale:
                 if at in k:
                     at_end[str(k)] += 1
             before = dict(trust.fails)
-            out = real(actor, at, aimed, now, walked, *rest)
+            visit, out = real(visit, at, aimed, now, walked, *rest)
             for k in stale:
                 if trust.fails.get(k, 0) > before.get(k, 0) or k in out:
                     fails[str(k)] += 1
-            return out
+            return visit, out
         trust.step = watched  # type: ignore[method-assign]
         tr.split_budget(tr.env_steps + args.steps)
         while any(a.steps < a.budget for a in tr.actors):

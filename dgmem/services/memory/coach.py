@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,39 +39,11 @@ from dgmem.common.errors import InvalidInput
 from dgmem.common.messages import Goal, ImitationBatch, Obs, Segment
 from dgmem.common.robot import MOVE_AHEAD, action_toward
 from dgmem.services.memory import exploration
+from dgmem.services.memory.actors import ActorSlot, CoachTrack, Pending
 from dgmem.services.memory.dgmem import DGMem, ObserveResult
-from dgmem.services.memory.errors import BadPose, BadShape
-from dgmem.services.memory.images import as_rgb
+from dgmem.services.memory.errors import BadShape
+from dgmem.services.memory.record import Observation, Reading
 from dgmem.services.memory.trust import EdgeTrust
-
-
-@dataclass
-class _Pending:
-    rec: Obs
-    goal_feature: np.ndarray
-    feature: np.ndarray          # the observation's feature as DGMem took it
-
-
-@dataclass
-class _ActorTrack:
-    episode: int = 0
-    goal: int = -1
-    subgoal: int = -1
-    steps_on_goal: int = 0
-    steps_on_subgoal: int = 0
-    last_seq: int = -1
-    pending: _Pending | None = None
-    buf: list[tuple[_Pending, float, bool, bool]] = field(default_factory=list)
-    successes: int = 0
-    goals: int = 0
-    demo: list[tuple[np.ndarray, int, np.ndarray]] = field(default_factory=list)  # (f, a, pose)
-    demo_best: float = float("inf")
-    demo_ok: bool = False           # the buffer starts at a localization, unbroken
-    link: tuple[int, int] | None = None         # the directed edge just arrived by
-    link_steps: list[tuple[np.ndarray, int, np.ndarray]] = field(default_factory=list)
-    recent: deque = field(default_factory=deque)   # (f, a, pose); maxlen: coach.hindsight_k
-    seen: tuple[int, np.ndarray] | None = None     # (seq, pose) of the last pose received
-
 
 _PENDING = InvalidInput("not ingested yet")    # a batch entry's place until DGMem took it
 
@@ -142,7 +114,6 @@ class Coach:
         self.hidden = int(hidden)
         self.dim = mem.encoder.dim
         self.rng = np.random.default_rng(seed)
-        self.tracks: dict[str, _ActorTrack] = {}
         self.recent_success: list[bool] = []
         self.max_demo = int(mem.cfg.max_traj_len)
         # directed edge (i, j) -> (features [T, D], actions [T], rank) of the best walk seen
@@ -184,11 +155,11 @@ class Coach:
             return np.zeros(self.dim, np.float32)
         return self.mem.node_feature(node).astype(np.float32)
 
-    def _update(self, actor: str, tr: _ActorTrack) -> Goal:
+    def _update(self, actor: str, tr: CoachTrack) -> Goal:
         return Goal(actor=actor, episode=tr.episode, goal=tr.goal, subgoal=tr.subgoal,
                     feature=self._feature(tr.subgoal))
 
-    def _new_goal(self, actor: str, tr: _ActorTrack, ended: bool) -> bool:
+    def _new_goal(self, actor: str, tr: CoachTrack, ended: bool) -> bool:
         """Sample a goal by novelty (§III-C, Eq. 2); True when the episode changed."""
         goal = self.mem.sample_goal(self.rng)
         if goal is None and not ended:
@@ -202,73 +173,72 @@ class Coach:
         return True
 
     # -- ingest -------------------------------------------------------------------------
+    @property
+    def tracks(self) -> dict[str, CoachTrack]:
+        """The coach's state of every actor that has one (a new dict; the slots keep them)."""
+        return {a: s.track for a, s in self.mem.actors.slots() if s.track is not None}
+
+    def track(self, actor: str) -> CoachTrack | None:
+        """The coach's state of ``actor`` (kept in its slot of DGMem's actor table), or None."""
+        slot = self.mem.actors.get(actor)
+        return None if slot is None else slot.track
+
     def ingest(self, rec: Obs) -> CoachOutput:
         """Feed one step; returns what to send: goal updates and finished segments.
         :class:`InvalidInput` (nothing changed) for a record that does not fit this run."""
-        tr, obs, score = self._prepare(rec)
-        res = self.mem.observe(rec.actor, obs, rec.pose,
-                               None if rec.prev_action < 0 else rec.prev_action, score=score,
-                               truth=rec.true_pose, image=_sent_view(rec))
-        return self._finish(rec, tr, res)
+        out = self.ingest_batch([rec])[0]
+        if isinstance(out, InvalidInput):
+            raise out
+        return out
 
     def ingest_batch(self, recs: list[Obs]) -> list[CoachOutput | InvalidInput]:
         """Feed the steps of several envs (one ``obs_batch``: distinct actor ids): each
         record's output, or the :class:`InvalidInput` that refused it (that record only;
-        nothing of it changed). DGMem localizes and admits the batch with
-        :meth:`DGMem.observe_batch` (numpy over the batch); goals, rewards and segments stay
-        per env, each finished before the next env's observation changes the graph, so the
-        outcome is that of :meth:`ingest` over the records in order."""
+        nothing of it changed). DGMem checks the batch's records at once
+        (:meth:`DGMem.check_batch`: numpy over the batch, one encoder call); then each is
+        observed and finished (its goal, reward, segment) before the next env's observation
+        changes the graph, so the outcome is that of :meth:`ingest` over the records in
+        order."""
         out: list[CoachOutput | InvalidInput] = []
-        prepared: list[tuple[Obs, _ActorTrack] | None] = []
-        items = []
+        taken: list[tuple[int, Obs]] = []
+        readings: list[Reading] = []
         for rec in recs:
-            try:
-                tr, obs, score = self._prepare(rec)
-            except InvalidInput as exc:
-                prepared.append(None)
-                out.append(exc)
+            if rec.hidden is not None and rec.hidden.shape != (self.hidden,):
+                out.append(BadShape(f"obs.hidden has shape {rec.hidden.shape}, this run's GRU "
+                                    f"state is ({self.hidden},)"))
                 continue
-            prepared.append((rec, tr))
+            taken.append((len(out), rec))
             out.append(_PENDING)
-            items.append((rec.actor, obs, rec.pose,
-                          None if rec.prev_action < 0 else rec.prev_action, score,
-                          rec.true_pose, _sent_view(rec)))
-        results = self.mem.observe_batch(items)
-        for i, pr in enumerate(prepared):
-            if pr is None:
-                continue
-            res = next(results)
-            out[i] = res if isinstance(res, InvalidInput) else self._finish(pr[0], pr[1], res)
+            # DGMem observes the actor's feature (its image then is the view a node keeps),
+            # else the image
+            obs = rec.feature if rec.feature is not None else rec.image
+            sent = rec.image if rec.feature is not None else None
+            readings.append(Reading(rec.actor, obs, rec.pose,
+                                    None if rec.prev_action < 0 else rec.prev_action, None,
+                                    rec.true_pose, sent, rec.seq))
+        for (i, rec), ob in zip(taken, self.mem.check_batch(readings)):
+            out[i] = ob if isinstance(ob, InvalidInput) else self._take(rec, ob)
         return out
 
-    def _prepare(self, rec: Obs) -> tuple[_ActorTrack, np.ndarray | bytes, float | None]:
-        """The checks of one record before DGMem sees it, its track, what DGMem observes (the
-        actor's feature, else the image) and the semantic score."""
-        if rec.hidden is not None and rec.hidden.shape != (self.hidden,):
-            raise BadShape(f"obs.hidden has shape {rec.hidden.shape}, this run's GRU state "
-                           f"is ({self.hidden},)")
-        if rec.feature is not None and rec.feature.shape != (self.dim,):
-            raise BadShape(f"obs.feature has shape {rec.feature.shape}, this run's "
-                           f"encoder gives ({self.dim},)")
-        pose = self.mem.check_pose(rec.pose)
-        tr = self.tracks.setdefault(rec.actor, _ActorTrack(recent=deque(maxlen=self.hindsight_k)))
-        self._check_step(tr, rec.seq, pose)
+    def _take(self, rec: Obs, ob: Observation) -> CoachOutput:
+        """One checked observation: DGMem observes it, then what it means for its actor."""
         self._count_gap(rec.actor, rec.seq)
-        obs = rec.feature if rec.feature is not None else rec.image
-        score = None
-        if rec.feature is not None and rec.image and self.mem.scorer is not None:
-            score = float(self.mem.scorer.score([as_rgb(rec.image,
-                                                        self.mem.cfg.max_image_pixels)])[0])
-        return tr, obs, score
+        res = self.mem.observe(ob)
+        slot = self.mem.actors.slot(rec.actor)
+        if slot.track is None:
+            slot.track = CoachTrack(self.hindsight_k)
+        return self._finish(rec, slot, res)
 
-    def _finish(self, rec: Obs, tr: _ActorTrack, res: ObserveResult) -> CoachOutput:
+    def _finish(self, rec: Obs, slot: ActorSlot, res: ObserveResult) -> CoachOutput:
         """What one observation DGMem took means for its actor: the pending transition's
         reward (Eq. 3-5), a finished segment, a new goal or subgoal."""
+        tr = slot.track
+        assert tr is not None
         goals: list[Goal] = []
         segments: list[Segment] = []
         reward, ended = 0.0, False
         if self.trust.enabled:
-            res = self._judge_edge(rec, tr, res)
+            res = self._judge_edge(rec, slot, res)
         if tr.pending is not None and rec.seq == tr.last_seq + 1:
             # the transition pending -> this observation is complete: reward it (Eq. 3-5)
             done = trunc = False
@@ -303,14 +273,16 @@ class Coach:
             tr.subgoal = sub
             tr.steps_on_subgoal = 0
             goals.append(self._update(rec.actor, tr))
-        tr.pending = _Pending(rec, self._feature(rec.subgoal), res.feature)
+        tr.pending = Pending(rec, self._feature(rec.subgoal), res.feature)
         return CoachOutput(res, reward, goals, segments)
 
-    def _judge_edge(self, rec: Obs, tr: _ActorTrack, res: ObserveResult) -> ObserveResult:
+    def _judge_edge(self, rec: Obs, slot: ActorSlot, res: ObserveResult) -> ObserveResult:
         """Edge trust (:mod:`dgmem.services.memory.trust`): the move that led to ``rec`` was
         acted localized at ``res.prev_node`` toward the subgoal the actor's previous record
         says it used; an edge it failed too often is removed, and reported with the pruned
         ones (the service publishes both as ``edge_removed``)."""
+        tr = slot.track
+        assert tr is not None
         prev = tr.pending.rec if tr.pending is not None else None
         aimed = prev.subgoal if prev is not None and rec.seq == tr.last_seq + 1 else -1
         g = self.mem.graph
@@ -318,14 +290,15 @@ class Coach:
         # or a blocked move jumped (beside a shut door, pose and view can match the node
         # behind it)
         walked = res.edge if rec.prev_action == MOVE_AHEAD and not rec.collided else None
-        gone = self.trust.step(rec.actor, res.prev_node, int(aimed), res.node, walked,
-                               bool(rec.collided), np.asarray(rec.pose, np.float64),
-                               lambda a, b: g.edge(a, b) is not None, self.mem.node_pose,
-                               g.neighbours)
+        slot.visit, gone = self.trust.step(slot.visit, res.prev_node, int(aimed), res.node,
+                                           walked, bool(rec.collided),
+                                           np.asarray(rec.pose, np.float64),
+                                           lambda a, b: g.edge(a, b) is not None,
+                                           self.mem.node_pose, g.neighbours)
         gone = [k for k in gone if self.mem.remove_edge(*k)]
         return res._replace(pruned=res.pruned + tuple(gone)) if gone else res
 
-    def _keep_subgoal(self, tr: _ActorTrack, res: ObserveResult, changed: bool) -> bool:
+    def _keep_subgoal(self, tr: CoachTrack, res: ObserveResult, changed: bool) -> bool:
         """With ``coach.subgoal_timeout`` > 0, an actor keeps its subgoal until it localizes
         there, the goal changes, or that many steps pass; otherwise (0) the subgoal is the
         next node of the path from wherever the actor localizes, recomputed every step, and
@@ -348,28 +321,12 @@ class Coach:
             self._last_seq.popitem(last=False)
 
     def forget(self, actor: str) -> bool:
-        """Drop ``actor``'s track (pending transition, unfinished segment, goal episode) and
-        DGMem's state of it; True when there was any. Its demonstrations already kept stay."""
-        had = self.tracks.pop(actor, None) is not None
-        self.trust.forget(actor)
-        return self.mem.forget_actor(actor) or had
+        """Drop ``actor``'s slot (pending transition, unfinished segment, goal episode,
+        localization: :meth:`DGMem.forget_actor`); True when there was one. Its
+        demonstrations already kept stay."""
+        return self.mem.forget_actor(actor)
 
-    def _check_step(self, tr: _ActorTrack, seq: int, pose: np.ndarray) -> None:
-        """BadPose when ``pose`` is farther from the pose the actor sent before (dropped or
-        not) than ``memory.max_pose_step_m`` per step since: an odometry jump. Judged against
-        the previous *received* pose, so a frame that moved once (an odometry reset) costs one
-        observation, not every later one; a restarted actor (seq not increasing) starts anew."""
-        prev, tr.seen = tr.seen, (seq, pose)
-        if prev is None or seq <= prev[0]:
-            return
-        step = float(np.linalg.norm(pose[:3] - prev[1][:3]))
-        allowed = self.mem.cfg.max_pose_step_m * (seq - prev[0])
-        if step > allowed:
-            self.mem.rejected["pose_step"] += 1
-            raise BadPose(f"obs {seq} moved {step:.3g} m in {seq - prev[0]} step(s) "
-                          f"(memory.max_pose_step_m = {self.mem.cfg.max_pose_step_m:g})")
-
-    def _track_demo(self, tr: _ActorTrack, rec: Obs, res: ObserveResult) -> None:
+    def _track_demo(self, tr: CoachTrack, rec: Obs, res: ObserveResult) -> None:
         """Directed demonstrations i -> j: the walk from the best match of i (the same restart
         rule as DGMem's trajectory buffer) to the arrival at j, extended while the actor stays
         at j and matches it better, so that the walk ends at j's own view (where the next
@@ -445,7 +402,7 @@ class Coach:
             self.demos[key] = (np.stack([x[0] for x in pairs]),
                                np.array([x[1] for x in pairs], np.int64), rank)
 
-    def _segment(self, last: Obs, tr: _ActorTrack, bootstrap: float) -> Segment:
+    def _segment(self, last: Obs, tr: CoachTrack, bootstrap: float) -> Segment:
         items, tr.buf = tr.buf[:self.nsteps], tr.buf[self.nsteps:]
         recs = [p.rec for p, *_ in items]
         # the actor's feature as sent; without one, the memory's own encoding of the image
@@ -516,9 +473,3 @@ class Coach:
 
     def success_rate(self) -> float:
         return float(np.mean(self.recent_success)) if self.recent_success else 0.0
-
-
-def _sent_view(rec: Obs) -> bytes | None:
-    """The encoded image an actor sent beside its feature (a node admitted from this
-    observation keeps it as its view); None when DGMem observes the image itself."""
-    return rec.image if rec.feature is not None and rec.image else None

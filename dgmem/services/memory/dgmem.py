@@ -7,7 +7,7 @@ The loop that uses it (one process; the memory service only wires it to Zenoh)::
     goal = mem.sample_goal(rng)                       # §III-C, Eq. 2
     mem.set_goal("actor-0", goal)
     while running:
-        res = mem.observe("actor-0", obs.image, obs.pose, action)   # §III-B iteration
+        res = mem.observe(mem.check("actor-0", obs.image, obs.pose, action))   # §III-B
         r = mem.reward("actor-0", res)                # §III-D, Eq. 3-5
         sub = mem.next_subgoal("actor-0", goal)       # BFS on the graph
         if r.arrived: goal = mem.sample_goal(rng); mem.set_goal("actor-0", goal)
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -32,10 +32,11 @@ from dgmem.common.errors import InvalidInput
 from dgmem.common.robot import Pose
 from dgmem.models.encoders.base import Encoder
 from dgmem.services.memory import admission, edges, exploration, imitation
-from dgmem.services.memory.actors import ActorState
+from dgmem.services.memory.actors import ActorTable
 from dgmem.services.memory.errors import BadFeature, BadImage, BadPose, UnknownNode
 from dgmem.services.memory.graph import Edge, Graph, edge_key
 from dgmem.services.memory.images import as_rgb, decode_jpeg, encode_jpeg
+from dgmem.services.memory.record import Observation, Reading
 from dgmem.services.memory.rewards import GoalEpisode, Reward, transition_reward
 from dgmem.services.memory.scorers import Scorer
 from dgmem.services.memory.store import GraphStore, NullStore
@@ -53,9 +54,7 @@ from dgmem.services.memory.visual_index import VisualIndex
 log = logging.getLogger(__name__)
 
 
-BatchItem = tuple[str, np.ndarray | bytes, Pose | Sequence[float], int | None, float | None,
-                  Sequence[float] | None, bytes | None]
-"""One item of :meth:`DGMem.observe_batch`: the arguments of :meth:`DGMem.observe`, in order."""
+_UNCHECKED = InvalidInput("not checked yet")    # a batch item's place while it is checked
 
 
 class ObserveResult(NamedTuple):
@@ -99,8 +98,8 @@ class DGMem:
         self.radius = admission.search_radius(cfg.d_e, cfg.d_locate, cfg.sim_alpha)
         self.graph = Graph(encoder.dim, self.radius)
         self.visual = VisualIndex(self.graph, cfg.ann_threshold)
-        self.actors: dict[str, ActorState] = {}
-        self.episodes: dict[str, GoalEpisode] = {}
+        # everything kept per actor, one slot each (dgmem.services.memory.actors)
+        self.actors = ActorTable(cfg.max_traj_len, cfg.max_actors)
         self.rejected: Counter[str] = Counter()
         self.counts: Counter[str] = Counter()
         self._dist_cache: dict[int, tuple[int, int, np.ndarray]] = {}
@@ -114,25 +113,17 @@ class DGMem:
                 self.graph.add_edge(e)
             self._truth = dict(snap.truth)
 
-    # -- input --------------------------------------------------------------------------
+    # -- input: one record, checked once -------------------------------------------------
     def _reject(self, exc: InvalidInput) -> None:
         kind = next((k for cls, k in ((BadPose, "pose"), (BadFeature, "feature"),
                                       (BadImage, "image"), (BadAction, "action"))
                      if isinstance(exc, cls)), "other")
         self.rejected[kind] += 1
 
-    def check_pose(self, pose: Pose | Sequence[float] | np.ndarray) -> np.ndarray:
-        """``pose`` as (x, y, z, yaw) within the world bound (``memory.world_bound_m``), else
-        BadPose, counted in ``stats()['rejected']``."""
-        try:
-            return as_pose(pose, self.cfg.world_bound_m)
-        except BadPose as exc:
-            self._reject(exc)
-            raise
-
     def _feature_of(self, obs: np.ndarray | bytes, score: float | None
                     ) -> tuple[np.ndarray, np.ndarray | None, float | None]:
-        """(feature, RGB image or None, semantic score) of an image or a ready feature."""
+        """(feature, RGB image or None, semantic score) of an image or a ready feature, for
+        the queries (:meth:`localize_image`); observations go through :meth:`check`."""
         if isinstance(obs, np.ndarray) and obs.ndim == 1:
             return as_feature(obs, self.encoder.dim), None, score
         img = as_rgb(obs, self.cfg.max_image_pixels)
@@ -141,132 +132,171 @@ class DGMem:
             score = float(self.scorer.score([img])[0])
         return f, img, score
 
-    # -- graph iteration (§III-B) -------------------------------------------------------
-    def observe(self, actor_id: str, obs: np.ndarray | bytes, pose: Pose | Sequence[float],
-                action: int | None = None, score: float | None = None,
-                truth: Sequence[float] | None = None,
-                image: bytes | None = None) -> ObserveResult:
-        """Ingest one observation of ``actor_id``: localize, admit, iterate edges.
+    def check(self, actor_id: str, obs: np.ndarray | bytes, pose: Pose | Sequence[float],
+              action: int | None = None, score: float | None = None,
+              truth: Sequence[float] | None = None, image: bytes | None = None,
+              seq: int | None = None) -> Observation:
+        """The :class:`~dgmem.services.memory.record.Observation` of one actor's step, every
+        value checked once (the rules below; :meth:`check_batch` for several), else the specific
+        :class:`InvalidInput` (BadPose, BadFeature, BadImage, BadAction), counted in
+        ``stats()['rejected']``, the graph unchanged.
 
         ``obs`` is an HxWx3 uint8 RGB image, JPEG/PNG bytes, or a ready 1-D feature (then
         ``score`` is the semantic score, and None means "passes"). ``action`` is the action
-        executed just before this observation (None for an actor's first one). Bad input raises
-        a specific :class:`InvalidInput` (BadPose, BadFeature, BadImage, BadAction), is counted
-        in ``stats()['rejected']`` and leaves the graph and the actor unchanged.
-
-        ``truth`` is a simulator's true pose (x, y, z, yaw), evaluation metadata: when this
-        observation is admitted it is stored with the new node (:meth:`node_truth`) so that
-        evaluation can score the graph against the map at any odometry noise. It changes
-        nothing else, and is ignored for observations that admit no node.
-
-        ``image`` is the encoded view the observation came with (the actor's JPEG, sent beside
-        its feature): a node it admits keeps those bytes as its view (:meth:`node_image`,
-        ``dgmem graph node ID --out``). They are decoded once, only then, and a view that
-        does not decode is not kept (counted as ``node_images_refused``); without ``image``, a
+        executed just before this observation (None for an actor's first one). ``truth`` is a
+        simulator's true pose (x, y, z, yaw), evaluation metadata stored with a node this
+        observation admits (:meth:`node_truth`) so that evaluation can score the graph
+        against the map at any odometry noise; it changes nothing else. ``image`` is the
+        encoded view sent beside a feature (the actor's JPEG): a node it admits keeps those
+        bytes as its view (:meth:`node_image`, ``dgmem graph node ID --out``); without it, a
         node made from an image keeps that image re-encoded, one made from a feature none.
-        """
+        ``seq`` (the actor's step number) enables the odometry-jump check against the last
+        pose the actor sent (``memory.max_pose_step_m`` per step)."""
+        it = Reading(actor_id, obs, pose, action, score, truth, image, seq)
         try:
-            p = as_pose(pose, self.cfg.world_bound_m)
-            t = None if truth is None else tuple(float(v) for v in as_pose(
-                truth, self.cfg.world_bound_m))
-            a = as_action(action, self.n_actions)
-            score = as_score(score)
-            f, img, score = self._feature_of(obs, score)
+            parts = self._check_item(it, None, None)
+            if parts[1] is None:
+                parts = self._encoded(parts, self.encoder.encode([parts[6]])[0])
         except InvalidInput as exc:
             self._reject(exc)
             raise
-        res = self._ingest(str(actor_id), f, p, a, score, img, image)
-        if t is not None and res.new_node and res.node is not None:
-            self._truth[res.node] = t              # type: ignore[assignment]
-            self.store.add_truth(res.node, t)      # type: ignore[arg-type]
-        return res
+        return Observation(*parts)
 
-    def observe_batch(self, items: Sequence[BatchItem]
-                      ) -> Iterator[ObserveResult | InvalidInput]:
-        """:meth:`observe` for a batch of ``(actor_id, obs, pose, action, score, truth)``
-        items, each optionally with the encoded ``image`` as a seventh (the envs of one
-        ``obs_batch``), yielding each item's result (or the
-        :class:`InvalidInput` that refused it, counted and changing nothing) in order.
+    def check_batch(self, items: Sequence[Reading]) -> list[Observation | InvalidInput]:
+        """:meth:`check` of several observations (the envs of one ``obs_batch``): each
+        item's record, or the :class:`InvalidInput` that refused it (counted; that item
+        only), in order, by the same rules.
 
         What is batched is what pays for it: the checks of the poses and of the ready
         features run as one numpy pass over the batch (:func:`as_poses`, :func:`as_features`;
         a refused row gets :func:`as_pose`'s or :func:`as_feature`'s own error), and the
-        images without a feature go through one encoder call. Localization and admission
-        then run item by item (paper §III-B), so that an earlier env's new node is a later
-        env's neighbour and the graph is the one observing them one by one builds: finding
-        the batch's neighbourhoods at once was measured slower (its cost is gathering the
-        near nodes' features, the same either way; docs/memory.md). A generator, so the
-        caller can finish item i (its goal, reward, segment) before item i+1 changes the
-        graph, exactly as one by one."""
+        images without a feature go through one encoder call. A batch of one takes
+        :meth:`check`'s scalar checks, which cost less for one row."""
+        if len(items) == 1:
+            try:
+                return [self.check(*items[0])]
+            except InvalidInput as exc:
+                return [exc]
         bound, dim = self.cfg.world_bound_m, self.encoder.dim
-        poses, pose_ok = as_poses([p if not isinstance(p, Pose) else
-                                   (p.x, p.y, p.z, p.yaw) for _, _, p, _, _, _, _ in items], bound)
+        poses, pose_ok = as_poses([it.pose if not isinstance(it.pose, Pose) else
+                                   (it.pose.x, it.pose.y, it.pose.z, it.pose.yaw)
+                                   for it in items], bound)
         ready = [i for i, it in enumerate(items)
-                 if isinstance(it[1], np.ndarray) and it[1].ndim == 1 and it[1].size == dim]
-        feats, feat_ok = (as_features(np.stack([items[i][1] for i in ready]), dim) if ready
+                 if isinstance(it.obs, np.ndarray) and it.obs.ndim == 1 and it.obs.size == dim]
+        feats, feat_ok = (as_features(np.stack([items[i].obs for i in ready]), dim) if ready
                           else (np.zeros((0, dim), np.float32), np.zeros(0, bool)))
         row = dict(zip(ready, range(len(ready))))
-        checked: list = []
-        to_encode: list[int] = []
-        for i, (actor_id, obs, pose, action, score, truth, sent) in enumerate(items):
+        out: list[Observation | InvalidInput] = []
+        parts: list[tuple] = []
+        for i, it in enumerate(items):
+            j = row.get(i)
             try:
-                p = poses[i] if pose_ok[i] else as_pose(pose, bound)
-                t = None if truth is None else tuple(float(v) for v in as_pose(truth, bound))
-                a = as_action(action, self.n_actions)
-                score = as_score(score)
-                j = row.get(i)
-                if j is not None:
-                    f, img = (feats[j] if feat_ok[j] else as_feature(obs, dim)), None
-                elif isinstance(obs, np.ndarray) and obs.ndim == 1:
-                    f, img = as_feature(obs, dim), None          # raises: the wrong length
-                else:
-                    f, img = None, as_rgb(obs, self.cfg.max_image_pixels)
-                    to_encode.append(i)
-                checked.append([str(actor_id), f, p, a, score, img, t, sent])
+                parts.append(self._check_item(it, poses[i] if pose_ok[i] else None,
+                                              feats[j] if j is not None and feat_ok[j]
+                                              else None))
+                out.append(_UNCHECKED)
             except InvalidInput as exc:
                 self._reject(exc)
-                checked.append(exc)
+                parts.append(())
+                out.append(exc)
+        to_encode = [i for i, o in enumerate(out) if o is _UNCHECKED and parts[i][1] is None]
         if to_encode:
-            encoded = self.encoder.encode([checked[i][5] for i in to_encode])
+            encoded = self.encoder.encode([parts[i][6] for i in to_encode])
             for i, f_row in zip(to_encode, encoded):
-                c = checked[i]
                 try:
-                    c[1] = as_feature(f_row, dim)
+                    parts[i] = self._encoded(parts[i], f_row)
                 except InvalidInput as exc:
                     self._reject(exc)
-                    checked[i] = exc
-                    continue
-                if c[4] is None and self.scorer is not None:
-                    c[4] = float(self.scorer.score([c[5]])[0])
-        for c in checked:
-            if isinstance(c, InvalidInput):
-                yield c
-                continue
-            actor_id, f, p, a, score, img, t, sent_image = c
-            res = self._ingest(actor_id, f, p, a, score, img, sent_image)
-            if t is not None and res.new_node and res.node is not None:
-                self._truth[res.node] = t
-                self.store.add_truth(res.node, t)
-            yield res
+                    out[i] = exc
+        return [o if o is not _UNCHECKED else Observation(*parts[i])
+                for i, o in enumerate(out)]
 
-    def _node_view(self, img: np.ndarray | None, image: bytes | None) -> bytes | None:
-        """The JPEG a new node keeps: the bytes sent when they decode, else the decoded
-        image re-encoded, else None."""
-        if image is not None:
+    def _check_item(self, it: Reading, pose: np.ndarray | None, feature: np.ndarray | None
+                    ) -> tuple:
+        """The :class:`Observation` fields of one reading (its feature None when it is an
+        image still to encode), else the :class:`InvalidInput`; ``pose`` and ``feature``
+        are the batch's checked values when it had them."""
+        bound = self.cfg.world_bound_m
+        p = pose if pose is not None else as_pose(it.pose, bound)
+        given = feature is not None or (isinstance(it.obs, np.ndarray) and it.obs.ndim == 1)
+        f = feature
+        if given and f is None:
+            f = as_feature(it.obs, self.encoder.dim)
+        if it.seq is not None:      # judged on every pose received, refused or not
+            self._check_step(str(it.actor), int(it.seq), p)
+        t = None if it.truth is None else tuple(float(v) for v in as_pose(it.truth, bound))
+        a = as_action(it.action, self.n_actions)
+        score = as_score(it.score)
+        sent = None if it.image is None or not len(it.image) else bytes(it.image)
+        img = None
+        if given:
+            # a feature sent with its image is scored (the semantic scorer, when this memory
+            # has one) from that image, decoded once here; the node view it may become is
+            # then not decoded again
+            if sent is not None and score is None and self.scorer is not None:
+                img = as_rgb(sent, self.cfg.max_image_pixels)      # BadImage: refused
+                score = float(self.scorer.score([img])[0])
+        else:       # an image, encoded by the caller; sent as bytes, a node keeps those
+            img = as_rgb(it.obs, self.cfg.max_image_pixels)
+            sent = bytes(it.obs) if isinstance(it.obs, bytes) else None
+        return (str(it.actor), f, p, a, score, t, img, sent)
+
+    def _encoded(self, parts: tuple, f_row: np.ndarray) -> tuple:
+        """``parts`` (:meth:`_check_item`) with the encoder's feature of its image, and its
+        semantic score when it had none."""
+        actor, _, p, a, score, t, img, sent = parts
+        f = as_feature(f_row, self.encoder.dim)
+        if score is None and self.scorer is not None:
+            score = float(self.scorer.score([img])[0])
+        return (actor, f, p, a, score, t, img, sent)
+
+    def _check_step(self, actor: str, seq: int, pose: np.ndarray) -> None:
+        """BadPose when ``pose`` is farther from the pose the actor sent before (refused or
+        not) than ``memory.max_pose_step_m`` per step since: an odometry jump. Judged against
+        the previous *received* pose, so a frame that moved once (an odometry reset) costs one
+        observation, not every later one; a restarted actor (seq not increasing) starts anew."""
+        slot = self.actors.slot(actor)
+        prev, slot.seen = slot.seen, (seq, pose)
+        if prev is None or seq <= prev[0]:
+            return
+        step = float(np.linalg.norm(pose[:3] - prev[1][:3]))
+        allowed = self.cfg.max_pose_step_m * (seq - prev[0])
+        if step > allowed:
+            self.rejected["pose_step"] += 1
+            raise BadPose(f"obs {seq} moved {step:.3g} m in {seq - prev[0]} step(s) "
+                          f"(memory.max_pose_step_m = {self.cfg.max_pose_step_m:g})")
+
+    # -- graph iteration (§III-B) -------------------------------------------------------
+    def observe(self, ob: Observation) -> ObserveResult:
+        """Ingest one checked observation (:meth:`check`): localize, admit, iterate edges.
+        Nothing is checked again here."""
+        if not isinstance(ob, Observation):
+            raise TypeError(f"DGMem.observe takes the Observation DGMem.check returns, got "
+                            f"{type(ob).__name__}")
+        res = self._ingest(ob)
+        if ob.truth is not None and res.new_node and res.node is not None:
+            self._truth[res.node] = ob.truth
+            self.store.add_truth(res.node, ob.truth)
+        return res
+
+    def _node_view(self, ob: Observation) -> bytes | None:
+        """The JPEG a new node keeps: the bytes sent when they decode (already known when
+        the scorer decoded them), else the decoded image re-encoded, else None."""
+        if ob.sent_view is not None:
+            if ob.rgb is not None:
+                return ob.sent_view
             try:
-                as_rgb(image, self.cfg.max_image_pixels)
-                return bytes(image)
+                as_rgb(ob.sent_view, self.cfg.max_image_pixels)
+                return ob.sent_view
             except InvalidInput:
                 self.counts["node_images_refused"] += 1
-        return None if img is None else encode_jpeg(img, self.cfg.jpeg_quality)
+                return None
+        return None if ob.rgb is None else encode_jpeg(ob.rgb, self.cfg.jpeg_quality)
 
-    def _ingest(self, actor_id: str, f: np.ndarray, p: np.ndarray, a: int,
-                score: float | None, img: np.ndarray | None,
-                image: bytes | None = None) -> ObserveResult:
+    def _ingest(self, ob: Observation) -> ObserveResult:
         cfg, g = self.cfg, self.graph
-        st = self.actors.get(actor_id)
-        if st is None:
-            st = self.actors[actor_id] = ActorState(cfg.max_traj_len)
+        actor_id, f, p, score = ob.actor, ob.feature, ob.pose, ob.score
+        st = self.actors.slot(actor_id).trail
         self.counts["observations"] += 1
         prev = st.node
         passed = score is None or score >= cfg.d_c       # §III-B: C^o < d_c is discarded
@@ -279,7 +309,7 @@ class DGMem:
                 d_node = float(d_all[hit[0]])
         if passed:
             if not admission.is_redundant(nb, cfg.d_e, cfg.d_s):
-                node = g.add_node(f, p, self._node_view(img, image), visits=0)
+                node = g.add_node(f, p, self._node_view(ob), visits=0)
                 d_node, new_node = -cfg.sim_alpha, True   # C^e = 0, C^s = -1
                 self.store.add_node(g, node)
                 self.counts["admitted"] += 1
@@ -289,7 +319,7 @@ class DGMem:
                     node, d_node = best, d_best
         else:
             self.counts["semantic_rejects"] += 1
-        st.push(f, a, p)
+        st.push(f, ob.action, p)
         edge_key, created = None, False
         if node is not None and node != prev:
             g.visits[node] += 1                          # c_i counts arrivals
@@ -392,16 +422,14 @@ class DGMem:
         return self.graph.edge(self._check_node(a), self._check_node(b))
 
     def forget_actor(self, actor_id: str) -> bool:
-        """Drop everything kept for ``actor_id`` (its localization track and goal episode; the
-        graph keeps what it admitted). True when there was something. The memory service calls
-        it when the actor's liveliness token goes or ``memory.max_actors`` is exceeded."""
-        a = str(actor_id)
-        had = self.actors.pop(a, None) is not None
-        return (self.episodes.pop(a, None) is not None) or had
+        """Drop everything kept for ``actor_id`` (its one slot: localization, goal episode,
+        the coach's track; the graph keeps what it admitted). True when there was something.
+        The memory service calls it when the actor's liveliness token goes."""
+        return self.actors.forget(str(actor_id)) is not None
 
     def actor_node(self, actor_id: str) -> int | None:
         st = self.actors.get(str(actor_id))
-        return None if st is None else st.node
+        return None if st is None else st.trail.node
 
     # -- exploration (§III-C) -----------------------------------------------------------
     def goal_probabilities(self) -> np.ndarray:
@@ -466,11 +494,12 @@ class DGMem:
         cur = self.actor_node(actor_id)
         if cur is not None:
             ep.passed.add(cur)
-        self.episodes[str(actor_id)] = ep
+        self.actors.slot(str(actor_id)).episode = ep
 
     def reward(self, actor_id: str, result: ObserveResult) -> Reward:
         """r_t = r^d + r^n + r^s for the transition ``result`` describes (Eq. 3-5)."""
-        ep = self.episodes.get(str(actor_id))
+        slot = self.actors.get(str(actor_id))
+        ep = None if slot is None else slot.episode
         if ep is None:
             raise InvalidInput(f"actor {actor_id!r} has no goal: call set_goal first")
         c = self.cfg

@@ -29,6 +29,13 @@ class BadShape(InvalidInput):
     reason = "bad_shape"
 
 
+class BadFeatureLength(BadFeature, BadShape):
+    """A feature whose length is not this run's encoder's: counted as a bad feature by
+    DGMem and as a bad shape (the message does not fit this run) by the service."""
+
+    reason = "bad_shape"
+
+
 class Busy(InvalidInput):
     """A query cut off by its time budget (``memory.query_timeout_s``): the asker should retry
     (the service answers other queries and keeps ingesting meanwhile)."""

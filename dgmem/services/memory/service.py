@@ -24,7 +24,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
-from collections import Counter, OrderedDict
+from collections import Counter
 from pathlib import Path
 from typing import Callable
 
@@ -164,11 +164,10 @@ class MemoryService:
         self.counts = {"obs": 0, "segments": 0, "imitation": 0, "goals": 0, "queries": 0}
         self.segments_per_update = max(1, int(cfg.train.actors))
         self.live: set[str] = set()
-        # per-actor state (coach tracks, DGMem localization and goal episodes, goal publishers):
-        # the actors in least-recently-seen order; evicted when their liveliness token goes or
-        # when more than memory.max_actors are kept (the oldest first); counted by reason
+        # per-actor state lives in one slot per env in DGMem's actor table (at most
+        # memory.max_actors, the least recently seen evicted first); an actor process's goal
+        # publisher goes with its last env. Evictions are counted by reason
         self.max_actors = int(cfg.memory.max_actors)
-        self._recent: OrderedDict[str, None] = OrderedDict()
         self.evicted: Counter[str] = Counter()
         self.reward_sum, self.reward_count = 0.0, 0     # over the service's life
         self._metrics_mark = (0.0, 0)
@@ -185,8 +184,6 @@ class MemoryService:
         self._graph = bus.publisher(keys.graph_changes(ns))
         self._metrics = bus.publisher(keys.metrics(ns, "memory", ident), reliable=False)
         self._goals: dict[str, object] = {}          # goal publishers by actor process
-        self._owner: dict[str, str] = {}             # env id -> its actor process (bounded
-        #                                              by memory.max_actors, as _recent)
         self._handler = QueryHandler(self.mem, self.bad, self.evicted,
                                      cfg.memory.query_timeout_s)
         self.query_budget_s = float(cfg.memory.query_budget_s)
@@ -272,7 +269,7 @@ class MemoryService:
         taken = []
         for rec in recs:
             try:
-                claimed = self._owner.get(rec.actor, owner)
+                claimed = self.mem.actors.owner(rec.actor) or owner
                 if claimed != owner:     # "a-1" of actor "a" vs a one-env actor named "a-1"
                     raise wire.WireError("bad_field", f"env {rec.actor!r} belongs to actor "
                                                       f"{claimed!r}")
@@ -307,38 +304,38 @@ class MemoryService:
 
     def _seen(self, env: str, owner: str) -> None:
         """Mark env ``env`` (of actor process ``owner``) most recently seen; past
-        memory.max_actors envs, evict the least recently seen one (a flood of made-up ids
+        memory.max_actors envs, the least recently seen one is evicted (a flood of made-up ids
         costs the envs it displaces one transition and their goal episode, never the graph,
         and never grows the state)."""
-        self._recent[env] = None
-        self._recent.move_to_end(env)
-        self._owner[env] = owner
-        while len(self._recent) > self.max_actors:
-            self._forget_env(next(iter(self._recent)), "lru")
+        self.mem.actors.slot(env, owner)
+        for gone, gone_owner in self.mem.actors.take_evicted():
+            self._evicted(gone, gone_owner, "lru")
 
     def _forget(self, actor: str, reason: str) -> None:
         """Drop every piece of per-env state of actor process ``actor``'s envs (the graph
         keeps their nodes): its liveliness token went."""
-        envs = [e for e, o in self._owner.items() if o == actor] or [actor]
+        envs = self.mem.actors.owned_by(actor) or [actor]
         for e in envs:
-            self._forget_env(e, reason)
+            owner = self.mem.actors.owner(e) or e
+            if self.coach.forget(e):
+                self._evicted(e, owner, reason)
+            else:
+                self._drop_route(owner)
 
-    def _forget_env(self, env: str, reason: str) -> None:
-        """Drop every piece of per-env state of ``env``; its actor's goal publisher goes with
-        the actor's last env."""
-        known = self._recent.pop(env, "absent") != "absent"
-        had = self.coach.forget(env)
-        owner = self._owner.pop(env, env)
-        pub = None
-        if owner not in self._owner.values():
-            pub = self._goals.pop(owner, None)
-            if pub is not None:
-                undeclare = getattr(pub, "undeclare", None)
-                if undeclare is not None:
-                    undeclare()
-        if known or had or pub is not None:
-            self.evicted[reason] += 1
-            log.debug("env %s of actor %s forgotten (%s)", env, owner, reason)
+    def _evicted(self, env: str, owner: str, reason: str) -> None:
+        """``env``'s slot went: count it; its actor's goal publisher goes with the actor's
+        last env."""
+        self._drop_route(owner)
+        self.evicted[reason] += 1
+        log.debug("env %s of actor %s forgotten (%s)", env, owner, reason)
+
+    def _drop_route(self, owner: str) -> None:
+        if self.mem.actors.owned_by(owner):
+            return
+        pub = self._goals.pop(owner, None)
+        undeclare = getattr(pub, "undeclare", None)
+        if undeclare is not None:
+            undeclare()
 
     def _emit(self, out: CoachOutput) -> None:
         mem, res = self.mem, out.result
@@ -358,7 +355,7 @@ class MemoryService:
                 event="edge_removed", t=self.clock(), node=-1, pose=[0.0] * 4, a=ea, b=eb,
                 count=0, nodes=mem.graph.n, edges=len(mem.graph.edges))))
         for g in out.goals:          # on the env's actor's key (an env's own key for K = 1)
-            owner = self._owner.get(g.actor, g.actor)
+            owner = self.mem.actors.owner(g.actor) or g.actor
             pub = self._goals.get(owner)
             if pub is None:
                 pub = self._goals[owner] = self.bus.publisher(keys.goal(self.ns, owner))
@@ -391,7 +388,7 @@ class MemoryService:
                     "success_rate": self.coach.success_rate(),
                     "reward_mean": self.reward_mean_since(self._metrics_mark),
                     "bad_messages": self.bad.total, "live_processes": len(self.live),
-                    "actors_tracked": len(self._recent),
+                    "actors_tracked": len(self.mem.actors),
                     "queries": self.counts["queries"], "queries_busy": self._handler.busy,
                     "obs_gaps": self.coach.obs_gaps,
                     "edge_failures": self.coach.trust.failures,

@@ -43,7 +43,7 @@ from dgmem.services.memory.graph import edge_key
 
 
 @dataclass
-class _Visit:
+class Visit:
     """One stay of an actor at node ``i``: the destination aimed at, for how long, and the
     destinations already failed during this stay."""
 
@@ -54,7 +54,8 @@ class _Visit:
 
 
 class EdgeTrust:
-    """Failures per edge since it was last walked, and each actor's attempt in progress."""
+    """Failures per edge since it was last walked; each actor's attempt in progress is its
+    :class:`Visit`, kept with the rest of its state (:mod:`dgmem.services.memory.actors`)."""
 
     def __init__(self, fail_limit: int, attempt_steps: int, bump_cone_deg: float,
                  bump_any: bool = False) -> None:
@@ -63,7 +64,6 @@ class EdgeTrust:
         self.cone = math.radians(float(bump_cone_deg))
         self.bump_any = bool(bump_any)
         self.fails: dict[tuple[int, int], int] = {}
-        self.visits: dict[str, _Visit] = {}
         self.failures = 0          # failed attempts counted, ever
         self.removed = 0           # edges removed for them, ever
 
@@ -71,26 +71,25 @@ class EdgeTrust:
     def enabled(self) -> bool:
         return self.fail_limit > 0
 
-    def step(self, actor: str, at: int | None, aimed: int, now: int | None,
+    def step(self, visit: Visit | None, at: int | None, aimed: int, now: int | None,
              walked: tuple[int, int] | None, collided: bool, pose: np.ndarray,
              has_edge: Callable[[int, int], bool],
              node_pose: Callable[[int], np.ndarray],
-             neighbours: Callable[[int], list[int]] | None = None) -> list[tuple[int, int]]:
-        """One observation of ``actor``: it acted localized at ``at`` aimed at ``aimed`` (-1:
-        no subgoal) and is now localized at ``now``; ``walked`` is the edge DGMem counted
-        for that move, if any; ``collided`` the robot's bump flag, ``pose`` its pose. Returns
-        the edges to remove now."""
+             neighbours: Callable[[int], list[int]] | None = None
+             ) -> tuple[Visit | None, list[tuple[int, int]]]:
+        """One observation of an actor whose attempt so far is ``visit``: it acted localized
+        at ``at`` aimed at ``aimed`` (-1: no subgoal) and is now localized at ``now``;
+        ``walked`` is the edge DGMem counted for that move, if any; ``collided`` the robot's
+        bump flag, ``pose`` its pose. Returns the actor's visit from now on and the edges to
+        remove now."""
         if walked is not None:
             self.fails.pop(edge_key(*walked), None)
         if not self.enabled or at is None:
-            self.visits.pop(actor, None)
-            return []
-        visit = self.visits.get(actor)
+            return None, []
         if visit is None or visit.i != at:
-            visit = self.visits[actor] = _Visit(at)
+            visit = Visit(at)
         if now is not None and now != at:
-            self.visits.pop(actor, None)         # it moved on (to j or elsewhere): no verdict
-            return []
+            return None, []                      # it moved on (to j or elsewhere): no verdict
         failed: list[int] = []
         if collided and self.bump_any and neighbours is not None:
             # any edge of i the robot bumped toward, planned or not (memory.edge_bump_any)
@@ -103,9 +102,9 @@ class EdgeTrust:
             if (collided and self._facing(pose, node_pose(aimed))) or \
                     visit.steps >= self.attempt_steps:
                 failed.append(aimed)
-        return [k for k in (self._fail(at, j, visit) for j in failed) if k is not None]
+        return visit, [k for k in (self._fail(at, j, visit) for j in failed) if k is not None]
 
-    def _fail(self, at: int, j: int, visit: _Visit) -> tuple[int, int] | None:
+    def _fail(self, at: int, j: int, visit: Visit) -> tuple[int, int] | None:
         """One failed attempt at (at, j); the edge's key when it is to be removed."""
         visit.spent.add(j)
         self.failures += 1
@@ -123,6 +122,3 @@ class EdgeTrust:
             return False
         err = math.remainder(math.atan2(dy, dx) - float(pose[3]), 2 * math.pi)
         return abs(err) <= self.cone
-
-    def forget(self, actor: str) -> None:
-        self.visits.pop(actor, None)

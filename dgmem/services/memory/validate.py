@@ -14,7 +14,7 @@ import numpy as np
 
 from dgmem.common.errors import InvalidInput
 from dgmem.common.robot import ACTION_NAMES, Pose
-from dgmem.services.memory.errors import BadFeature, BadPose
+from dgmem.services.memory.errors import BadFeature, BadFeatureLength, BadPose
 
 
 class BadAction(InvalidInput):
@@ -63,7 +63,8 @@ def as_feature(feature: np.ndarray | Sequence[float], dim: int) -> np.ndarray:
     except (TypeError, ValueError):
         raise BadFeature(f"feature must be {dim} numbers, got {type(feature).__name__}") from None
     if arr.ndim != 1 or arr.shape[0] != dim:
-        raise BadFeature(f"feature must have length {dim}, got shape {arr.shape}")
+        raise BadFeatureLength(f"feature must have length {dim} (this run's encoder), got "
+                               f"shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise BadFeature(f"feature has {int(np.sum(~np.isfinite(arr)))} non-finite values")
     norm = float(np.linalg.norm(arr))
@@ -74,7 +75,7 @@ def as_feature(feature: np.ndarray | Sequence[float], dim: int) -> np.ndarray:
     return arr
 
 
-def as_poses(poses: Sequence[Sequence[float]], bound: float | None = None
+def as_poses(poses: Sequence[Sequence[float] | np.ndarray], bound: float | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`as_pose` of a batch of (x, y, z, yaw) poses in one numpy pass: ([B, 4] float64,
     [B] bool, True where the row passed). A refused row's own error is :func:`as_pose`'s

@@ -11,7 +11,7 @@ noise (cosine ~0.9, so it localizes) or, with probability ``novel``, a new view 
 The baseline, in the same run, is a bare numpy brute-force nearest neighbour over the same
 feature matrix (``argmax(F @ q)``), the cost any visual-only localization would pay. The same
 stream is also ingested ``actors`` observations at a time, one of each walker, through
-:meth:`DGMem.observe_batch` (an actor process's K envs in one ``obs_batch``:
+:meth:`DGMem.check_batch` (an actor process's K envs in one ``obs_batch``:
 ``obs_per_s_batched``). Graphs of
 at most 10k nodes are also ingested into an SQLite store (``obs_per_s_sqlite``).
 
@@ -36,6 +36,7 @@ from dgmem.common.config import Config
 from dgmem.models.encoders import make_encoder
 from dgmem.models.encoders.base import l2_normalise
 from dgmem.services.memory import DGMem, SqliteStore
+from dgmem.services.memory.record import Reading
 
 
 def synthetic_graph(n: int, dim: int, density: float, rng: np.random.Generator
@@ -97,22 +98,22 @@ def _ingest(cfg: Config, enc: FeatureOnly, feats: np.ndarray, poses: np.ndarray,
     load_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     for actor, f, p, a in stream:
-        mem.observe(actor, f, p, a)
+        mem.observe(mem.check(actor, f, p, a))
     return mem, load_s, time.perf_counter() - t0
 
 
 def _ingest_batched(cfg: Config, enc: FeatureOnly, feats: np.ndarray, poses: np.ndarray,
                     stream: list, batch: int) -> float:
     """The same stream as :func:`_ingest`, ``batch`` consecutive observations (one of each
-    walker: the envs of one ``obs_batch``) at a time through :meth:`DGMem.observe_batch`;
-    returns the ingest time."""
+    walker: the envs of one ``obs_batch``) at a time through :meth:`DGMem.check_batch`, then
+    observed one by one; returns the ingest time."""
     mem = DGMem(cfg.memory, enc)
     mem.bulk_load(feats, poses)
     t0 = time.perf_counter()
     for i in range(0, len(stream), batch):
-        for _ in mem.observe_batch([(a, f, p, act, None, None, None)
-                                    for a, f, p, act in stream[i:i + batch]]):
-            pass
+        for ob in mem.check_batch([Reading(a, f, p, act)
+                                   for a, f, p, act in stream[i:i + batch]]):
+            mem.observe(ob)          # type: ignore[arg-type]   # the bench's rows all pass
     return time.perf_counter() - t0
 
 

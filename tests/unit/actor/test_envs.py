@@ -8,11 +8,13 @@ import pytest
 import torch
 
 from dgmem.common.config import load_config, with_overrides
+from dgmem.common.errors import InvalidInput
 from dgmem.common.messages import Goal, env_id, env_owner
 from dgmem.models.policy import build_policy
 from dgmem.services.actor.core import ActorCore
 from dgmem.services.memory.coach import Coach
 from dgmem.services.memory.dgmem import DGMem
+from dgmem.services.memory.record import Reading
 from tests.memory_obs import make_obs, unit
 
 
@@ -99,18 +101,25 @@ def _stream(envs: int, steps: int, dim: int, seed: int = 0):
     return out
 
 
+def _observe_batch(mem: DGMem, items: list[tuple]) -> list:
+    """Check a batch at once, then observe its records one by one (the coach's order)."""
+    return [o if isinstance(o, InvalidInput) else mem.observe(o)
+            for o in mem.check_batch([Reading(*it) for it in items])]
+
+
 def _memory(dim: int) -> DGMem:
-    return DGMem(load_config().memory, type("E", (), {"name": "x", "dim": dim})())  # type: ignore[arg-type]
+    # type: ignore[arg-type]
+    return DGMem(load_config().memory, type("E", (), {"name": "x", "dim": dim})())
 
 
 def test_dgmem_batched_ingest_builds_the_graph_one_by_one_would():
     dim = 16
     stream = _stream(4, 60, dim)
     one, batched = _memory(dim), _memory(dim)
-    seq_res = [one.observe(o.actor, o.feature, o.pose, None if t == 0 else 0)
+    seq_res = [one.observe(one.check(o.actor, o.feature, o.pose, None if t == 0 else 0))
                for t, b in enumerate(stream) for o in b]
-    bat_res = [r for t, b in enumerate(stream) for r in batched.observe_batch(
-        [(o.actor, o.feature, o.pose, None if t == 0 else 0, None, None, None) for o in b])]
+    bat_res = [r for t, b in enumerate(stream) for r in _observe_batch(
+        batched, [(o.actor, o.feature, o.pose, None if t == 0 else 0) for o in b])]
     assert [(r.actor, r.node, r.prev_node, r.new_node, r.edge) for r in seq_res] == \
            [(r.actor, r.node, r.prev_node, r.new_node, r.edge) for r in bat_res]  # type: ignore[union-attr]
     assert one.graph.n == batched.graph.n > 10 and set(one.graph.edges) == set(batched.graph.edges)
@@ -124,11 +133,8 @@ def test_dgmem_batched_ingest_refuses_bad_entries_alone():
     dim = 8
     mem = _memory(dim)
     good = unit(dim, 1)
-    out = list(mem.observe_batch([("a0-0", good, [0, 0, 0, 0], None, None, None, None),
-                                  ("a0-1", good[:-1], [0, 0, 0, 0], None, None, None, None),
-                                  ("a0-2", good, [np.nan, 0, 0, 0], None, None, None, None),
-                                  ("a0-3", good, [5, 0, 0, 0], None, None, None, None)]))
-    from dgmem.common.errors import InvalidInput
+    out = _observe_batch(mem, [("a0-0", good, [0, 0, 0, 0]), ("a0-1", good[:-1], [0, 0, 0, 0]),
+                               ("a0-2", good, [np.nan, 0, 0, 0]), ("a0-3", good, [5, 0, 0, 0])])
     assert [isinstance(r, InvalidInput) for r in out] == [False, True, True, False]
     assert mem.stats()["rejected"] == {"feature": 1, "pose": 1}
     assert set(mem.actors) == {"a0-0", "a0-3"}
@@ -185,8 +191,7 @@ def test_batched_checks_agree_with_the_one_by_one_checks():
     assert not as_poses([[0.0, 1.0, 0.5], [0.0, 0.0, 0.0, 0.0]])[1].any()
     mem = _memory(8)
     f = unit(8, 0)
-    out = list(mem.observe_batch([("a-0", f * 3, [0.0, 1.0, 0.5], None, None, None, None),
-                                  ("a-1", f, [0.0, 0.0, 0.0, 0.0], None, None, None, None)]))
+    out = _observe_batch(mem, [("a-0", f * 3, [0.0, 1.0, 0.5]), ("a-1", f, [0.0, 0.0, 0.0, 0.0])])
     assert not any(isinstance(r, InvalidInput) for r in out)
     np.testing.assert_array_equal(mem.node_pose(0), [0.0, 1.0, 0.0, 0.5])
 

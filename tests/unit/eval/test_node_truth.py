@@ -22,10 +22,11 @@ def _open(cfg, path) -> DGMem:
 def test_truth_is_kept_for_new_nodes_only_and_survives_reopening(cfg, tmp_path):
     f = orthogonal_features(3, DIM)
     mem = _open(cfg, tmp_path / "g.db")
-    r0 = mem.observe("a", f[0], (0.0, 0.0, 0.0), truth=(5.0, 6.0, 0.0, 1.0))
-    r1 = mem.observe("a", f[0], (0.1, 0.0, 0.0), 0, truth=(9.0, 9.0, 0.0, 0.0))  # same place
-    r2 = mem.observe("a", f[1], (3.0, 0.0, 0.0), 0, truth=(8.0, 6.0, 0.0, -1.0))
-    r3 = mem.observe("a", f[2], (6.0, 0.0, 0.0), 0)                              # no truth
+    r0 = mem.observe(mem.check("a", f[0], (0.0, 0.0, 0.0), truth=(5.0, 6.0, 0.0, 1.0)))
+    # same place
+    r1 = mem.observe(mem.check("a", f[0], (0.1, 0.0, 0.0), 0, truth=(9.0, 9.0, 0.0, 0.0)))
+    r2 = mem.observe(mem.check("a", f[1], (3.0, 0.0, 0.0), 0, truth=(8.0, 6.0, 0.0, -1.0)))
+    r3 = mem.observe(mem.check("a", f[2], (6.0, 0.0, 0.0), 0))  # no truth
     assert r0.new_node and not r1.new_node and r2.new_node and r3.new_node
     assert mem.node_truth(r0.node) == (5.0, 6.0, 0.0, 1.0)     # not overwritten by r1
     assert mem.node_truth(r2.node) == (8.0, 6.0, 0.0, -1.0)
@@ -57,7 +58,7 @@ def test_a_graph_written_before_node_truth_opens_and_takes_truth(cfg, tmp_path):
                                 ).fetchone()
     mem = DGMem(c, enc, None, SqliteStore(db, enc.name, enc.dim, c.commit_interval_s))
     f = orthogonal_features(1, enc.dim, seed=7)[0]
-    r = mem.observe("z", f, (500.0, 500.0, 0.0), truth=(1.0, 2.0, 0.0, 0.5))
+    r = mem.observe(mem.check("z", f, (500.0, 500.0, 0.0), truth=(1.0, 2.0, 0.0, 0.5)))
     assert r.new_node and r.node == n
     mem.close()
     mem = DGMem(c, enc, None, SqliteStore(db, enc.name, enc.dim, c.commit_interval_s))

@@ -34,7 +34,7 @@ def main(path: str) -> None:
     while True:
         x += 0.4                                    # walk on: a new place every few steps
         f = rng.standard_normal(DIM).astype(np.float32)
-        mem.observe("w", f / np.linalg.norm(f), (x, 0.0, 0.0), 0)
+        mem.observe(mem.check("w", f / np.linalg.norm(f), (x, 0.0, 0.0), 0))
         now = time.monotonic()
         if now - last > 0.02:
             print(f"{now:.4f} {mem.graph.n} {len(mem.graph.edges)}", flush=True)

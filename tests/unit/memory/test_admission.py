@@ -60,11 +60,11 @@ def _open_segment(robot, gt, scorer, d_c, length=1.5):
 def test_a_the_same_place_and_view_adds_nothing(house, mem, scorer, mcfg):
     robot, gt = house
     x, y, yaw = _open_segment(robot, gt, scorer, mcfg.d_c)
-    first = mem.observe("a", robot.render_at(x, y, yaw), (x, y, yaw))
+    first = mem.observe(mem.check("a", robot.render_at(x, y, yaw), (x, y, yaw)))
     assert first.new_node and mem.graph.n == 1
-    again = mem.observe("a", robot.render_at(x, y, yaw), (x, y, yaw))
-    nudged = mem.observe("a", robot.render_at(x + 0.05, y - 0.03, yaw + math.radians(4)),
-                         (x + 0.05, y - 0.03, yaw + math.radians(4)))
+    again = mem.observe(mem.check("a", robot.render_at(x, y, yaw), (x, y, yaw)))
+    nudged = mem.observe(mem.check("a", robot.render_at(x + 0.05, y - 0.03, yaw + math.radians(4)),
+                         (x + 0.05, y - 0.03, yaw + math.radians(4))))
     assert not again.new_node and not nudged.new_node
     assert again.node == nudged.node == first.node and mem.graph.n == 1
 
@@ -73,8 +73,8 @@ def test_b_a_view_one_and_a_half_metres_on_adds_a_node(house, mem, scorer, mcfg)
     robot, gt = house
     x, y, yaw = _open_segment(robot, gt, scorer, mcfg.d_c)
     x1, y1 = x + 1.5 * math.cos(yaw), y + 1.5 * math.sin(yaw)
-    a = mem.observe("a", robot.render_at(x, y, yaw), (x, y, yaw))
-    b = mem.observe("a", robot.render_at(x1, y1, yaw), (x1, y1, yaw), action=0)
+    a = mem.observe(mem.check("a", robot.render_at(x, y, yaw), (x, y, yaw)))
+    b = mem.observe(mem.check("a", robot.render_at(x1, y1, yaw), (x1, y1, yaw), action=0))
     assert a.new_node and b.new_node and b.node != a.node and mem.graph.n == 2
     assert b.edge == (a.node, b.node), "moving between the two places created their edge"
 
@@ -82,12 +82,13 @@ def test_b_a_view_one_and_a_half_metres_on_adds_a_node(house, mem, scorer, mcfg)
 def test_c_turning_around_in_place_adds_a_node_for_the_new_view(house, mem, scorer, mcfg):
     robot, gt = house
     x, y, yaw = _open_segment(robot, gt, scorer, mcfg.d_c)
-    a = mem.observe("a", robot.render_at(x, y, yaw), (x, y, yaw))
-    back = mem.observe("a", robot.render_at(x, y, yaw + math.pi), (x, y, yaw + math.pi), 1)
+    a = mem.observe(mem.check("a", robot.render_at(x, y, yaw), (x, y, yaw)))
+    back = mem.observe(mem.check("a", robot.render_at(x, y, yaw + math.pi),
+                                 (x, y, yaw + math.pi), 1))
     assert back.new_node and mem.graph.n == 2
     assert float(a.feature @ back.feature) < -mcfg.d_s, "the two views are not alike"
     # ...and facing the first way again is the first node, not a third one
-    again = mem.observe("a", robot.render_at(x, y, yaw), (x, y, yaw), 1)
+    again = mem.observe(mem.check("a", robot.render_at(x, y, yaw), (x, y, yaw), 1))
     assert not again.new_node and again.node == a.node
 
 
@@ -119,8 +120,8 @@ def test_d_rooms_either_side_of_a_wall_get_separate_nodes(house, mem, scorer, mc
     robot, _ = house
     (pa, va), (pb, vb), yaw = _rooms_either_side_of_a_wall(robot, scorer, mcfg.d_c)
     assert math.dist(pa, pb) < mcfg.d_e, "close in pose: the pose test alone would merge them"
-    ra = mem.observe("a", va, (*pa, yaw))
-    rb = mem.observe("b", vb, (*pb, yaw))
+    ra = mem.observe(mem.check("a", va, (*pa, yaw)))
+    rb = mem.observe(mem.check("b", vb, (*pb, yaw)))
     assert ra.new_node and rb.new_node and mem.graph.n == 2
     # a second look from each side localizes to its own room's node
     for (x, y), want in ((pa, ra.node), (pb, rb.node)):

@@ -7,6 +7,7 @@ import pytest
 
 from dgmem.common.graphview import GraphView
 from dgmem.services.memory.errors import UnknownNode
+from dgmem.services.memory.record import Reading
 from tests.unit.memory.conftest import feature_mem, orthogonal_features
 
 
@@ -14,7 +15,7 @@ def test_localize_with_and_without_a_pose_changes_nothing(cfg):
     mem = feature_mem(cfg)
     f = orthogonal_features(4, 16)
     for k in range(3):
-        mem.observe("a", f[k], (2.0 * k, 0.0, 0.0), 0)
+        mem.observe(mem.check("a", f[k], (2.0 * k, 0.0, 0.0), 0))
     n, edges = mem.graph.n, dict(mem.graph.edges)
     noisy = f[1] + 0.05 * orthogonal_features(5, 16)[4]
     noisy /= np.linalg.norm(noisy)
@@ -29,8 +30,8 @@ def test_localize_with_and_without_a_pose_changes_nothing(cfg):
 def test_node_access_and_graph_view(cfg):
     mem = feature_mem(cfg)
     f = orthogonal_features(2, 16)
-    mem.observe("a", f[0], (0.0, 0.0, 0.0))
-    mem.observe("a", f[1], (3.0, 1.0, 0.5), 0)
+    mem.observe(mem.check("a", f[0], (0.0, 0.0, 0.0)))
+    mem.observe(mem.check("a", f[1], (3.0, 1.0, 0.5), 0))
     assert isinstance(mem, GraphView)
     ids, feats = mem.node_features()
     assert ids.tolist() == [0, 1] and np.array_equal(feats, f)
@@ -58,7 +59,7 @@ def test_visual_search_switches_to_hnsw_beyond_the_threshold(cfg):
     assert np.mean(np.array(got) == exact) >= 0.95
     # nodes admitted after the index was built are found too
     new = orthogonal_features(1, 32, seed=7)[0]
-    mem.observe("a", new, (500.0, 0.0, 0.0))
+    mem.observe(mem.check("a", new, (500.0, 0.0, 0.0)))
     assert mem.localize_image(new).node == 2000
 
 
@@ -72,13 +73,14 @@ def test_a_node_keeps_the_view_its_actor_sent_beside_the_feature(cfg):
     view[:, :24] = (200, 30, 30)
     ok, enc = cv2.imencode(".jpg", view)
     jpeg = enc.tobytes()
-    mem.observe("a", f[0], (0.0, 0.0, 0.0), image=jpeg)
-    mem.observe("a", f[1], (3.0, 0.0, 0.0), 0, image=b"\xff\xd8 not a jpeg")
+    mem.observe(mem.check("a", f[0], (0.0, 0.0, 0.0), image=jpeg))
+    mem.observe(mem.check("a", f[1], (3.0, 0.0, 0.0), 0, image=b"\xff\xd8 not a jpeg"))
     assert mem.graph.images[0] == jpeg
     got = mem.node_image(0)
     assert got is not None and got.shape == (32, 48, 3)
     assert mem.node_image(1) is None and mem.counts["node_images_refused"] == 1
-    out = list(mem.observe_batch([("b-0", f[2], (6.0, 0.0, 0.0, 0.0), None, None, None, jpeg),
-                                  ("b-1", f[3], (9.0, 0.0, 0.0, 0.0), None, None, None, None)]))
+    out = [mem.observe(o) for o in mem.check_batch([  # type: ignore[arg-type]
+        Reading("b-0", f[2], (6.0, 0.0, 0.0, 0.0), image=jpeg),
+        Reading("b-1", f[3], (9.0, 0.0, 0.0, 0.0))])]
     assert [r.node for r in out] == [2, 3]                            # type: ignore[union-attr]
     assert mem.graph.images[2] == jpeg and mem.graph.images[3] is None

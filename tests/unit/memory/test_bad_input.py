@@ -18,7 +18,7 @@ def _snapshot(mem: DGMem):
     g = mem.graph
     return (g.n, g.features[:g.n].copy(), g.poses[:g.n].copy(), g.visits[:g.n].copy(),
             {k: e.count for k, e in g.edges.items()},
-            {a: (s.node, s.steps, s.best_d) for a, s in mem.actors.items()},
+            {a: (s.trail.node, s.trail.steps, s.trail.best_d) for a, s in mem.actors.slots()},
             dict(mem.counts))
 
 
@@ -32,7 +32,7 @@ def fmem(cfg):
     mem = feature_mem(cfg)
     f = orthogonal_features(3, 16)
     for k in range(3):
-        mem.observe("a", f[k], (2.0 * k, 0.0, 0.0), 0)
+        mem.observe(mem.check("a", f[k], (2.0 * k, 0.0, 0.0), 0))
     return mem
 
 
@@ -42,7 +42,7 @@ def fmem(cfg):
 def test_bad_poses(fmem, pose, match):
     before = _snapshot(fmem)
     with pytest.raises(BadPose, match=match):
-        fmem.observe("a", orthogonal_features(4, 16)[3], pose, 0)
+        fmem.observe(fmem.check("a", orthogonal_features(4, 16)[3], pose, 0))
     assert _same(before, _snapshot(fmem))
     assert fmem.stats()["rejected"] == {"pose": 1}
 
@@ -53,7 +53,7 @@ def test_bad_poses(fmem, pose, match):
 def test_bad_features(fmem, feature, match):
     before = _snapshot(fmem)
     with pytest.raises(BadFeature, match=match):
-        fmem.observe("a", feature, (1.0, 0.0, 0.0), 0)
+        fmem.observe(fmem.check("a", feature, (1.0, 0.0, 0.0), 0))
     assert _same(before, _snapshot(fmem))
     assert fmem.stats()["rejected"] == {"feature": 1}
 
@@ -68,10 +68,10 @@ def test_bad_features(fmem, feature, match):
 def test_bad_images(cfg, encoder, scorer, image, match):
     mem = DGMem(cfg.memory, encoder, scorer)
     ok = np.random.default_rng(0).integers(0, 255, (64, 64, 3), dtype=np.uint8)
-    mem.observe("a", ok, (0.0, 0.0, 0.0), score=5.0)
+    mem.observe(mem.check("a", ok, (0.0, 0.0, 0.0), score=5.0))
     before = _snapshot(mem)
     with pytest.raises(BadImage, match=match):
-        mem.observe("a", image, (0.0, 0.0, 0.0), 0)
+        mem.observe(mem.check("a", image, (0.0, 0.0, 0.0), 0))
     assert _same(before, _snapshot(mem))
     assert mem.stats()["rejected"] == {"image": 1}
 
@@ -81,18 +81,18 @@ def test_bad_actions_and_scores(fmem):
     f = orthogonal_features(4, 16)[3]
     for action in (3, -1, 1.0, True, "left"):
         with pytest.raises(BadAction, match="invalid action"):
-            fmem.observe("a", f, (1.0, 0.0, 0.0), action)
+            fmem.observe(fmem.check("a", f, (1.0, 0.0, 0.0), action))
     with pytest.raises(InvalidInput, match="score must be finite"):
-        fmem.observe("a", f, (1.0, 0.0, 0.0), 0, score=NAN)
+        fmem.observe(fmem.check("a", f, (1.0, 0.0, 0.0), 0, score=NAN))
     assert _same(before, _snapshot(fmem))
     assert fmem.stats()["rejected"] == {"action": 5, "other": 1}
     # ...and good input still works afterwards
-    assert fmem.observe("a", f, (8.0, 0.0, 0.0), 0).new_node
+    assert fmem.observe(fmem.check("a", f, (8.0, 0.0, 0.0), 0)).new_node
 
 
 def test_every_rejection_is_an_invalid_input_for_the_service_to_log_and_drop(fmem):
     # the memory service catches InvalidInput, logs and counts it, and keeps running
     for args in (((NAN, 0, 0), np.ones(16)), ((0, 0, 0), np.ones(3)), ((0, 0, 0), b"")):
         with pytest.raises(InvalidInput):
-            fmem.observe("a", args[1], args[0])
+            fmem.observe(fmem.check("a", args[1], args[0]))
     assert sum(fmem.stats()["rejected"].values()) == 3

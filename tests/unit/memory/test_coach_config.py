@@ -118,11 +118,11 @@ def test_odometry_labels_replace_a_random_walks_actions_with_progress_toward_its
 def test_a_kept_subgoal_holds_until_reached_timed_out_or_the_goal_changes(cfg):
     from types import SimpleNamespace
 
-    from dgmem.services.memory.coach import _ActorTrack
+    from dgmem.services.memory.actors import CoachTrack
     coach = Coach.from_config(feature_mem(cfg), with_overrides(cfg, coach={"subgoal_timeout": 5}))
     _walk(coach, 4)                                   # nodes to aim at
     node = next(iter(coach.mem.graph.edges.values())).b
-    tr = _ActorTrack()
+    tr = CoachTrack(cfg.coach.hindsight_k)
     tr.subgoal, tr.steps_on_subgoal = node, 2
     elsewhere = SimpleNamespace(node=-1)
     assert coach._keep_subgoal(tr, elsewhere, changed=False)

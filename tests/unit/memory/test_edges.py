@@ -102,10 +102,10 @@ def test_dgmem_prunes_periodically_and_tells_the_store(cfg):
     assert len(route) == 50
     node_of = {}
     for k in route[:49]:
-        node_of[k] = mem.observe("a", f[k], poses[k], 0).node
+        node_of[k] = mem.observe(mem.check("a", f[k], poses[k], 0)).node
     shortcut = tuple(sorted((node_of[0], node_of[2])))
     assert shortcut in mem.graph.edges and mem.stats()["pruned"] == 0
-    mem.observe("a", f[route[49]], poses[route[49]], 0)         # the 50th observation
+    mem.observe(mem.check("a", f[route[49]], poses[route[49]], 0))         # the 50th observation
     assert deleted == [shortcut] and shortcut not in mem.graph.edges
     assert mem.stats()["pruned"] == 1 and len(mem.graph.edges) == 2
 
@@ -117,7 +117,7 @@ def test_actors_sharing_a_graph_keep_their_own_localization_and_edges(cfg):
     poses = np.array([(2.0 * k, 0.0, 0.0, 0.0) for k in range(12)])
 
     def walk(mem, order, actor):
-        return [mem.observe(actor, f[k], poses[k], 0).node for k in order]
+        return [mem.observe(mem.check(actor, f[k], poses[k], 0)).node for k in order]
 
     alone_a, alone_b = feature_mem(cfg), feature_mem(cfg)
     for m in (alone_a, alone_b):
@@ -129,8 +129,8 @@ def test_actors_sharing_a_graph_keep_their_own_localization_and_edges(cfg):
     shared.bulk_load(f, poses)
     got_a, got_b = [], []
     for ka, kb in zip(a_order, b_order):
-        got_a.append(shared.observe("a", f[ka], poses[ka], 0).node)
-        got_b.append(shared.observe("b", f[kb], poses[kb], 0).node)
+        got_a.append(shared.observe(shared.check("a", f[ka], poses[ka], 0)).node)
+        got_b.append(shared.observe(shared.check("b", f[kb], poses[kb], 0)).node)
     assert got_a == solo_a == a_order and got_b == solo_b == b_order
     assert shared.actor_node("a") == 5 and shared.actor_node("b") == 6
     assert set(shared.graph.edges) == set(alone_a.graph.edges) | set(alone_b.graph.edges)
@@ -143,10 +143,10 @@ def test_feature_poor_views_take_no_part_in_graph_iteration_but_stay_in_trajecto
     mem = feature_mem(cfg)
     f = orthogonal_features(3, 16)
     d_c = mem.cfg.d_c
-    a = mem.observe("a", f[0], (0.0, 0.0, 0.0), None, score=d_c + 1)
-    blank = mem.observe("a", f[1], (0.4, 0.0, 0.0), 0, score=d_c - 1)   # a wall close-up
-    blank2 = mem.observe("a", f[1], (3.0, 0.0, 0.0), 0, score=0.0)     # far, still rejected
-    b = mem.observe("a", f[2], (3.0, 0.0, 0.0), 1, score=d_c)
+    a = mem.observe(mem.check("a", f[0], (0.0, 0.0, 0.0), None, score=d_c + 1))
+    blank = mem.observe(mem.check("a", f[1], (0.4, 0.0, 0.0), 0, score=d_c - 1))   # a wall close-up
+    blank2 = mem.observe(mem.check("a", f[1], (3.0, 0.0, 0.0), 0, score=0.0))  # far, still rejected
+    b = mem.observe(mem.check("a", f[2], (3.0, 0.0, 0.0), 1, score=d_c))
     assert a.new_node and not blank.new_node and not blank2.new_node and b.new_node
     assert not blank.passed and blank.node == a.node == blank2.node, "localization stays"
     assert mem.graph.n == 2 and mem.stats()["semantic_rejects"] == 2
@@ -158,11 +158,11 @@ def test_feature_poor_views_take_no_part_in_graph_iteration_but_stay_in_trajecto
 def test_a_trajectory_starts_where_the_actor_best_matched_node_i(cfg):
     mem = feature_mem(cfg)
     f = orthogonal_features(2, 16)
-    mem.observe("x", f[0], (0.0, 0.0, 0.0))                  # another actor made node 0
-    mem.observe("a", f[0], (0.6, 0.0, 0.0))                  # a localizes at 0, D = 0.4
-    mem.observe("a", f[0], (0.2, 0.0, 0.0), 0)               # closer, D = 0.0: start here
-    mem.observe("a", f[0], (0.6, 0.0, 0.0), 1)               # farther again: no restart
-    b = mem.observe("a", f[1], (2.0, 0.0, 0.0), 0)           # node 1
+    mem.observe(mem.check("x", f[0], (0.0, 0.0, 0.0)))                  # another actor made node 0
+    mem.observe(mem.check("a", f[0], (0.6, 0.0, 0.0)))                  # a localizes at 0, D = 0.4
+    mem.observe(mem.check("a", f[0], (0.2, 0.0, 0.0), 0))  # closer, D = 0.0: start here
+    mem.observe(mem.check("a", f[0], (0.6, 0.0, 0.0), 1))               # farther again: no restart
+    b = mem.observe(mem.check("a", f[1], (2.0, 0.0, 0.0), 0))           # node 1
     t = mem.edge(0, b.node).traj
     assert t.actions.tolist() == [1, 0] and np.allclose(t.poses[0, :2], (0.2, 0.0))
 
@@ -170,11 +170,11 @@ def test_a_trajectory_starts_where_the_actor_best_matched_node_i(cfg):
 def test_trajectories_longer_than_max_traj_len_are_not_stored(cfg):
     mem = feature_mem(cfg, max_traj_len=3)
     f = orthogonal_features(2, 16)
-    mem.observe("a", f[0], (0.0, 0.0, 0.0))
+    mem.observe(mem.check("a", f[0], (0.0, 0.0, 0.0)))
     for x in (0.15, 0.3, 0.45, 0.6):                          # drifting away, same view
-        mem.observe("a", f[0], (x, 0.0, 0.0), 0)
-    r = mem.observe("a", f[1], (2.0, 0.0, 0.0), 0)            # 5 actions > max_traj_len
+        mem.observe(mem.check("a", f[0], (x, 0.0, 0.0), 0))
+    r = mem.observe(mem.check("a", f[1], (2.0, 0.0, 0.0), 0))            # 5 actions > max_traj_len
     e = mem.edge(0, r.node)
     assert e.count == 1 and e.traj is None
-    mem.observe("a", f[0], (0.0, 0.0, 0.0), 2)                # back in one step: stored
+    mem.observe(mem.check("a", f[0], (0.0, 0.0, 0.0), 2))                # back in one step: stored
     assert e.count == 2 and e.traj.length == 1 and (e.traj.src, e.traj.dst) == (r.node, 0)

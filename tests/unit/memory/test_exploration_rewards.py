@@ -20,7 +20,7 @@ def chain(cfg):
     f = orthogonal_features(6, 16)
     poses = [(2.0 * k, 0.0, 0.0) for k in range(5)]
     for k in [0, 1, 2, 3, 4, 3, 2, 1, 0]:
-        mem.observe("a", f[k], poses[k], 0)
+        mem.observe(mem.check("a", f[k], poses[k], 0))
     assert mem.graph.n == 5 and set(mem.graph.edges) == {(0, 1), (1, 2), (2, 3), (3, 4)}
     return mem, f, poses
 
@@ -29,7 +29,7 @@ def test_rewards_equal_hand_computed_values(chain):
     mem, f, poses = chain
 
     def step(k, feature=None):
-        res = mem.observe("a", f[k] if feature is None else feature, poses[k], 0)
+        res = mem.observe(mem.check("a", f[k] if feature is None else feature, poses[k], 0))
         return mem.reward("a", res)
 
     mem.set_goal("a", 4)                               # the actor stands at node 0
@@ -49,7 +49,7 @@ def test_rewards_equal_hand_computed_values(chain):
 def test_arrival_needs_the_goal_view_not_just_the_goal_node(chain):
     mem, f, poses = chain
     mem.set_goal("a", 1, goal_feature=f[5])            # a goal image unlike node 1's view
-    res = mem.observe("a", f[1], poses[1], 0)
+    res = mem.observe(mem.check("a", f[1], poses[1], 0))
     assert res.node == 1
     r = mem.reward("a", res)
     assert r.success == 0.0 and not r.arrived and r.distance == pytest.approx(ALPHA)
@@ -59,10 +59,10 @@ def test_distance_reward_is_zero_without_a_path(chain):
     mem, f, poses = chain
     (island,) = mem.bulk_load(f[5:6], np.array([[50.0, 0.0, 0.0, 0.0]]))
     mem.set_goal("a", int(island))
-    r = mem.reward("a", mem.observe("a", f[1], poses[1], 0))
+    r = mem.reward("a", mem.observe(mem.check("a", f[1], poses[1], 0)))
     assert r.distance == 0.0 and r.novelty == C
     with pytest.raises(InvalidInput, match="no goal"):
-        mem.reward("nobody", mem.observe("nobody", f[1], poses[1], 0))
+        mem.reward("nobody", mem.observe(mem.check("nobody", f[1], poses[1], 0)))
 
 
 def test_paths_and_next_subgoal(chain):

@@ -33,8 +33,8 @@ def _build(mem: DGMem) -> None:
     f = orthogonal_features(6, DIM)
     places = [(2.0 * k, 0.0, 0.0) for k in range(5)]
     for k in [0, 1, 2, 3, 4, 3, 2, 1, 0, 1]:
-        mem.observe("a", f[k], places[k], 1 if k % 2 else 0)
-    mem.observe("b", f[5], (0.0, 3.0, 0.5), None)       # a second actor's node, no edge yet
+        mem.observe(mem.check("a", f[k], places[k], 1 if k % 2 else 0))
+    mem.observe(mem.check("b", f[5], (0.0, 3.0, 0.5), None))  # a second actor's node, no edge yet
     mem.bulk_load(orthogonal_features(2, DIM, seed=3), np.array([[9.0, 9, 0, 1], [9, 11, 0, 2]]))
     mem.graph.remove_edge(0, 1)                         # as pruning does
     mem.store.delete_edge((0, 1))
@@ -67,7 +67,7 @@ def test_round_trip_keeps_nodes_edges_trajectories_and_counts(cfg, tmp_path):
     _same_graph(mem, again)
     assert any(e.traj is not None for e in again.graph.edges.values())
     assert (0, 1) not in again.graph.edges
-    again.observe("a", orthogonal_features(7, DIM, seed=9)[6], (20.0, 0.0, 0.0), 0)
+    again.observe(again.check("a", orthogonal_features(7, DIM, seed=9)[6], (20.0, 0.0, 0.0), 0))
     assert again.graph.n == mem.graph.n + 1, "ids continue after reopening"
     again.close()
     third = _open(cfg, path)
@@ -80,7 +80,7 @@ def test_node_images_are_stored_as_jpeg(cfg, tmp_path, encoder, scorer, mcfg):
     mem = DGMem(mcfg, encoder, scorer, SqliteStore(path, encoder.name, encoder.dim))
     rng = np.random.default_rng(0)
     img = np.kron(rng.integers(0, 255, (8, 8, 3)), np.ones((8, 8, 1))).astype(np.uint8)
-    res = mem.observe("a", img, (0.0, 0.0, 0.0), score=5.0)
+    res = mem.observe(mem.check("a", img, (0.0, 0.0, 0.0), score=5.0))
     assert res.new_node
     mem.close()
     back = DGMem(mcfg, encoder, scorer, SqliteStore(path, encoder.name, encoder.dim))
@@ -95,8 +95,8 @@ def test_changes_are_committed_within_the_commit_interval(cfg, tmp_path):
     path = tmp_path / "live.db"
     mem = _open(cfg, path, commit_interval_s=1.0)
     f = orthogonal_features(2, DIM)
-    mem.observe("a", f[0], (0.0, 0.0, 0.0), None)
-    mem.observe("a", f[1], (3.0, 0.0, 0.0), 0)
+    mem.observe(mem.check("a", f[0], (0.0, 0.0, 0.0), None))
+    mem.observe(mem.check("a", f[1], (3.0, 0.0, 0.0), 0))
     t0 = time.monotonic()
     reader = sqlite3.connect(path)
     while True:
@@ -147,7 +147,7 @@ def test_a_kill_9_of_the_writer_loses_at_most_the_last_second(tmp_path):
 
 def _dgmem_file(cfg, path):
     mem = _open(cfg, path)
-    mem.observe("a", orthogonal_features(1, DIM)[0], (0.0, 0.0, 0.0), None)
+    mem.observe(mem.check("a", orthogonal_features(1, DIM)[0], (0.0, 0.0, 0.0), None))
     mem.close()
 
 

@@ -14,14 +14,19 @@ FACING_AWAY = np.array([0.0, 0.0, 0.0, np.pi])
 
 
 def _trust(limit: int = 3, steps: int = 30) -> EdgeTrust:
-    return EdgeTrust(limit, steps, 45.0)
+    t = EdgeTrust(limit, steps, 45.0)
+    t.visits = {}      # type: ignore[attr-defined]   # each actor's Visit, as its slot keeps it
+    return t
 
 
 def _step(t: EdgeTrust, *, at=SRC, aimed=DST, now=SRC, walked=None, bump=False,  # noqa: ANN001
           pose=FACING_J, actor="a"):
     edges = {(SRC, DST), (SRC, OTHER)}
-    return t.step(actor, at, aimed, now, walked, bump, pose,
-                  lambda a, b: (min(a, b), max(a, b)) in edges, POSES.__getitem__)
+    visits = t.visits      # type: ignore[attr-defined]
+    visits[actor], out = t.step(visits.get(actor), at, aimed, now, walked, bump, pose,
+                                lambda a, b: (min(a, b), max(a, b)) in edges,
+                                POSES.__getitem__)
+    return out
 
 
 def _visit_and_bump(t: EdgeTrust, bumps: int = 1) -> list:
@@ -133,7 +138,7 @@ def test_with_bump_any_a_bump_counts_against_every_edge_it_faced_planned_or_not(
     edge the robot faced away from is not blamed."""
     def run(bump_any: bool) -> EdgeTrust:
         t = EdgeTrust(1, 30, 45.0, bump_any=bump_any)
-        t.step("a", SRC, -1, SRC, None, True, FACING_J, lambda a, b: True,
+        t.step(None, SRC, -1, SRC, None, True, FACING_J, lambda a, b: True,
                POSES.__getitem__, lambda i: [DST, OTHER])
         return t
     assert run(False).failures == 0

@@ -47,7 +47,7 @@ def _run(preset: str, tau: float) -> Run:
     mem = DGMem(cfg.memory, make_encoder(cfg.memory), make_scorer(cfg.memory))
     results, node_true, nodes_at = [], {}, []
     for k, s in enumerate(w.walk.steps):
-        r = mem.observe("walker", s.obs.image, s.obs.pose, s.action)
+        r = mem.observe(mem.check("walker", s.obs.image, s.obs.pose, s.action))
         if r.new_node:
             node_true[r.node] = s.true
         results.append(r)
