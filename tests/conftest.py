@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dgmem.common.config import Config, load_config, with_overrides
+from dgmem.common.config import with_overrides
+from dgmem.ops.config import FullConfig, load_full_config
 
 # One intra-op thread, as every dgmem process uses: on 2 shared cores, torch's default thread
 # pool spins against the other processes and can make a small update 20x slower.
@@ -13,10 +14,10 @@ torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")
-def cfg() -> Config:
-    return load_config()
+def cfg() -> FullConfig:
+    return load_full_config()
 
 
-def sim_cfg(cfg: Config, **sim):
+def sim_cfg(cfg: FullConfig, **sim):
     """The default config with some [sim] fields replaced."""
     return with_overrides(cfg, sim=sim)

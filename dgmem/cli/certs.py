@@ -37,15 +37,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_certs(args: argparse.Namespace) -> int:
-    from dgmem.common.config import load_config
     from dgmem.ops.certs import issue
+    from dgmem.ops.config import load_full_config
     actors, robots = _list(args.actors), _list(args.robots)
     robot_keys = _list(args.robot_keys)
     if robots and not robot_keys:
         raise InvalidInput("--robots needs --robot-keys (the key expressions of their topics)")
     got = issue(Path(args.out), actors, robots, _list(args.hosts), days=args.days,
                 passwords=args.passwords, robot_keys=robot_keys)
-    load_config(got.config)            # what we wrote loads (and passes the range checks)
+    load_full_config(got.config)            # what we wrote loads (and passes the range checks)
     print(json.dumps({"out": str(got.out), "ca_reused": got.reused_ca,
                       "identities": list(got.identities), "config": str(got.config)}))
     return 0

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from dgmem.cli.options import EXIT_FAILURE, add_config_args
-from dgmem.common.config import load_config
 from dgmem.common.errors import InvalidInput
+from dgmem.ops.config import load_full_config
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -75,7 +75,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         ppo_lr_of,
     )
     from dgmem.services.actor.sim.presets import get_preset
-    cfg = load_config(args.config, args.set, profiles=[PROFILE, QUICK_PROFILE] if args.quick
+    cfg = load_full_config(args.config, args.set, profiles=[PROFILE, QUICK_PROFILE] if args.quick
                      else [PROFILE])
     x = cfg.experiment
     if args.which == "lifelong":

@@ -9,8 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from dgmem.cli.options import add_config_args, config_from
-from dgmem.common.config import Config, load_config, with_overrides
+from dgmem.common.config import Config, with_overrides
 from dgmem.common.errors import InvalidInput
+from dgmem.ops.config import load_full_config
 from dgmem.services.actor.sim.presets import scene_config
 
 
@@ -113,7 +114,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.probe is not None:
         return _cmd_probe(args)
     if args.scene is not None and args.scene != "gridworld":
-        scene_config(load_config(), args.scene, None)     # one-line error for a bad name
+        scene_config(load_full_config(), args.scene, None)     # one-line error for a bad name
     from dgmem.evaluation.evaluate import evaluate, read_goal_image
     from dgmem.navigation.oracle import parse_oracles
     oracles = parse_oracles(args.oracle)              # a bad name: one line, exit 2

@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from dgmem.common.config import Config, load_config, with_overrides
+from dgmem.common.config import with_overrides
 from dgmem.common.keys import check_name
+from dgmem.ops.config import FullConfig, load_full_config
 
 EXIT_FAILURE = 1
 """A command that started and then failed (:class:`~dgmem.common.errors.RuntimeFailure`)."""
@@ -35,12 +36,12 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
                    help="override one config value (repeatable)")
 
 
-def config_from(args: argparse.Namespace) -> Config:
+def config_from(args: argparse.Namespace) -> FullConfig:
     """The config that ``--config`` and ``--set`` resolve to."""
-    return load_config(args.config, args.set)
+    return load_full_config(args.config, args.set)
 
 
-def stack_config(args: argparse.Namespace) -> Config:
+def stack_config(args: argparse.Namespace) -> FullConfig:
     """The config of a command that talks to a stack: ``--namespace`` overrides
     ``transport.namespace`` when given."""
     cfg = config_from(args)

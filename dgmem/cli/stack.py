@@ -103,9 +103,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     """``dgmem view``: the live view in the foreground, joining a running stack's router as
     a read-only client (it publishes nothing on the stack). A router that is not there or a
     port that is taken is one line and exit 2."""
-    from dgmem.common.config import load_config
     from dgmem.common.errors import TransportError
     from dgmem.common.transport import router_reachable
+    from dgmem.ops.config import load_full_config
     base = args.config
     if args.run_dir is not None:
         saved = Path(args.run_dir) / "config.toml"
@@ -114,7 +114,7 @@ def cmd_view(args: argparse.Namespace) -> int:
                                f"directory of dgmem up)")
         if base is None:
             base = str(saved)
-    cfg = load_config(base, args.set)
+    cfg = load_full_config(base, args.set)
     if args.namespace:
         cfg = with_overrides(cfg, transport={"namespace": check_name(args.namespace,
                                                                      "namespace")})

@@ -22,13 +22,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dgmem.common.config import Config, SimChange, load_config, with_overrides
+from dgmem.common.config import Config, SimChange, with_overrides
 from dgmem.common.errors import InvalidInput
 from dgmem.models.policy import PolicyNet, policy_for
 from dgmem.models.weights import apply_weights, read_metadata
 from dgmem.navigation.episodes import draw_episodes
 from dgmem.navigation.metrics import EpisodeResult, intervals, summarize
 from dgmem.navigation.navigator import Navigator
+from dgmem.ops.config import load_full_config
 from dgmem.services.memory.dgmem import DGMem
 
 
@@ -84,7 +85,7 @@ def load_run(run_dir: Path, overrides: list[str] | tuple[str, ...] = ()
         if not (run_dir / name).is_file():
             raise RunDirError(f"run directory {run_dir} has no {name} (train it first: "
                               f"dgmem train --run-dir {run_dir} ...)")
-    cfg = load_config(run_dir / "config.toml", overrides)
+    cfg = load_full_config(run_dir / "config.toml", overrides)
     from dgmem.common.runs import run_scene
     from dgmem.services.memory.runs import open_memory
     scene = run_scene(cfg, run_dir)

@@ -58,12 +58,13 @@ from foxglove.messages import CompressedImage, FrameTransforms, PoseInFrame, Sce
 from mcap.writer import Writer
 
 from dgmem.common import heartbeat, keys, wire
-from dgmem.common.config import Config, load_config
+from dgmem.common.config import Config
 from dgmem.common.errors import InvalidInput
 from dgmem.common.imageheader import MAX_PIXELS, view_refusal
 from dgmem.common.messages import MESSAGES, Message, Obs, ObsBatch, describe, env_owner
 from dgmem.common.service import BadInput, run_main
 from dgmem.common.signals import stop_on_signals
+from dgmem.ops.config import load_full_config
 from dgmem.tools.live.scene import GraphModel, marker_update, pose_in_frame, stamp, transforms
 
 log = logging.getLogger("dgmem.recorder")
@@ -434,7 +435,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s",
                         stream=sys.stderr)
-    cfg = load_config(args.config, args.set)
+    cfg = load_full_config(args.config, args.set)
     if Path(args.out).is_dir():
         raise InvalidInput(f"--out {args.out!r} is a directory; give a file name")
     run(cfg, args.out, args.namespace, args.connect)

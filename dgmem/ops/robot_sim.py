@@ -26,9 +26,10 @@ import uuid
 import cv2
 import zenoh
 
-from dgmem.common.config import Config, load_config, with_overrides
+from dgmem.common.config import Config, with_overrides
 from dgmem.common.errors import DgmemError
 from dgmem.common.transport import open_client
+from dgmem.ops.config import load_full_config
 from dgmem.services.actor.robots import ros2
 from dgmem.services.actor.robots.adapter import parse_rmw_zenoh_attachment, rmw_zenoh_attachment
 from dgmem.services.actor.robots.driver import DriverCore
@@ -226,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="override one config value (repeatable)")
     a = ap.parse_args(argv)
     try:
-        cfg = load_config(a.config, a.set)
+        cfg = load_full_config(a.config, a.set)
         if a.preset:
             cfg = with_overrides(cfg, sim={"preset": a.preset})
         return run(cfg, a.robot_key, a.bridge if a.ros2 else "native", a.image, a.connect,

@@ -14,11 +14,11 @@ import threading
 import zenoh
 
 from dgmem.common import heartbeat
-from dgmem.common.config import load_config
 from dgmem.common.errors import DgmemError
 from dgmem.common.security import check_listen, endpoint_for
 from dgmem.common.signals import stop_on_signals
 from dgmem.common.transport import port_in_use, router_config
+from dgmem.ops.config import load_full_config
 
 
 def main() -> int:
@@ -30,7 +30,7 @@ def main() -> int:
                    help="allow listening beyond loopback without TLS")
     args = p.parse_args()
     try:
-        cfg = load_config(args.config, args.set)
+        cfg = load_full_config(args.config, args.set)
         endpoint = args.listen or cfg.transport.router
         check_listen(cfg.transport, endpoint, args.insecure)
         endpoint = endpoint_for(cfg.transport, endpoint)

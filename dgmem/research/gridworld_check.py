@@ -27,9 +27,10 @@ import cv2
 import numpy as np
 import torch
 
-from dgmem.common.config import Config, load_config
+from dgmem.common.config import Config
 from dgmem.common.messages import Segment
 from dgmem.navigation.metrics import EpisodeResult, summarize
+from dgmem.ops.config import load_full_config
 from dgmem.ops.progressbar import ProgressBar
 from dgmem.research.baselines.rnd import RND
 from dgmem.services.actor.sim.gridworld import FourRooms
@@ -42,7 +43,7 @@ def load_gridworld_config(path: str | Path | None = None,
                           overrides: Sequence[str] = ()) -> Config:
     """The check's config: the defaults, then ``GRIDWORLD_PROFILE``, then the user's file and
     ``--set`` overrides (which always win)."""
-    return load_config(path, overrides, profiles=[GRIDWORLD_PROFILE])
+    return load_full_config(path, overrides, profiles=[GRIDWORLD_PROFILE])
 
 
 def visit_stats(counts: np.ndarray) -> dict[str, float]:

@@ -135,11 +135,11 @@ def graph_over_map(run_dir: Path) -> np.ndarray | None:
     Poses are relative to the actors' common start (every simulated actor starts at the
     preset's spawn), so they are drawn through the spawn's transform.
     """
-    from dgmem.common.config import load_config
+    from dgmem.ops.config import load_full_config
     from dgmem.services.actor.sim.groundtruth import GroundTruth
     from dgmem.services.actor.sim.scene import open_scene
     from dgmem.tools.scene_show import map_image
-    cfg = load_config(run_dir / "config.toml").sim
+    cfg = load_full_config(run_dir / "config.toml").sim
     scene = open_scene(cfg.preset, cfg.seed, cfg.scene_file, cfg.renderer)
     try:
         if scene.spawn is None:

@@ -22,8 +22,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dgmem.common.config import load_config
 from dgmem.common.transport import free_port
+from dgmem.ops.config import load_full_config
 from dgmem.ops.graph_client import query
 from dgmem.tools.live.client import FoxgloveClient
 from tests.wait import wait_until
@@ -43,7 +43,7 @@ class Stack:
                  run_dir: Path) -> None:
         self.proc, self.url, self.sets, self.endpoint, self.run_dir = (proc, url, sets,
                                                                        endpoint, run_dir)
-        self.cfg = load_config(overrides=sets[1::2])
+        self.cfg = load_full_config(overrides=sets[1::2])
 
     def node_ids(self) -> set[int]:
         """The memory's nodes now, asked over Zenoh as ``dgmem graph nodes`` does."""

@@ -12,7 +12,7 @@ import threading
 from pathlib import Path
 
 from dgmem.common.bus import LocalBus
-from dgmem.common.config import load_config
+from dgmem.ops.config import load_full_config
 from dgmem.tools.live.client import FoxgloveClient
 from tests.wait import wait_until
 
@@ -21,7 +21,7 @@ def test_the_expected_robots_channels_exist_before_any_viewer_connects():
     """foxglove-sdk 0.30 advertises a channel created while a client is connected before it
     registers it for that client; channels the view declares before listening avoid that."""
     from dgmem.tools.live.view import LiveView
-    cfg = load_config(overrides=["sim.envs_per_actor=2", "live.map=false"])
+    cfg = load_full_config(overrides=["sim.envs_per_actor=2", "live.map=false"])
     view = LiveView(cfg, LocalBus(), port=0, actors=["actor0"], robots=["robot0"])
     try:
         c = FoxgloveClient(f"ws://127.0.0.1:{view.port}")
@@ -120,7 +120,7 @@ def test_the_house_map_is_built_again_when_an_actor_reports_a_change():
     from dgmem.tools.live.view import LiveView
     shut = SimChange(0, "close_door", "door:0", x=None, y=None, yaw_deg=None, width=None,
                      offset=None, size=None)
-    cfg = with_overrides(load_config(overrides=["sim.preset=studio"]), sim={"changes": [shut]})
+    cfg = with_overrides(load_full_config(overrides=["sim.preset=studio"]), sim={"changes": [shut]})
     bus = LocalBus()
     view = LiveView(cfg, bus, port=0, actors=[], robots=[])
     try:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from dgmem.common.config import default_config
+from dgmem.ops.config import default_full_config
 from tests.smoke.test_cli import assert_one_line_error, dgmem
 from tests.wait import wait_until
 
@@ -42,7 +42,7 @@ def test_explore_quick_writes_every_cell_renders_and_keeps_finished_cells(tmp_pa
     # the curiosity baseline's PPO ran at the PPO baselines' rate, and its row says so
     # ... and its optimizer did run at that rate (read from the optimizer, not the config)
     dp = json.loads(rows[0].read_text())
-    assert dp["ppo_lr"] == dp["lr_ran"] == default_config().experiment.ppo_lr
+    assert dp["ppo_lr"] == dp["lr_ran"] == default_full_config().experiment.ppo_lr
     # ... and it says what its policy did after each update: action shares, entropy, reward
     assert dp["policy"] and [p["steps"] for p in dp["policy"]][-1] == 256
     for p in dp["policy"]:

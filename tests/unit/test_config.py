@@ -11,8 +11,7 @@ import dgmem.common
 from dgmem.common.config import (
     DEFAULT_CONFIG_PATH,
     RENAMED,
-    SECTIONS,
-    VALIDATORS,
+    Config,
     config_docs,
     learner_config,
     load_config,
@@ -24,13 +23,14 @@ from dgmem.common.config import (
     with_overrides,
 )
 from dgmem.common.errors import ConfigError
+from dgmem.ops.config import FullConfig, load_full_config
 
 ROOT = Path(__file__).resolve().parents[2]
 OLD_RUN_CONFIG = ROOT / "tests" / "fixtures" / "v0_1_0" / "run" / "config.toml"
 
 
 def test_defaults_load_and_every_field_is_documented():
-    cfg = load_config()
+    cfg = load_full_config()
     docs = config_docs(cfg)
     assert docs, "config has fields"
     assert all(doc for _, _, doc in docs), [k for k, _, d in docs if not d]
@@ -41,15 +41,15 @@ def test_defaults_load_and_every_field_is_documented():
 
 
 def test_set_override_parses_toml_values():
-    cfg = load_config(overrides=["sim.width=96", "sim.preset=villa", "sim.odom_noise_tau=0.2"])
+    cfg = load_full_config(overrides=["sim.width=96", "sim.preset=villa", "sim.odom_noise_tau=0.2"])
     assert (cfg.sim.width, cfg.sim.preset, cfg.sim.odom_noise_tau) == (96, "villa", 0.2)
 
 
 def test_user_file_overlays_defaults(tmp_path: Path):
     f = tmp_path / "c.toml"
     f.write_text("[sim]\nheight = 32\n")
-    cfg = load_config(f)
-    assert cfg.sim.height == 32 and cfg.sim.width == load_config().sim.width
+    cfg = load_full_config(f)
+    assert cfg.sim.height == 32 and cfg.sim.width == load_full_config().sim.width
 
 
 def test_all_errors_are_collected_in_one_message(tmp_path: Path):
@@ -57,7 +57,7 @@ def test_all_errors_are_collected_in_one_message(tmp_path: Path):
     f.write_text("[sim]\nwidth = 'big'\nnope = 1\n[bogus]\nx = 1\n"
                  "[eval]\ntop_k = 0\n[coach]\nstep_share = 2.0\n")
     with pytest.raises(ConfigError) as exc:
-        load_config(f, ["learner.lr_final=1.0", "transport.queue_size=0"])
+        load_full_config(f, ["learner.lr_final=1.0", "transport.queue_size=0"])
     msg = str(exc.value)
     assert "sim.width must be an integer" in msg
     assert "unknown key sim.nope" in msg
@@ -75,12 +75,36 @@ def test_invalid_toml_is_a_config_error(tmp_path: Path, text: str):
     f = tmp_path / "c.toml"
     f.write_text(text)
     with pytest.raises(ConfigError, match="not valid TOML"):
-        load_config(f)
+        load_full_config(f)
 
 
-def test_every_section_has_range_checks_and_the_defaults_pass():
-    assert set(VALIDATORS) == set(SECTIONS)
-    assert validate(load_config()) == []
+def test_every_section_has_range_checks_beside_its_fields_and_the_defaults_pass():
+    cfg = load_full_config()
+    for f in dataclasses.fields(cfg):
+        section = type(getattr(cfg, f.name))
+        assert "problems" in vars(section), f"[{f.name}] has no range checks of its own"
+    assert validate(cfg) == []
+
+
+def test_the_top_floor_sections_live_on_the_top_floor():
+    """[experiment] and [live] are declared by the top floor's FullConfig; the config below it
+    reads past them (their keys still checked against the default file), and a run's saved
+    config, written whole, loads below the top floor."""
+    import dgmem.common.config as common_config
+    assert {f.name for f in dataclasses.fields(Config)} == \
+        {f.name for f in dataclasses.fields(FullConfig)} - set(Config.TOP_FLOOR)
+    assert not hasattr(common_config, "ExperimentConfig") and not hasattr(common_config,
+                                                                           "LiveConfig")
+    assert type(FullConfig.__dataclass_fields__["live"].type) is str   # declared, not imported
+    core = load_config(overrides=["live.port=70000"])        # not this config's to range-check
+    assert not hasattr(core, "live")
+    with pytest.raises(ConfigError, match="live.port must be in 0..65535"):
+        load_full_config(overrides=["live.port=70000"])
+    for loader in (load_config, load_full_config):
+        with pytest.raises(ConfigError, match="unknown key live.nope"):
+            loader(overrides=["live.nope=1"])
+        with pytest.raises(ConfigError, match=r"unknown section \[liev\]"):
+            loader(overrides=["liev.port=1"])
 
 
 @pytest.mark.parametrize("override, needle", [
@@ -129,12 +153,12 @@ def test_every_section_has_range_checks_and_the_defaults_pass():
 ])
 def test_range_checks_of_every_section(override: str, needle: str):
     with pytest.raises(ConfigError) as exc:
-        load_config(overrides=[override])
+        load_full_config(overrides=[override])
     assert needle in str(exc.value)
 
 
 def test_valid_edge_values_pass():
-    cfg = load_config(overrides=["transport.weights_dtype=float32", "learner.device='cuda:1'",
+    cfg = load_full_config(overrides=["transport.weights_dtype=float32", "learner.device='cuda:1'",
                                  "transport.connect='tcp/10.0.0.2:7447'", "train.steps=0",
                                  "coach.step_demos=0", "eval.shortcut_radius=0"])
     assert cfg.transport.weights_dtype == "float32" and cfg.learner.device == "cuda:1"
@@ -152,9 +176,11 @@ def test_bad_override_syntax():
 
 
 def test_saved_config_loads_back_identical(tmp_path: Path):
-    cfg = load_config(overrides=["learner.beta=0.3", "coach.hindsight_k=3"])
+    cfg = load_full_config(overrides=["learner.beta=0.3", "coach.hindsight_k=3"])
     save_config(cfg, tmp_path / "config.toml")
-    assert load_config(tmp_path / "config.toml") == cfg
+    assert load_full_config(tmp_path / "config.toml") == cfg
+    core = load_config(tmp_path / "config.toml")             # a service on the run's config
+    assert all(getattr(core, f.name) == getattr(cfg, f.name) for f in dataclasses.fields(core))
 
 
 # -- the default file lives in dgmem/common/ ------------------------------------------------------
@@ -208,7 +234,7 @@ def _deprecations(caplog) -> list[str]:
 
 def test_a_run_directory_of_the_previous_release_loads_and_warns_once(caplog):
     with caplog.at_level(logging.WARNING, logger="dgmem.common.config"):
-        cfg = load_config(OLD_RUN_CONFIG)
+        cfg = load_full_config(OLD_RUN_CONFIG)
     assert cfg.learner.beta == 0.1 and cfg.learner.fc_sizes == [32, 32]
     assert cfg.learner.total_steps == 1_000_000          # what that run was trained with
     (line,) = _deprecations(caplog)
@@ -219,7 +245,7 @@ def test_an_old_key_sets_the_new_one(tmp_path: Path, caplog):
     f = tmp_path / "old.toml"
     f.write_text("[memory]\nbeta = 0.3\n")
     with caplog.at_level(logging.WARNING, logger="dgmem.common.config"):
-        cfg = load_config(f)
+        cfg = load_full_config(f)
     assert cfg.learner.beta == 0.3
     assert len(_deprecations(caplog)) == 1
     with pytest.warns(DeprecationWarning, match="cfg.learner.beta"):
@@ -230,11 +256,11 @@ def test_old_and_new_name_in_one_file_is_an_error(tmp_path: Path):
     f = tmp_path / "both.toml"
     f.write_text("[memory]\nbeta = 0.3\n[learner]\nbeta = 0.2\n")
     with pytest.raises(ConfigError, match="memory.beta and learner.beta both given"):
-        load_config(f)
+        load_full_config(f)
 
 
 def test_renames_point_from_gone_keys_to_current_ones():
-    current = {k for k, _, _ in config_docs(load_config())}
+    current = {k for k, _, _ in config_docs(load_full_config())}
     for old, new in RENAMED.items():
         assert old not in current and new in current, (old, new)
 
@@ -244,12 +270,12 @@ def test_a_profile_lies_under_the_users_values(tmp_path: Path):
     """A user's value wins over a profile even when it equals the default."""
     profile = tmp_path / "profile.toml"
     profile.write_text("[learner]\nlr = 3e-4\nil_every = 1\n")
-    default_lr = load_config().learner.lr
-    cfg = load_config(None, [f"learner.lr={default_lr}"], profiles=[profile])
+    default_lr = load_full_config().learner.lr
+    cfg = load_full_config(None, [f"learner.lr={default_lr}"], profiles=[profile])
     assert cfg.learner.lr == default_lr and cfg.learner.il_every == 1
     user = tmp_path / "user.toml"
     user.write_text("[learner]\nil_every = 2\n")
-    cfg = load_config(user, [], profiles=[profile])
+    cfg = load_full_config(user, [], profiles=[profile])
     assert (cfg.learner.lr, cfg.learner.il_every) == (3e-4, 2)
 
 
@@ -257,4 +283,4 @@ def test_a_profile_with_an_unknown_key_names_itself(tmp_path: Path):
     profile = tmp_path / "profile.toml"
     profile.write_text("[learner]\nlrr = 3e-4\n")
     with pytest.raises(ConfigError, match=r"profile\.toml: unknown key learner\.lrr"):
-        load_config(profiles=[profile])
+        load_full_config(profiles=[profile])

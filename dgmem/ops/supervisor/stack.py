@@ -13,8 +13,9 @@ import time
 import zenoh
 
 from dgmem.common import keys
-from dgmem.common.config import Config, save_config
+from dgmem.common.config import save_config
 from dgmem.common.transport import local_endpoint, open_client
+from dgmem.ops.config import FullConfig
 from dgmem.ops.stack_scalars import StackScalars
 from dgmem.ops.supervisor.children import Child, build_children, by_kind
 from dgmem.ops.supervisor.options import UpOptions
@@ -54,7 +55,7 @@ class _Stop:
         return self.requested
 
 
-def up(cfg: Config, opts: UpOptions) -> dict[str, object]:
+def up(cfg: FullConfig, opts: UpOptions) -> dict[str, object]:
     """Run the stack until ``opts.steps`` env steps (0: until Ctrl-C or SIGTERM) and return
     the summary (also in ``run_dir/summary.json``).
 

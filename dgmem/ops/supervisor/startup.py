@@ -11,10 +11,10 @@ from collections.abc import Callable
 import zenoh
 
 from dgmem.common import keys, security
-from dgmem.common.config import Config
 from dgmem.common.errors import ConfigError, StackError, TransportError
 from dgmem.common.security import check_listen
 from dgmem.common.transport import port_in_use, router_reachable
+from dgmem.ops.config import FullConfig
 from dgmem.ops.supervisor.children import Child
 from dgmem.ops.supervisor.options import UpOptions
 
@@ -27,7 +27,7 @@ READY_WAIT_S = 60.0
 POLL_S = 0.1
 
 
-def resolve_endpoint(cfg: Config, opts: UpOptions) -> tuple[str, frozenset[str]]:
+def resolve_endpoint(cfg: FullConfig, opts: UpOptions) -> tuple[str, frozenset[str]]:
     """The router endpoint and the roles this host really starts (no router when joining
     one with ``connect``). A router that is not there, or a port that is taken, is a
     one-line :class:`TransportError` before anything starts."""
@@ -52,7 +52,7 @@ def resolve_endpoint(cfg: Config, opts: UpOptions) -> tuple[str, frozenset[str]]
     return endpoint, frozenset(roles)
 
 
-def check_identities(cfg: Config, kids: list[Child], roles: frozenset[str]) -> None:
+def check_identities(cfg: FullConfig, kids: list[Child], roles: frozenset[str]) -> None:
     """With TLS or auth on, every child's certificate, key and password must be readable, and
     with this host's router enforcing access control its actors must be listed in
     ``transport.acl.actors``: one line each now, not a child that crash-loops or an actor

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmem.common.config import Config, load_config
+from dgmem.common.config import Config
+from dgmem.ops.config import load_full_config
 from dgmem.ops.supervisor.progress import Progress
 
 log = logging.getLogger("dgmem.up")
@@ -107,4 +108,4 @@ def _coverage(run_dir: Path, progress: Progress) -> float:
 
 
 def _load_run_cfg(run_dir: Path) -> Config:
-    return load_config(run_dir / "config.toml")
+    return load_full_config(run_dir / "config.toml")

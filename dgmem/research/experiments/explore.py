@@ -32,10 +32,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from dgmem.common.config import Config, with_overrides
+from dgmem.common.config import with_overrides
 from dgmem.common.messages import Segment
 from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
 from dgmem.models.encoders import make_encoder
+from dgmem.ops.config import FullConfig
 from dgmem.ops.progressbar import ProgressBar
 from dgmem.ops.train import World, make_world, train
 from dgmem.research.baselines.curiosity import ForwardDynamics
@@ -80,11 +81,11 @@ class Curve:
                 self.next += self.every
 
 
-def _scene_cfg(cfg: Config, preset: str, seed: int) -> Config:
+def _scene_cfg(cfg: FullConfig, preset: str, seed: int) -> FullConfig:
     return with_overrides(cfg, sim={"preset": preset, "scene_file": ""}, train={"seed": seed})
 
 
-def explore_cell(cfg: Config, preset: str, method: str, steps: int, seed: int, run_dir: Path,
+def explore_cell(cfg: FullConfig, preset: str, method: str, steps: int, seed: int, run_dir: Path,
                  progress: bool = False, log: Callable[[str], None] = print
                  ) -> dict[str, object]:
     """One exploration cell: ``method`` in ``preset`` for ``steps`` environment steps with
@@ -142,7 +143,7 @@ def _summary(run_dir: Path) -> dict[str, Any]:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
-def _run_baseline(cfg: Config, world: World, method: str, steps: int, seed: int,
+def _run_baseline(cfg: FullConfig, world: World, method: str, steps: int, seed: int,
                   progress: bool, preset: str) -> tuple[list[list[float]], dict[str, Any]]:
     """Step every robot in turn (as ``dgmem train`` does) until ``steps`` are spent; the
     curve, and for a curiosity baseline ``lr_ran`` (its policy's rate, :func:`ran_lr`) and
@@ -190,7 +191,7 @@ def _policy_point(steps: int, actions: np.ndarray, rewards: np.ndarray, n_action
             "entropy": round(float(update["entropy"]), 4) if "entropy" in update else None}
 
 
-def _curiosity(cfg: Config, world: World, method: str, steps: int, seed: int, curve: Curve,
+def _curiosity(cfg: FullConfig, world: World, method: str, steps: int, seed: int, curve: Curve,
                bar: ProgressBar) -> tuple[int, float, list[dict[str, Any]]]:
     """PPO on RND or DP rewards over DGMem's encoder and policy network (goal input zero),
     one segment of ``learner.nsteps`` steps per robot per update, at the PPO baselines' rate

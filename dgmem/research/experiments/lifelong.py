@@ -42,6 +42,7 @@ import numpy as np
 
 from dgmem.common.config import Config, SimChange, with_overrides
 from dgmem.common.errors import InvalidInput
+from dgmem.ops.config import FullConfig
 from dgmem.services.learner.checkpoint import atomic_write
 
 METHODS = ("trust", "frozen", "retrain")
@@ -74,7 +75,7 @@ ROWS = {
 class Lifelong:
     """One row's runs, episode sets and points, for any seeds."""
 
-    def __init__(self, cfg: Config, row: Row, results: Path, runs: Path,
+    def __init__(self, cfg: FullConfig, row: Row, results: Path, runs: Path,
                  budget: int | None = None, log: Callable[[str], None] = print) -> None:
         """``budget``: the base run's steps (default ``experiment.navigate_steps``)."""
         x = cfg.experiment
@@ -112,7 +113,7 @@ class Lifelong:
         return before, after
 
     # -- training ---------------------------------------------------------------------------
-    def _train(self, run: Path, total: int, cfg: Config) -> None:
+    def _train(self, run: Path, total: int, cfg: FullConfig) -> None:
         from dgmem.ops.train import train
         have = _run_steps(run)
         if have >= total:
@@ -121,7 +122,7 @@ class Lifelong:
                  f"(has {have})")
         train(cfg, run, self.row.preset, total, log=lambda m: None, total=True)
 
-    def _seeded(self, seed: int, **memory: Any) -> Config:
+    def _seeded(self, seed: int, **memory: Any) -> FullConfig:
         return with_overrides(self.cfg, train={"seed": seed}, memory=memory)
 
     def base(self, seed: int) -> Path:

@@ -52,17 +52,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from dgmem.common.config import (
-    Config,
-    LearnerConfig,
-    default_config,
-    learner_config,
-    with_overrides,
-)
+from dgmem.common.config import LearnerConfig, learner_config, with_overrides
 from dgmem.common.messages import Segment
 from dgmem.models.encoders import make_encoder
 from dgmem.models.policy import PolicyNet, policy_for
 from dgmem.navigation.metrics import EpisodeResult, intervals, summarize
+from dgmem.ops.config import FullConfig, default_full_config
 from dgmem.ops.progressbar import ProgressBar
 from dgmem.services.actor.sim.expert import Expert, Unreachable
 from dgmem.services.actor.sim.groundtruth import GroundTruth
@@ -88,10 +83,10 @@ Pose3 = tuple[float, float, float]
 def default_ppo_lr() -> float:
     """The shipped ``experiment.ppo_lr`` (dgmem/common/default.toml), read once: a PPO cell's name
     and the report's main table mark only a rate other than this one."""
-    return float(default_config().experiment.ppo_lr)
+    return float(default_full_config().experiment.ppo_lr)
 
 
-def ppo_learner_config(cfg: Config, steps: int) -> LearnerConfig:
+def ppo_learner_config(cfg: FullConfig, steps: int) -> LearnerConfig:
     """The learner's configuration for a baseline's PPO (:data:`RATE_METHODS`): the learner's
     own, at ``experiment.ppo_lr`` held constant when it is set (0: the learner's schedule,
     the paper's). DGMem's learner keeps the paper's rate; the baselines learned nothing at it
@@ -106,14 +101,14 @@ def ppo_learner_config(cfg: Config, steps: int) -> LearnerConfig:
 class House:
     """One robot in one house with its ground truth, encoder and expert."""
 
-    cfg: Config
+    cfg: FullConfig
     robot: Any
     gt: GroundTruth
     enc: Any
     expert: Expert
 
     @classmethod
-    def open(cls, cfg: Config, seed: int) -> House:
+    def open(cls, cfg: FullConfig, seed: int) -> House:
         sim = cfg.sim
         robot = make_robot(sim, seed=seed)
         try:
@@ -292,7 +287,7 @@ def fit_clone(net: PolicyNet, opt: torch.optim.Optimizer, trajs: list[Trajectory
     return stats
 
 
-def _new_policy(cfg: Config, dim: int, n_actions: int, seed: int) -> PolicyNet:
+def _new_policy(cfg: FullConfig, dim: int, n_actions: int, seed: int) -> PolicyNet:
     torch.manual_seed(seed)
     lc = cfg.learner
     return policy_for(lc, dim, n_actions)
@@ -618,7 +613,7 @@ def evaluate_policy(house: House, net: PolicyNet | RandomPolicy,
     return out
 
 
-def run_baseline(cfg: Config, method: str, steps: int, seed: int, cell_dir: Path,
+def run_baseline(cfg: FullConfig, method: str, steps: int, seed: int, cell_dir: Path,
                  episodes: list[tuple[Pose3, Pose3, float]], log: Callable[[str], None] = print,
                  progress: bool = False) -> dict[str, object]:
     """Train ``method`` in ``cfg.sim``'s house and score it on ``episodes``."""

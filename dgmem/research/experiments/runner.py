@@ -38,8 +38,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from dgmem.common.config import Config, save_config, with_overrides
+from dgmem.common.config import save_config, with_overrides
 from dgmem.common.errors import InvalidInput
+from dgmem.ops.config import FullConfig
 from dgmem.research.experiments.explore import EXPLORE_METHODS, explore_cell
 from dgmem.research.experiments.navigate import (
     NAV_BASELINES,
@@ -88,7 +89,7 @@ class Cell:
         return f"{self.preset}__s{self.seed}__{self.steps}{noise}"
 
 
-def ppo_lr_of(cfg: Config) -> float | None:
+def ppo_lr_of(cfg: FullConfig) -> float | None:
     """``experiment.ppo_lr`` if it differs from the shipped default (dgmem/common/default.toml),
     else None: the PPO cells' names say only a rate other than the default's."""
     lr = float(cfg.experiment.ppo_lr)
@@ -159,8 +160,9 @@ class Runner:
     """Runs the missing cells of one experiment, writing each row at once: one at a time
     (:meth:`run`), or several in their own processes (:meth:`run_parallel`)."""
 
-    def __init__(self, cfg: Config, results: Path, runs: Path, log: Callable[[str], None] = print,
-                 progress: bool = False, render: bool = True) -> None:
+    def __init__(self, cfg: FullConfig, results: Path, runs: Path,
+                 log: Callable[[str], None] = print, progress: bool = False,
+                 render: bool = True) -> None:
         self.cfg, self.results, self.runs = cfg, Path(results), Path(runs)
         self.log, self.progress, self.render = log, progress, render
 
@@ -315,7 +317,7 @@ class Runner:
                 **run_baseline(cfg, cell.method, cell.steps, cell.seed, work,
                                self._episodes(cfg, cell.preset), self.log, self.progress)}
 
-    def _house_cfg(self, cell: Cell) -> Config:
+    def _house_cfg(self, cell: Cell) -> FullConfig:
         sim: dict[str, object] = {"preset": cell.preset, "scene_file": ""}
         if cell.tau > 0:
             sim.update(odom_noise_tau=cell.tau, odom_model=cell.model)
@@ -332,7 +334,7 @@ class Runner:
     def _dgmem_dir(self, cell: Cell) -> Path:
         return self.runs / "dgmem" / cell.dgmem_key()
 
-    def _episodes(self, cfg: Config, preset: str) -> list:
+    def _episodes(self, cfg: FullConfig, preset: str) -> list:
         from dgmem.navigation.episodes import EPISODE_DIR, load_episode_set
         from dgmem.services.actor.sim.groundtruth import GroundTruth
         from dgmem.services.actor.sim.world import make_robot

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import torch
 
-from dgmem.common.config import load_changes, load_config, with_overrides
+from dgmem.common.config import load_changes, with_overrides
+from dgmem.ops.config import load_full_config
 from dgmem.ops.train import Trainer, make_world
 from dgmem.research.experiments.lifelong import graph_edges, stale_of
 from dgmem.services.actor.sim.presets import scene_config
@@ -40,7 +41,7 @@ def main() -> int:
     scene = (src / "scene.txt").read_text().strip()
     run = Path(tempfile.mkdtemp(prefix="trust_diag_")) / "run"
     shutil.copytree(src, run, ignore=shutil.ignore_patterns("*.lock"))
-    cfg = scene_config(load_config(src / "config.toml", [
+    cfg = scene_config(load_full_config(src / "config.toml", [
         "memory.edge_fail_limit=3", f"memory.edge_bump_any={str(args.bump_any).lower()}"]),
         scene, None)
     start = json.loads((src / "summary.json").read_text())["env_steps"]

@@ -132,7 +132,8 @@ class DGMem:
             score = float(self.scorer.score([img])[0])
         return f, img, score
 
-    def check(self, actor_id: str, obs: np.ndarray | bytes, pose: Pose | Sequence[float],
+    def check(self, actor_id: str, obs: np.ndarray | bytes,
+              pose: Pose | Sequence[float] | np.ndarray,
               action: int | None = None, score: float | None = None,
               truth: Sequence[float] | None = None, image: bytes | None = None,
               seq: int | None = None) -> Observation:
@@ -174,7 +175,9 @@ class DGMem:
         :meth:`check`'s scalar checks, which cost less for one row."""
         if len(items) == 1:
             try:
-                return [self.check(*items[0])]
+                it = items[0]
+                return [self.check(it.actor, it.obs, it.pose, it.action, it.score, it.truth,
+                                   it.image, it.seq)]
             except InvalidInput as exc:
                 return [exc]
         bound, dim = self.cfg.world_bound_m, self.encoder.dim

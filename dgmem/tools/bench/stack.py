@@ -45,10 +45,10 @@ from dgmem.common.transport import free_port
 
 BARE = r'''
 import sys, time, numpy as np
-from dgmem.common.config import load_config
+from dgmem.ops.config import load_full_config
 from dgmem.services.actor.sim.world import make_robot
 seconds, seed, envs = float(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-robots = [make_robot(load_config().sim, seed=seed + 100_003 * k) for k in range(envs)]
+robots = [make_robot(load_full_config().sim, seed=seed + 100_003 * k) for k in range(envs)]
 rng = np.random.default_rng(seed)
 n, t0, c0 = 0, time.perf_counter(), time.process_time()
 while time.perf_counter() - t0 < seconds:

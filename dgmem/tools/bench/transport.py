@@ -64,13 +64,13 @@ def _obs_payload(rng: np.random.Generator, seq: int, jpeg: bytes, dim: int, hidd
 PUBLISHER = r'''
 import sys, time, numpy as np, zenoh
 from dgmem.common import keys
-from dgmem.common.config import load_config
+from dgmem.ops.config import load_full_config
 from dgmem.common.transport import client_config, reliable_publisher
 from dgmem.tools.bench.transport import _obs_payload
 endpoint, n, mode, jpeg_path, dim, hidden, envs = sys.argv[1:8]
 n, dim, hidden, envs = int(n), int(dim), int(hidden), int(envs)
 jpeg = open(jpeg_path, "rb").read()
-cfg = load_config()
+cfg = load_full_config()
 rng = np.random.default_rng(0)
 with zenoh.open(client_config(cfg.transport, endpoint)) as s:
     key = keys.obs("bench", "a0")
@@ -137,13 +137,13 @@ def _throughput(cfg: Config, endpoint: str, n: int, encode: bool, jpeg_path: str
 ACTOR = r'''
 import sys, time, torch
 from dgmem.common import keys
-from dgmem.common.config import load_config
+from dgmem.ops.config import load_full_config
 from dgmem.common.transport import ZenohBus
 from dgmem.services.actor.core import ActorCore
 from dgmem.services.actor.service import WeightsSync
 from dgmem.models.policy import PolicyNet
 endpoint, ident, dim = sys.argv[1], sys.argv[2], int(sys.argv[3])
-cfg = load_config()
+cfg = load_full_config()
 torch.set_num_threads(1)          # as the actor service does: 8 processes share the cores
 class Enc:
     name, dim = "bench", dim

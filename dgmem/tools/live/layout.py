@@ -46,8 +46,8 @@ def layout(actors: int = 2, envs: int | None = None) -> fl.Layout:
     each actor's first env (K cameras per actor would crowd the layout; add panels in
     Foxglove for the others)."""
     if envs is None:
-        from dgmem.common.config import load_config
-        envs = load_config().sim.envs_per_actor
+        from dgmem.ops.config import load_full_config
+        envs = load_full_config().sim.envs_per_actor
     ids = env_ids(actors, envs)
     firsts = env_ids(actors, envs)[::envs]
     topics: dict[str, fl.BaseRendererTopicSettings] = {

@@ -68,7 +68,6 @@ from foxglove.websocket import ServerListener
 
 from dgmem.common import heartbeat, keys, wire
 from dgmem.common.bus import Sample
-from dgmem.common.config import Config, load_config
 from dgmem.common.errors import InvalidInput
 from dgmem.common.imageheader import view_refusal
 from dgmem.common.messages import (
@@ -85,6 +84,7 @@ from dgmem.common.messages import (
 )
 from dgmem.common.service import BadInput, run_main
 from dgmem.common.signals import stop_on_signals
+from dgmem.ops.config import FullConfig, load_full_config
 from dgmem.tools.live.housemap import MapBuilder
 from dgmem.tools.live.scene import GraphModel, marker_update, pose_in_frame, stamp, transforms
 
@@ -236,7 +236,7 @@ def _page(offset: int) -> Any:
 class LiveView:
     """The view's state and its loop body (:meth:`step`); :func:`run` drives it."""
 
-    def __init__(self, cfg: Config, bus: Any, port: int | None = None,
+    def __init__(self, cfg: FullConfig, bus: Any, port: int | None = None,
                  clock: Any = time.time, actors: Sequence[str] = (),
                  robots: Sequence[str] = ()) -> None:
         """``actors`` (simulated, ``sim.envs_per_actor`` robots each) and ``robots`` (one
@@ -608,7 +608,7 @@ def _image_format(data: bytes) -> str:
     return image_format(data)
 
 
-def run(cfg: Config, connect: str | None = None, port: int | None = None,
+def run(cfg: FullConfig, connect: str | None = None, port: int | None = None,
         stop: threading.Event | None = None, actors: Sequence[str] = (),
         robots: Sequence[str] = ()) -> dict[str, float]:
     """Serve the view until ``stop`` (SIGINT/SIGTERM by default). Prints ``live view on
@@ -655,7 +655,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s",
                         stream=sys.stderr)
-    cfg = load_config(args.config, args.set)
+    cfg = load_full_config(args.config, args.set)
     ids = [[i for i in v.split(",") if i] for v in (args.actors, args.robots)]
     bad = [i for v in ids for i in v if not _CHUNK.match(i)]
     if bad:

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from dgmem.common.config import load_config, with_overrides
+from dgmem.common.config import with_overrides
 from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+from dgmem.ops.config import load_full_config
 from dgmem.research.baselines.curiosity import ForwardDynamics, ReturnScale
 from dgmem.research.experiments.explore import Curve, Straight, _policy_point
 from dgmem.services.actor.sim.odometry import Odometry, PoseReadings, make_odometry
@@ -97,14 +98,14 @@ def test_zero_tau_is_exact_under_both_models_and_the_config_picks_one():
         assert max(_walk(make_odometry(model, 0.0, np.random.default_rng(0)), 200)) < 1e-9
     with pytest.raises(ValueError, match="unknown odometry model"):
         make_odometry("gps", 0.1, np.random.default_rng(0))
-    cfg = load_config(overrides=["sim.odom_model=reading", "sim.odom_noise_tau=0.1"])
+    cfg = load_full_config(overrides=["sim.odom_model=reading", "sim.odom_noise_tau=0.1"])
     assert (cfg.sim.odom_model, cfg.sim.odom_noise_tau) == ("reading", 0.1)
 
 
 @pytest.fixture(scope="module")
 def studio():
     from dgmem.research.experiments.navigate import House
-    cfg = with_overrides(load_config(), sim={"preset": "studio"},
+    cfg = with_overrides(load_full_config(), sim={"preset": "studio"},
                          experiment={"dagger_iterations": 2, "dagger_decay": 0.0,
                                      "dagger_epochs": 1},
                          eval={"max_steps": 30})
@@ -199,8 +200,8 @@ def test_a_cell_with_its_own_training_pairs_is_another_cell_and_dgmem_refuses_th
 def test_the_config_refuses_training_ranges_that_do_not_increase():
     from dgmem.common.errors import ConfigError
     with pytest.raises(ConfigError, match="train_distance_bins"):
-        load_config(overrides=["experiment.train_distance_bins=[2.0, 1.0]"])
-    assert load_config(overrides=["experiment.train_distance_bins=[1.0, 2.0]"]) \
+        load_full_config(overrides=["experiment.train_distance_bins=[2.0, 1.0]"])
+    assert load_full_config(overrides=["experiment.train_distance_bins=[1.0, 2.0]"]) \
         .experiment.train_distance_bins == [1.0, 2.0]
 
 
@@ -301,9 +302,10 @@ def test_a_ppo_checkpoint_resumes_only_at_its_own_learning_rate(studio, tmp_path
 
 
 def test_the_baselines_ppo_runs_at_experiment_ppo_lr_held_constant_and_0_is_the_learners():
-    from dgmem.common.config import default_config, learner_config
+    from dgmem.common.config import learner_config
+    from dgmem.ops.config import default_full_config
     from dgmem.research.experiments.navigate import ppo_learner_config
-    cfg = default_config()
+    cfg = default_full_config()
     lc = ppo_learner_config(cfg, 5000)
     assert lc.lr == lc.lr_final == cfg.experiment.ppo_lr
     paper = ppo_learner_config(with_overrides(cfg, experiment={"ppo_lr": 0.0}), 5000)

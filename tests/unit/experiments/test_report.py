@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from dgmem.common.config import default_config
+from dgmem.ops.config import default_full_config
 from dgmem.research.experiments.report import render
 
-PPO_LR = default_config().experiment.ppo_lr
+PPO_LR = default_full_config().experiment.ppo_lr
 
 
 def test_a_ppo_row_at_another_learning_rate_is_a_sanity_row_not_a_table_cell(tmp_path: Path):

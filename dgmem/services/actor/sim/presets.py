@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 from dgmem.common.config import Config, with_overrides
 from dgmem.common.errors import SceneError
+
+C = TypeVar("C", bound=Config)
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,7 @@ def get_preset(name: str) -> Preset:
             f"unknown preset {name!r} (known: {', '.join(PRESETS)})") from None
 
 
-def scene_config(cfg: Config, scene: str | None, seed: int | None) -> Config:
+def scene_config(cfg: C, scene: str | None, seed: int | None) -> C:
     """Interpret a PRESET-or-FILE argument (and a layout seed) as ``sim`` overrides (the CLI and
     the Gymnasium env share it)."""
     sim: dict[str, object] = {}
