@@ -1,4 +1,4 @@
-"""``dgmem bench sim|encoder|memory|learner|transport|stack``: each rate against its
+"""``dgmem bench sim|encoder|memory|learner|transport|stack|peer``: each rate against its
 baseline, measured in the same run."""
 
 from __future__ import annotations
@@ -85,6 +85,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     bk.add_argument("--json", action="store_true")
     add_config_args(bk)
     bk.set_defaults(func=cmd_bench_stack)
+
+    bp = bench_sub.add_parser("peer", help="the stack against Sample Factory (APPO) on the same "
+                                           "house and workers: trained steps/s, CPU ms/step")
+    bp.add_argument("--scene", default="studio", help="house preset")
+    bp.add_argument("--workers", type=int, default=2,
+                    help="Sample Factory rollout workers = dgmem actor processes")
+    bp.add_argument("--envs", default="2,4,8", metavar="K,K",
+                    help="envs per worker tried; each side takes its best")
+    bp.add_argument("--rounds", type=int, default=3, help="alternations of the two sides")
+    bp.add_argument("--seconds", type=float, default=30.0, help="measured window of each run")
+    bp.add_argument("--warmup", type=float, default=20.0,
+                    help="seconds of each run before its window opens")
+    bp.add_argument("--venv", default=None, metavar="DIR",
+                    help="Sample Factory's own virtual environment, made on first use "
+                         "(default ~/.cache/dgmem/peer-sf)")
+    bp.add_argument("--json", action="store_true")
+    add_config_args(bp)
+    bp.set_defaults(func=cmd_bench_peer)
 
     so = bench_sub.add_parser("soak", help="chaos: kill a random child every ~30 s, then "
                                            "check the graph")
@@ -301,6 +319,40 @@ def cmd_bench_stack(args: argparse.Namespace) -> int:
               f"{w['inproc_cpu_ms_per_step']:6.2f} {w['stack_cpu_ms_per_step']:5.2f}   "
               f"{w['stack_stale_fraction']:.2f} {w['stack_policy_lag_mean']:4.1f}  "
               f"{w['ratio_bare']:.3f}      {w['ratio_inproc']:.3f}")
+    if args.json:
+        print(json.dumps(r))
+    return 0
+
+
+def cmd_bench_peer(args: argparse.Namespace) -> int:
+    from dgmem.services.actor.sim.presets import PRESETS
+    from dgmem.tools.bench import peer
+    cfg = config_from(args)
+    envs = _int_list("--envs", args.envs, 1, MAX_ENVS)
+    if args.scene not in PRESETS:
+        raise InvalidInput(f"--scene must be a preset ({', '.join(PRESETS)}), got "
+                           f"{args.scene!r}")
+    if not 1 <= args.workers <= 16 or args.rounds < 1:
+        raise InvalidInput("--workers must be in [1, 16] and --rounds >= 1")
+    if args.seconds < 10 or args.warmup < 0:
+        raise InvalidInput(f"--seconds must be >= 10 (Sample Factory reports every 5 s) and "
+                           f"--warmup >= 0, got {args.seconds} and {args.warmup}")
+    venv = Path(args.venv) if args.venv else peer.default_venv()
+    r = peer.run(cfg, args.scene, args.workers, envs, args.rounds, args.seconds, args.warmup,
+                 venv, args.set, log=lambda m: print(m, flush=True))
+    med: dict = r["medians"]  # type: ignore[assignment]
+    best: dict = r["best_envs"]  # type: ignore[assignment]
+    print(f"{args.scene}, {args.workers} workers, median of {args.rounds} alternating rounds "
+          f"of {args.seconds:g} s")
+    print("side             K   trained steps/s   CPU ms/step")
+    for side in ("sample_factory", "dgmem"):
+        for k, v in med.get(side, {}).items():
+            mark = "  <- best" if int(k) == best.get(side) else ""
+            print(f"{side:<15} {k:>3} {v['steps_per_s']:12.1f} {v['cpu_ms_per_step']:13.3f}"
+                  f"{mark}")
+    if "ratio_steps_per_s" in r:
+        print(f"dgmem / Sample Factory (best K each): steps/s {r['ratio_steps_per_s']:.3f}, "
+              f"CPU ms/step {r['ratio_cpu_ms_per_step']:.3f}")
     if args.json:
         print(json.dumps(r))
     return 0

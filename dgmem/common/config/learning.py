@@ -102,13 +102,23 @@ class CoachConfig:
                            "paper's) or 'odometry' (the action a pose controller takes from "
                            "the step's own noisy pose toward the pose where the demonstration "
                            "ended; the robot's turn and move from [sim])")
+    relabel_share: float = doc("share of each imitation batch drawn from the actors' own steps "
+                               "relabelled on-policy (DAgger with the robot's own odometry as "
+                               "the expert): at each step an actor took toward a subgoal, the "
+                               "action a pose controller takes from its noisy pose toward the "
+                               "subgoal node's stored pose; 0: none (the paper's)")
+    relabel_steps: int = doc("relabelled steps kept (a ring buffer)")
 
     def problems(self) -> list[str]:
         """[coach]: the hindsight and weighted edge demonstrations."""
         c = Checks("coach", self)
         c.at_least(0, "step_demos")
         c.at_least(1, "hindsight_k", "betweenness_sources", "betweenness_every")
-        c.within(0.0, 1.0, "step_share")
+        c.within(0.0, 1.0, "step_share", "relabel_share")
+        c.at_least(1, "relabel_steps")
+        if self.step_share + self.relabel_share > 1.0:
+            c.fail(f"coach.step_share + coach.relabel_share must be <= 1 (shares of one batch), "
+                   f"got {self.step_share} + {self.relabel_share}")
         c.at_least(0, "subgoal_timeout")
         if self.demo_rank not in ("distance", "length"):
             c.fail(f"coach.demo_rank must be 'distance' or 'length', got {self.demo_rank!r}")

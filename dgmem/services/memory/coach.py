@@ -86,7 +86,8 @@ class Coach:
                  betweenness_sources: int | None = None,
                  betweenness_every: int | None = None, loop_erase: bool | None = None,
                  demo_rank: str | None = None, subgoal_timeout: int | None = None,
-                 demo_labels: str | None = None, turn_deg: float = 30.0,
+                 demo_labels: str | None = None, relabel_share: float | None = None,
+                 relabel_steps: int | None = None, turn_deg: float = 30.0,
                  move_step: float = 0.25) -> None:
         """``nsteps`` (learner.nsteps), ``goal_timeout`` (train.goal_timeout) and ``hidden``
         (learner.gru_size) shape the segments; the keyword parameters are the ``[coach]``
@@ -99,6 +100,10 @@ class Coach:
                                    else subgoal_timeout)
         self.demo_rank = str(co.demo_rank if demo_rank is None else demo_rank)
         self.demo_labels = str(co.demo_labels if demo_labels is None else demo_labels)
+        self.relabel_share = float(co.relabel_share if relabel_share is None else relabel_share)
+        # the actors' own steps toward a subgoal, relabelled by a pose controller (f, a, goal f)
+        self.relabeled: deque[tuple[np.ndarray, int, np.ndarray]] = deque(
+            maxlen=int(co.relabel_steps if relabel_steps is None else relabel_steps))
         self.turn_rad = math.radians(float(turn_deg))
         self.near_m = float(move_step) / 2       # nearer, a move ahead cannot get closer
         self.step_demos = int(co.step_demos if step_demos is None else step_demos)
@@ -145,7 +150,8 @@ class Coach:
                    betweenness_sources=co.betweenness_sources,
                    betweenness_every=co.betweenness_every, loop_erase=co.loop_erase,
                    demo_rank=co.demo_rank, subgoal_timeout=co.subgoal_timeout,
-                   demo_labels=co.demo_labels, turn_deg=cfg.sim.turn_deg,
+                   demo_labels=co.demo_labels, relabel_share=co.relabel_share,
+                   relabel_steps=co.relabel_steps, turn_deg=cfg.sim.turn_deg,
                    move_step=cfg.sim.move_step)
 
     # -- goals --------------------------------------------------------------------------
@@ -274,7 +280,24 @@ class Coach:
             tr.steps_on_subgoal = 0
             goals.append(self._update(rec.actor, tr))
         tr.pending = Pending(rec, self._feature(rec.subgoal), res.feature)
+        if self.relabel_share > 0:
+            self._relabel(rec, res)
         return CoachOutput(res, reward, goals, segments)
+
+    def _relabel(self, rec: Obs, res: ObserveResult) -> None:
+        """``coach.relabel_share``: the step the actor is about to take from ``rec``, aimed at
+        the subgoal it was conditioned on, labelled with the action a pose controller takes
+        from the actor's own noisy pose toward that node's stored pose (:func:`action_toward`;
+        DAgger with the robot's odometry as the expert, on the policy's own states). Not
+        after a bump (an obstacle stands where the controller would move), nor at the
+        subgoal itself. Only the robot's own readings and the graph are used: no labels."""
+        if rec.subgoal < 0 or rec.collided or rec.subgoal not in self.mem.graph:
+            return
+        a = action_toward(np.asarray(rec.pose, np.float64), self.mem.node_pose(rec.subgoal),
+                          self.turn_rad, self.near_m)
+        if a is not None:
+            self.relabeled.append((np.asarray(res.feature, np.float32), a,
+                                   self._feature(rec.subgoal)))
 
     def _judge_edge(self, rec: Obs, slot: ActorSlot, res: ObserveResult) -> ObserveResult:
         """Edge trust (:mod:`dgmem.services.memory.trust`): the move that led to ``rec`` was
@@ -432,12 +455,16 @@ class Coach:
             b = self.mem.sample_imitation_batch(self.rng, batch_size)
             return None if b is None else b.to_rollout()
         n_steps = int(round(self.step_share * batch_size)) if self.steps else 0
-        chosen = [keys[int(i)] for i in self.rng.choice(len(keys), size=batch_size - n_steps,
+        n_rel = int(round(self.relabel_share * batch_size)) if self.relabeled else 0
+        n_rel = min(n_rel, batch_size - n_steps)
+        chosen = [keys[int(i)] for i in self.rng.choice(len(keys),
+                                                         size=batch_size - n_steps - n_rel,
                                                          p=self._demo_weights(keys))]
         rows = [self.demos[k][:2] + (self._feature(k[1]),) for k in chosen]
-        for i in self.rng.integers(len(self.steps), size=n_steps):
-            f0, a0, f1 = self.steps[int(i)]
-            rows.append((f0[None], np.array([a0], np.int64), f1))
+        for buf, n in ((self.steps, n_steps), (self.relabeled, n_rel)):
+            for i in self.rng.integers(len(buf), size=n):
+                f0, a0, f1 = buf[int(i)]
+                rows.append((f0[None], np.array([a0], np.int64), f1))
         t_max = max(len(r[1]) for r in rows)
         obs = np.zeros((batch_size, t_max, self.dim), np.float32)
         actions = np.zeros((batch_size, t_max), np.int64)

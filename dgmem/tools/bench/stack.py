@@ -210,15 +210,18 @@ def _inproc(n: int, envs: int, seconds: float, sets: list[str], tmp: Path,
     return measure(cmd, run_dir, n * envs * nsteps, seconds, 3.0, 30 * seconds + 300)
 
 
-def _stack(n: int, envs: int, seconds: float, sets: list[str], tmp: Path,
-           nsteps: int) -> Window:
+def measure_stack(n: int, envs: int, seconds: float, sets: list[str], tmp: Path,
+                  nsteps: int, warmup_s: float = 3.0) -> Window:
+    """``dgmem up`` with ``n`` actors x ``envs`` envs on a free loopback port, measured over
+    one window (:func:`measure`); ``sets`` are ``--set`` arguments."""
     port = free_port()
     run_dir = tmp / f"stack-{n}x{envs}"
     cmd = [sys.executable, "-m", "dgmem.cli", "up", "--steps", "0",
            *_common(n, envs, run_dir, sets),
            "--set", f"transport.router=tcp/127.0.0.1:{port}",
            "--set", f"transport.namespace=bench{port}"]
-    return measure(cmd, run_dir, n * envs * nsteps, seconds, 3.0, 30 * seconds + 300)
+    return measure(cmd, run_dir, n * envs * nsteps, seconds, warmup_s,
+                   30 * seconds + 300 + warmup_s)
 
 
 def run(cfg: Config, seconds: float, overrides: Sequence[str] = (),
@@ -246,7 +249,7 @@ def run(cfg: Config, seconds: float, overrides: Sequence[str] = (),
                 tick()
                 inproc = _inproc(n, k, seconds, sets, tmp, cfg.learner.nsteps)
                 tick()
-                stack = _stack(n, k, seconds, sets, tmp, cfg.learner.nsteps)
+                stack = measure_stack(n, k, seconds, sets, tmp, cfg.learner.nsteps)
                 tick()
                 rows.append({
                     "actors": n, "envs_per_actor": k,

@@ -133,3 +133,37 @@ def test_a_kept_subgoal_holds_until_reached_timed_out_or_the_goal_changes(cfg):
     every_step = Coach.from_config(coach.mem, cfg)                                  # the default
     tr.steps_on_subgoal = 0
     assert not every_step._keep_subgoal(tr, elsewhere, changed=False)
+
+
+def test_relabelled_steps_aim_a_pose_controller_at_the_subgoal_node(cfg):
+    """coach.relabel_share: each step an actor takes toward a subgoal is labelled with the
+    action a pose controller takes from its own pose toward that node's stored pose; none
+    after a bump, none at the subgoal, and they fill their share of an imitation batch."""
+    from dgmem.common.robot import MOVE_AHEAD, TURN_LEFT, TURN_RIGHT
+    c = with_overrides(cfg, learner={"gru_size": 8},
+                       coach={"relabel_share": 0.5, "step_share": 0.0})
+    coach = Coach.from_config(feature_mem(c), c)
+    F = orthogonal_features(8, 16)
+    h = np.zeros(8, np.float32)
+    coach.ingest(step_obs("a0", 0, (0.0, 0.0, 0.0, 0.0), -1, False, 0, -1.0, 0.0, 0, 0, -1,
+                          True, h, F[0]))                   # node 0 at the origin, no subgoal
+    coach.ingest(step_obs("a0", 1, (2.0, 0.0, 0.0, 0.0), 0, False, 0, -1.0, 0.0, 0, 0, -1,
+                          False, h, F[1]))                  # node 1, 2 m on
+    assert not coach.relabeled                              # no subgoal yet: nothing
+    at = {0: np.array([2.0, 0.0, 0.0, np.pi]),              # facing node 0: move ahead
+          1: np.array([2.0, 0.0, 0.0, np.pi / 2]),          # node 0 to its left: turn left
+          2: np.array([2.0, 0.0, 0.0, -np.pi / 2]),         # to its right: turn right
+          3: np.array([2.0, 0.0, 0.0, np.pi])}              # ... but it just bumped
+    for k, pose in at.items():
+        coach.ingest(step_obs("a0", 2 + k, tuple(pose), 0, k == 3, 0, -1.0, 0.0, 0, 0, 0, False,
+                              h, F[1]))
+    assert [a for _, a, _ in coach.relabeled] == [MOVE_AHEAD, TURN_LEFT, TURN_RIGHT]
+    assert all(np.allclose(g, coach.mem.node_feature(0)) for _, _, g in coach.relabeled)
+    coach.ingest(step_obs("a0", 6, (0.0, 0.0, 0.0, 0.0), 0, False, 0, -1.0, 0.0, 0, 0, 0, False,
+                          h, F[0]))                         # at the subgoal: no label
+    assert len(coach.relabeled) == 3
+    coach.demos = {(0, 1): (F[0:1], np.array([MOVE_AHEAD]), (0.0, 1))}   # toward node 1
+    batch = coach.imitation(8)
+    assert batch is not None
+    to_node0 = np.isclose(batch.goal @ coach.mem.node_feature(0), 1.0)
+    assert int(to_node0.sum()) == 4                         # half the batch: relabelled steps
