@@ -9,14 +9,14 @@ Importing this module registers them (Gymnasium 1.x loads no plugins by entry po
     env = gym.make("dgmem.envs:dgmem/ImageNav-v0")      # the same, without the import
 
 ``dgmem/ImageNav-v0`` has the episode rules of ``dgmem eval`` (docs/learning.md): the
-episodes are the house's episode-set file (``dgmem/navigation/episodes/<preset>.json``, ``dgmem
+episodes are the house's episode-set file (``navigation/episodes/<preset>.json``, ``dgmem
 episodes``; other houses draw theirs with ``dgmem.navigation.episodes.draw_episodes`` from
 ``episode_seed``), ``reset(options={"episode": i})`` starts episode i (without it, a random
 episode from the env's seeded generator), arrival within ``eval.success_distance`` (1 m,
 geodesic) terminates, ``eval.max_steps`` (500) steps truncate, and the last step's ``info``
 holds ``success``, ``spl``, ``dts`` and ``path_length`` as ``dgmem.navigation.metrics``
 scores them (``is_success`` too, the key Stable-Baselines3 reads). The reward is the dense
-ImageNav reward of ``dgmem/services/actor/sim/reward.py`` with ``[reward]``'s coefficients.
+ImageNav reward of ``services/actor/sim/reward.py`` with ``[reward]``'s coefficients.
 
 Observations are a dict: ``rgb`` (the camera, HxWx3 uint8), ``goal`` (the goal image, the
 camera's view at the goal pose) and, with ``pose=True`` (the default), ``pose``: the robot's
@@ -68,7 +68,7 @@ def episodes_for(cfg: Config, gt: GroundTruth, preset: str,
                  n: int = 100, free: Callable[[float, float], bool] | None = None
                  ) -> tuple[list[Episode], str]:
     """(episodes, where they came from) of a house: ``episodes_file``, else the shipped
-    ``dgmem/navigation/episodes/<preset>.json`` when it was made for this layout, else ``n``
+    ``navigation/episodes/<preset>.json`` when it was made for this layout, else ``n``
     episodes
     drawn from ``episode_seed`` as ``dgmem eval --seed`` draws them."""
     from dgmem.navigation.episodes import EPISODE_DIR, load_episode_set

@@ -9,10 +9,10 @@ Not a dependency of dgmem and not run by CI: install Stable-Baselines3 beside dg
 It trains PPO with SB3's ``MultiInputPolicy`` (a small CNN per image: the camera and the goal
 image, plus the pose estimate) with the environment's dense reward for ``--steps`` steps,
 then runs the trained policy on the first ``--episodes`` episodes of the house's episode set
-(``dgmem/navigation/episodes/<preset>.json``, the episodes ``dgmem eval --episodes-file`` scores)
+(``navigation/episodes/<preset>.json``, the episodes ``dgmem eval --episodes-file`` scores)
 and
 prints success and SPL as one JSON line: compare it with ``dgmem eval --run-dir RUN
---episodes-file dgmem/navigation/episodes/studio.json --episodes 20`` of a DGMem run of the same
+--episodes-file navigation/episodes/studio.json --episodes 20`` of a DGMem run of the same
 budget.
 A short budget like this one is a smoke test of the pipeline, not a tuned baseline: dense
 ImageNav PPO needs millions of steps before it learns much (paper, Table II).

@@ -1,4 +1,4 @@
-"""Fuzz the real robot adapter (dgmem/services/actor/robots/adapter.py) over a real Zenoh router:
+"""Fuzz the real robot adapter (services/actor/robots/adapter.py) over a real Zenoh router:
 its camera, odometry and e-stop subscriptions, ``DGMEM_FUZZ_N`` (1,000) malformed messages
 each (invalid, truncated and mislabelled images and bombs for the camera). Each message is
 sent once the one before it was handled, so that none is superseded unseen. Afterwards: the

@@ -7,8 +7,9 @@ environment that sees this environment's dependencies (through a ``.pth`` path l
 editable checkout of dgmem is *not* visible there) and holds three decoy packages that raise
 when imported. Every command then runs with the temporary directory as its working directory,
 so nothing can come from the checkout: ``dgmem --help``, ``import dgmem.envs`` (making an
-environment), a short ``dgmem train`` and a short ``dgmem up`` (whose children are started as
-``python -m dgmem.services.X`` by that environment's interpreter).
+environment) and a short ``dgmem train``; then a short ``dgmem up`` from the checkout's root
+itself (its children start as ``python -P -m dgmem.services.X``, so the root's folders never
+shadow the installed package).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ def venv(tmp_path_factory):
                     "--no-build-isolation", "-w", str(dist), str(src)], check=True,
                    capture_output=True)
     wheel = next(dist.glob("dgmem-*.whl"))
+    (base / "wheel_path").write_text(str(wheel))
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env)], check=True)
     py = env / "bin" / "python"
     site = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()"
@@ -86,6 +88,42 @@ def test_the_wheel_holds_one_root_and_the_decoys_stay_apart(venv):
     assert top == {"dgmem", *DECOYS}
 
 
+def test_the_wheel_holds_every_tracked_file_of_every_package(venv):
+    """Every tracked file in a mapped package folder (sources, the default config, the episode
+    sets, the profiles, the Foxglove layout, py.typed) is in the wheel under its dgmem.* path;
+    folders without an ``__init__.py`` (the ablation and tuning scripts run from a checkout)
+    are not packages and stay out."""
+    import zipfile
+
+    from tests.source_tree import declared_packages, source_dir
+    _, base = venv
+    names = set(zipfile.ZipFile((base / "wheel_path").read_text()).namelist())
+    tracked = set(subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                                 check=True).stdout.split())
+    missing = []
+    for pkg in declared_packages():
+        d = source_dir(pkg)
+        for f in sorted(d.iterdir()):
+            rel = str(f.relative_to(ROOT))
+            if f.is_file() and rel in tracked:
+                want = "/".join([*pkg.split("."), f.name])
+                if want not in names:
+                    missing.append(f"{rel} -> {want}")
+    import tomllib
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"]
+    for pkg, patterns in data.items():
+        for pattern in patterns:
+            for f in sorted(source_dir(pkg).glob(pattern)):
+                rel = str(f.relative_to(ROOT))
+                want = "/".join([*pkg.split("."), str(f.relative_to(source_dir(pkg)))])
+                if rel in tracked and want not in names:
+                    missing.append(f"{rel} -> {want}")
+    assert missing == []
+    assert "dgmem/common/default.toml" in names and "dgmem/py.typed" in names
+    assert any(n.startswith("dgmem/navigation/episodes/") for n in names)
+
+
 def test_the_cli_and_the_gymnasium_env_run_from_the_wheel(venv):
     env, base = venv
     got = _run(env, base, str(env / "bin" / "dgmem"), "--help")
@@ -103,8 +141,14 @@ def test_train_and_up_run_from_the_wheel(venv):
                "--steps", "200", "--run-dir", str(base / "train"), "--json")
     assert got.returncode == 0, got.stderr[-2000:]
     assert json.loads(got.stdout.strip().splitlines()[-1])["env_steps"] >= 200
+    # dgmem up from the checkout's root, whose own folders (common/, services/, deploy/ and the
+    # root's partial dgmem/) would shadow the installed package if the children had the
+    # working directory on their path (they start as python -P -m dgmem...)
+    got = _run(env, ROOT, str(env / "bin" / "python"), "-P", "-c",
+               "import dgmem.common.config as c; print(c.__file__)")
+    assert got.returncode == 0 and not got.stdout.startswith(str(ROOT)), got.stderr
     port = free_port()
-    got = _run(env, base, str(env / "bin" / "dgmem"), "up", "--actors", "1", "--steps", "300",
+    got = _run(env, ROOT, str(env / "bin" / "dgmem"), "up", "--actors", "1", "--steps", "300",
                "--run-dir", str(base / "up"), "--set", f"transport.router=tcp/127.0.0.1:{port}",
                "--set", f"transport.namespace=w{port}", "--set", "sim.envs_per_actor=1",
                timeout=400)

@@ -183,9 +183,9 @@ def test_saved_config_loads_back_identical(tmp_path: Path):
     assert all(getattr(core, f.name) == getattr(cfg, f.name) for f in dataclasses.fields(core))
 
 
-# -- the default file lives in dgmem/common/ ------------------------------------------------------
+# -- the default file lives in common/ ------------------------------------------------------
 def test_default_file_is_common_package_data():
-    """dgmem/common/ reads its default from its own package (not from a top-floor folder), and
+    """common/ reads its default from its own package (not from a top-floor folder), and
     the wheel ships it there."""
     assert DEFAULT_CONFIG_PATH.is_file()
     assert DEFAULT_CONFIG_PATH.parent == Path(dgmem.common.__file__).resolve().parent

@@ -1,4 +1,4 @@
-"""``dgmem gridworld``'s profile (dgmem/research/config/gridworld.toml) lies under the user's
+"""``dgmem gridworld``'s profile (deploy/research/config/gridworld.toml) lies under the user's
 values."""
 
 from __future__ import annotations

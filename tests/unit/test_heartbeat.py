@@ -1,4 +1,4 @@
-"""dgmem/common/heartbeat.py: the file a child's loop rewrites and the supervisor reads."""
+"""common/heartbeat.py: the file a child's loop rewrites and the supervisor reads."""
 
 from __future__ import annotations
 

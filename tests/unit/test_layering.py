@@ -16,8 +16,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-PKG = ROOT / "dgmem"
+from tests.source_tree import ROOT, modules
+
 SERVICES = ("actor", "memory", "learner")
 TOP_FLOOR = ("cli", "ops", "evaluation", "tools", "research")
 
@@ -34,12 +34,7 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-def _module(path: Path) -> str:
-    parts = path.relative_to(ROOT).with_suffix("").parts
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-ALL = {_module(p): p for p in PKG.rglob("*.py")}
+ALL = modules()
 
 
 def _resolve(name: str) -> str | None:
@@ -127,13 +122,15 @@ def test_the_module_graph_has_no_cycle():
     assert cycles == []
 
 
-def _files(*dirs: str):
-    for d in dirs:
-        yield from (PKG / d).rglob("*.py")
+def _files(*packages: str):
+    """The files of ``packages`` and their subpackages (dotted names under dgmem)."""
+    for m, p in ALL.items():
+        if any(m == f"dgmem.{k}" or m.startswith(f"dgmem.{k}.") for k in packages):
+            yield p
 
 
 def test_the_pure_core_imports_no_transport():
-    core = [p for p in _files("services/memory", "services/learner", "services/actor/sim",
+    core = [p for p in _files("services.memory", "services.learner", "services.actor.sim",
                               "models")
             if p.name not in ("service.py", "__main__.py")]
     for path in core:
@@ -142,13 +139,13 @@ def test_the_pure_core_imports_no_transport():
 
 
 def test_learning_never_sees_ground_truth():
-    for path in _files("services/memory", "services/learner", "models"):
+    for path in _files("services.memory", "services.learner", "models"):
         bad = {m for m in _imports(path) if "groundtruth" in m}
         assert not bad, f"{path.relative_to(ROOT)} imports ground truth {bad}"
 
 
 def test_pybullet_is_imported_quietly_through_pb():
-    for path in PKG.rglob("*.py"):
+    for path in ALL.values():
         if path.name == "pb.py":
             continue
         bad = {m for m in _imports(path) if m in ("pybullet", "pybullet_data")}

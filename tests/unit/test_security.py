@@ -1,6 +1,6 @@
 """Secure multi-host without a network: the [transport.tls/auth/acl] sub-tables of the config,
 the router's access-control rules (``dgmem.common.security.acl``), the listen check, and the
-certificates ``dgmem certs`` writes (``dgmem/ops/certs.py``). Over real Zenoh:
+certificates ``dgmem certs`` writes (``deploy/ops/certs.py``). Over real Zenoh:
 tests/integration/test_security.py."""
 
 from __future__ import annotations

@@ -50,7 +50,7 @@ def test_the_tree_is_built_from_the_group_modules():
     for group in GROUPS:
         assert callable(group.add_parser), group.__name__
     leaves = _leaves()
-    assert len(leaves) == 31
+    assert len(leaves) == 32
     for path, parser in leaves:
         func = parser.get_default("func")
         assert callable(func), path

@@ -92,7 +92,7 @@ def test_markers_and_frames():
 
 def test_the_shipped_layout_is_the_generated_one():
     assert SHIPPED.read_text() == layout_json(), \
-        "dgmem/tools/live/foxglove_layout.json is stale: run python -m dgmem.tools.live.layout"
+        "deploy/tools/live/foxglove_layout.json is stale: run python -m dgmem.tools.live.layout"
     doc = json.loads(SHIPPED.read_text())
     text = json.dumps(doc)
     for topic in ("/dgmem/graph/scene", "/dgmem/actor0-0/camera", "/dgmem/actor1-3/pose",

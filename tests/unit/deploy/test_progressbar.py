@@ -1,4 +1,4 @@
-"""Progress output (dgmem/ops/progressbar.py): a bar on a terminal, plain lines elsewhere, never
+"""Progress output (deploy/ops/progressbar.py): a bar on a terminal, plain lines elsewhere, never
 on stdout."""
 
 from __future__ import annotations

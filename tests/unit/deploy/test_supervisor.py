@@ -109,6 +109,8 @@ def test_children_start_in_order(cfg: Config, tmp_path: Path):
     assert [k.name for k in kids] == ["router", "recorder", "memory", "learner", "actor0",
                                       "actor1", "robot0"]
     assert kids[4].argv[-4:] == ["--id", "actor0", "--seed", str(cfg.train.seed)]
+    # -P: a checkout's working directory never shadows the installed package
+    assert all(k.argv[1:3] == ["-P", "-m"] for k in kids)
     assert kids[6].argv[-4:] == ["--robot", "zenoh", "--robot-key", "bot/a"]
     assert all(k.log_path == tmp_path / "logs" / f"{k.name}.log" for k in kids)
     groups = by_kind(kids)
@@ -118,7 +120,7 @@ def test_children_start_in_order(cfg: Config, tmp_path: Path):
     live = build_children(cfg, UpOptions(run_dir=tmp_path, actors=1, steps=0, live=8799),
                           "tcp/127.0.0.1:7999", set(ROLES))
     assert [k.name for k in live] == ["router", "live", "memory", "learner", "actor0"]
-    assert live[1].argv[2:7] == ["dgmem.tools.live", "--connect", "tcp/127.0.0.1:7999", "--port",
+    assert live[1].argv[3:8] == ["dgmem.tools.live", "--connect", "tcp/127.0.0.1:7999", "--port",
                                  "8799"]
     assert live[1].argv[-2:] == ["--actors", "actor0"]     # declared before a viewer connects
     bots = build_children(cfg, UpOptions(run_dir=tmp_path, actors=2, steps=0, live=8799,

@@ -1,4 +1,4 @@
-"""TensorBoard scalars (dgmem/common/scalars.py): the learner's, dgmem train's and the stack's
+"""TensorBoard scalars (common/scalars.py): the learner's, dgmem train's and the stack's
 event files hold the scalars docs/learning.md lists, read back with the protobuf classes
 tensorboardX ships."""
 

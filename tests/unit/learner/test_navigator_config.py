@@ -1,5 +1,5 @@
 """The navigator's rule thresholds come from the ``[eval]`` config section (rules 5, 6, 9, 10
-of dgmem/navigation/navigator.py), so a run's config.toml says how it navigated."""
+of navigation/navigator.py), so a run's config.toml says how it navigated."""
 
 from __future__ import annotations
 

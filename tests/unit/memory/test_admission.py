@@ -1,6 +1,6 @@
 """Node admission (paper §III-B) on rendered observations: cases (a)-(d), tests test_a..test_d.
 
-The rule (dgmem/services/memory/admission.py): an observation is redundant iff some node is both
+The rule (services/memory/admission.py): an observation is redundant iff some node is both
 within d_e in pose and more similar than -d_s in appearance; otherwise (and if its semantic
 score passes) it becomes a node.
 """

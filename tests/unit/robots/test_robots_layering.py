@@ -5,8 +5,9 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[3]
-PACKAGE = ROOT / "dgmem" / "services" / "actor" / "robots"
+from tests.source_tree import ROOT, source_dir
+
+PACKAGE = source_dir("dgmem.services.actor.robots")
 SESSION_MODULES = {"adapter.py", "factory.py", "__main__.py"}
 
 

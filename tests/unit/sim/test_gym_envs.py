@@ -75,7 +75,7 @@ def test_observations_actions_and_the_shipped_episodes(nav):
 
 def _eval_side(sim, ec, episode, actions=None, tol=0.5):
     """What `dgmem eval` would score for a robot that executes these actions from the
-    episode's start (dgmem/evaluation/evaluate.py's accounting), with the expert choosing them when
+    episode's start (deploy/evaluation/evaluate.py's accounting), with the expert choosing them when
     ``actions`` is None; stops at the first arrival, as the environment does."""
     start, goal, shortest = episode
     robot = make_robot(sim, seed=0)
