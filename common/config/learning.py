@@ -108,6 +108,16 @@ class CoachConfig:
                                "action a pose controller takes from its noisy pose toward the "
                                "subgoal node's stored pose; 0: none (the paper's)")
     relabel_steps: int = doc("relabelled steps kept (a ring buffer)")
+    goal_hops: int = doc("the goal curriculum: each training goal is drawn by Eq. 2 among the "
+                         "nodes within this many hops of the actor (the whole graph when none "
+                         "is), the radius then widened or narrowed by how many goals are "
+                         "reached; 0: the whole graph, the paper's")
+    goal_hops_max: int = doc("the curriculum's widest radius, in hops")
+    goal_window: int = doc("goal episodes (all actors together) between curriculum changes")
+    goal_widen_at: float = doc("one hop wider when at least this share of a window's goals "
+                               "was reached (above 1: never wider)")
+    goal_narrow_at: float = doc("one hop narrower (never below 1) when at most this share "
+                                "was reached")
 
     def problems(self) -> list[str]:
         """[coach]: the hindsight and weighted edge demonstrations."""
@@ -115,7 +125,14 @@ class CoachConfig:
         c.at_least(0, "step_demos")
         c.at_least(1, "hindsight_k", "betweenness_sources", "betweenness_every")
         c.within(0.0, 1.0, "step_share", "relabel_share")
-        c.at_least(1, "relabel_steps")
+        c.at_least(1, "relabel_steps", "goal_hops_max", "goal_window")
+        c.at_least(0, "goal_hops", "goal_widen_at", "goal_narrow_at")
+        if self.goal_hops > self.goal_hops_max:
+            c.fail(f"coach.goal_hops ({self.goal_hops}) must be <= coach.goal_hops_max "
+                   f"({self.goal_hops_max})")
+        if self.goal_narrow_at >= self.goal_widen_at:
+            c.fail(f"coach.goal_narrow_at ({self.goal_narrow_at}) must be below "
+                   f"coach.goal_widen_at ({self.goal_widen_at})")
         if self.step_share + self.relabel_share > 1.0:
             c.fail(f"coach.step_share + coach.relabel_share must be <= 1 (shares of one batch), "
                    f"got {self.step_share} + {self.relabel_share}")

@@ -415,6 +415,7 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
                    "nodes": st["nodes"], "edges": st["edges"],
                    "coverage": round(tr.world.coverage(), 4),
                    "success_rate": round(coach.success_rate(), 3),
+                   "goal_hops": coach.goal_hops,       # the curriculum's radius (0: off)
                    "reward_mean": round(reward_mean, 4),
                    "steps_per_s": round((tr.env_steps - tr.step0) / max(1e-9, time.time() - t0),
                                         1),

@@ -87,8 +87,10 @@ class Coach:
                  betweenness_every: int | None = None, loop_erase: bool | None = None,
                  demo_rank: str | None = None, subgoal_timeout: int | None = None,
                  demo_labels: str | None = None, relabel_share: float | None = None,
-                 relabel_steps: int | None = None, turn_deg: float = 30.0,
-                 move_step: float = 0.25) -> None:
+                 relabel_steps: int | None = None, goal_hops: int | None = None,
+                 goal_hops_max: int | None = None, goal_window: int | None = None,
+                 goal_widen_at: float | None = None, goal_narrow_at: float | None = None,
+                 turn_deg: float = 30.0, move_step: float = 0.25) -> None:
         """``nsteps`` (learner.nsteps), ``goal_timeout`` (train.goal_timeout) and ``hidden``
         (learner.gru_size) shape the segments; the keyword parameters are the ``[coach]``
         section's fields, each taken from the default config when not given; ``turn_deg``
@@ -104,6 +106,14 @@ class Coach:
         # the actors' own steps toward a subgoal, relabelled by a pose controller (f, a, goal f)
         self.relabeled: deque[tuple[np.ndarray, int, np.ndarray]] = deque(
             maxlen=int(co.relabel_steps if relabel_steps is None else relabel_steps))
+        # the goal curriculum (0: Eq. 2 over the whole graph, the paper's)
+        self.goal_hops = int(co.goal_hops if goal_hops is None else goal_hops)
+        self.goal_hops_max = int(co.goal_hops_max if goal_hops_max is None else goal_hops_max)
+        self.goal_widen_at = float(co.goal_widen_at if goal_widen_at is None else goal_widen_at)
+        self.goal_narrow_at = float(co.goal_narrow_at if goal_narrow_at is None
+                                    else goal_narrow_at)
+        self._goal_window: deque[bool] = deque(
+            maxlen=int(co.goal_window if goal_window is None else goal_window))
         self.turn_rad = math.radians(float(turn_deg))
         self.near_m = float(move_step) / 2       # nearer, a move ahead cannot get closer
         self.step_demos = int(co.step_demos if step_demos is None else step_demos)
@@ -151,7 +161,10 @@ class Coach:
                    betweenness_every=co.betweenness_every, loop_erase=co.loop_erase,
                    demo_rank=co.demo_rank, subgoal_timeout=co.subgoal_timeout,
                    demo_labels=co.demo_labels, relabel_share=co.relabel_share,
-                   relabel_steps=co.relabel_steps, turn_deg=cfg.sim.turn_deg,
+                   relabel_steps=co.relabel_steps, goal_hops=co.goal_hops,
+                   goal_hops_max=co.goal_hops_max, goal_window=co.goal_window,
+                   goal_widen_at=co.goal_widen_at, goal_narrow_at=co.goal_narrow_at,
+                   turn_deg=cfg.sim.turn_deg,
                    move_step=cfg.sim.move_step)
 
     # -- goals --------------------------------------------------------------------------
@@ -166,8 +179,13 @@ class Coach:
                     feature=self._feature(tr.subgoal))
 
     def _new_goal(self, actor: str, tr: CoachTrack, ended: bool) -> bool:
-        """Sample a goal by novelty (§III-C, Eq. 2); True when the episode changed."""
-        goal = self.mem.sample_goal(self.rng)
+        """Sample a goal by novelty (§III-C, Eq. 2), within :attr:`goal_hops` of the actor
+        when the curriculum is on (the whole graph when no node is that near or the actor is
+        not localized); True when the episode changed."""
+        goal = self.mem.sample_goal_near(self.rng, actor, self.goal_hops) \
+            if self.goal_hops > 0 else None
+        if goal is None:
+            goal = self.mem.sample_goal(self.rng)
         if goal is None and not ended:
             return False                       # empty graph: keep exploring goal-less
         tr.episode += 1
@@ -260,6 +278,7 @@ class Coach:
             if ended:
                 tr.successes += done
                 self.recent_success = (self.recent_success + [done])[-50:]
+                self._adapt_goal_hops(done)
             if len(tr.buf) >= self.nsteps:
                 segments.append(self._segment(rec, tr, bootstrap=rec.value))
         elif tr.pending is not None:
@@ -283,6 +302,27 @@ class Coach:
         if self.relabel_share > 0:
             self._relabel(rec, res)
         return CoachOutput(res, reward, goals, segments)
+
+    def _adapt_goal_hops(self, arrived: bool) -> None:
+        """The goal curriculum (``coach.goal_hops`` > 0; not in the paper): after every
+        ``coach.goal_window`` goal episodes (all actors together), one hop wider when at least
+        ``goal_widen_at`` of them arrived (up to ``goal_hops_max``), one narrower at or below
+        ``goal_narrow_at`` (never below 1). Why: goals drawn from the whole grown graph are
+        almost never reached within the goal timeout, so PPO's progress and success terms
+        stop firing (docs/learning.md); goals the policy can reach keep them firing, and the
+        radius follows what it can do."""
+        if self.goal_hops <= 0:
+            return
+        w = self._goal_window
+        w.append(arrived)
+        if len(w) < (w.maxlen or 1):
+            return
+        rate = sum(w) / len(w)
+        w.clear()
+        if rate >= self.goal_widen_at and self.goal_hops < self.goal_hops_max:
+            self.goal_hops += 1
+        elif rate <= self.goal_narrow_at and self.goal_hops > 1:
+            self.goal_hops -= 1
 
     def _relabel(self, rec: Obs, res: ObserveResult) -> None:
         """``coach.relabel_share``: the step the actor is about to take from ``rec``, aimed at

@@ -443,6 +443,17 @@ class DGMem:
         """A goal node drawn with p_i ~ exp(-gamma c_i) (Eq. 2); None for an empty graph."""
         return exploration.sample_goal(self.graph, rng, self.cfg.gamma)
 
+    def sample_goal_near(self, rng: np.random.Generator, actor_id: str, hops: int) -> int | None:
+        """Eq. 2 among the nodes 1..``hops`` edges from where ``actor_id`` is localized; None
+        when it is not localized or no node is that near (the caller falls back to
+        :meth:`sample_goal`). Hop counts are symmetric (undirected edges), so the cached
+        distances to the actor's node serve."""
+        cur = self.actor_node(actor_id)
+        if cur is None or cur not in self.graph:
+            return None
+        return exploration.sample_goal_near(self.graph, rng, self.cfg.gamma,
+                                            self.distances_to(cur), int(hops))
+
     def node_features(self) -> tuple[np.ndarray, np.ndarray]:
         """(node ids [N], unit features [N, D]): ``dgmem.common.graphview.GraphView`` for
         navigators."""

@@ -38,6 +38,20 @@ def sample_goal(graph: Graph, rng: np.random.Generator, gamma: float) -> int | N
     return int(rng.choice(graph.n, p=goal_probabilities(graph.visits[:graph.n], gamma)))
 
 
+def sample_goal_near(graph: Graph, rng: np.random.Generator, gamma: float,
+                     dist_from: np.ndarray, hops: int) -> int | None:
+    """A node drawn with Eq. 2's probabilities among those 1..``hops`` edges from the actor
+    (``dist_from``: hop counts from its node, :func:`bfs_distances`); None when there is none.
+    Eq. 2 over a neighbourhood: still the least visited nodes first, but ones a policy that
+    walks a few legs can reach (a curriculum the paper does not have; docs/learning.md)."""
+    d = np.asarray(dist_from[:graph.n])
+    near = np.flatnonzero((d >= 1) & (d <= hops))
+    if near.size == 0:
+        return None
+    p = goal_probabilities(graph.visits[near], gamma)
+    return int(near[rng.choice(near.size, p=p)])
+
+
 def bfs_distances(graph: Graph, source: int) -> np.ndarray:
     """Hop count from ``source`` to every node; UNREACHABLE (-1) where there is no path."""
     dist = np.full(graph.n, UNREACHABLE, dtype=np.int64)

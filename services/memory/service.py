@@ -386,6 +386,7 @@ class MemoryService:
                     "observations": self.counts["obs"], "segments": self.counts["segments"],
                     "imitation_batches": self.counts["imitation"],
                     "success_rate": self.coach.success_rate(),
+                    "goal_hops": float(self.coach.goal_hops),
                     "reward_mean": self.reward_mean_since(self._metrics_mark),
                     "bad_messages": self.bad.total, "live_processes": len(self.live),
                     "actors_tracked": len(self.mem.actors),

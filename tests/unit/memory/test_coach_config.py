@@ -167,3 +167,61 @@ def test_relabelled_steps_aim_a_pose_controller_at_the_subgoal_node(cfg):
     assert batch is not None
     to_node0 = np.isclose(batch.goal @ coach.mem.node_feature(0), 1.0)
     assert int(to_node0.sum()) == 4                         # half the batch: relabelled steps
+
+
+def test_the_goal_curriculum_draws_goals_near_the_actor(cfg):
+    """coach.goal_hops: Eq. 2 among the nodes 1..hops edges from the actor's node; the whole
+    graph with the curriculum off (the paper's)."""
+    c = with_overrides(cfg, coach={"goal_hops": 2})
+    coach = Coach.from_config(feature_mem(c), c)
+    _walk(coach, 7)                                        # a chain of views, the actor at its end
+    here = coach.mem.actor_node("a0")
+    assert here is not None
+    dist = coach.mem.distances_to(here)
+    assert int(dist.max()) >= 4                            # far nodes exist
+    near = {coach.mem.sample_goal_near(coach.rng, "a0", 2) for _ in range(200)}
+    assert near and all(1 <= dist[g] <= 2 for g in near)   # type: ignore[index]
+    assert len(near) >= 2                                  # both rings drawn
+    tr = coach.track("a0")
+    assert tr is not None
+    for _ in range(50):                                    # what the coach gives its actor
+        assert coach._new_goal("a0", tr, ended=True)
+        assert 1 <= dist[tr.goal] <= 2
+    anywhere = {coach.mem.sample_goal(coach.rng) for _ in range(200)}
+    assert any(dist[g] > 2 for g in anywhere)              # type: ignore[index]
+    assert coach.mem.sample_goal_near(coach.rng, "nobody", 2) is None   # not localized
+
+
+def test_the_goal_curriculum_widens_as_goals_are_reached_and_narrows_as_they_are_not(cfg):
+    c = with_overrides(cfg, coach={"goal_hops": 2, "goal_hops_max": 3, "goal_window": 4,
+                                   "goal_widen_at": 0.5, "goal_narrow_at": 0.25})
+    coach = Coach.from_config(feature_mem(c), c)
+    for arrived in (True, False, True, False):             # 0.5 of a window: one hop wider
+        coach._adapt_goal_hops(arrived)
+    assert coach.goal_hops == 3
+    for _ in range(4):
+        coach._adapt_goal_hops(True)
+    assert coach.goal_hops == 3                            # never past goal_hops_max
+    for arrived in (True, False, False, False):            # 0.25: one narrower
+        coach._adapt_goal_hops(arrived)
+    assert coach.goal_hops == 2
+    for arrived in (True, True, False, False, False):      # a window is counted whole, once
+        coach._adapt_goal_hops(arrived)
+    assert coach.goal_hops == 3
+    for _ in range(12):
+        coach._adapt_goal_hops(False)
+    assert coach.goal_hops == 1                            # never below one hop
+    off = Coach.from_config(feature_mem(cfg), cfg)         # the default: off, and stays off
+    for _ in range(40):
+        off._adapt_goal_hops(True)
+    assert off.goal_hops == 0
+
+
+def test_curriculum_values_are_checked(cfg):
+    import pytest
+
+    from dgmem.common.errors import ConfigError
+    with pytest.raises(ConfigError, match="goal_hops_max"):
+        with_overrides(cfg, coach={"goal_hops": 5, "goal_hops_max": 4})
+    with pytest.raises(ConfigError, match="goal_narrow_at"):
+        with_overrides(cfg, coach={"goal_widen_at": 0.3, "goal_narrow_at": 0.3})
