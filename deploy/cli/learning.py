@@ -27,6 +27,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--eval-every", type=int, default=0, metavar="STEPS",
                     help="evaluate every STEPS env steps and at the end "
                          "(run_dir/eval_curve.jsonl; houses only)")
+    tr.add_argument("--total", action="store_true",
+                    help="--steps is the run's whole length: a resumed run trains only what "
+                         "it still lacks, and its logs and evaluations count from the run's "
+                         "start (default: a resumed run trains --steps more)")
     add_config_args(tr)
     tr.set_defaults(func=cmd_train)
 
@@ -103,7 +107,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from dgmem.ops.train import train
     summary = train(cfg, Path(args.run_dir), scene, args.steps,
                     log=(lambda m: None) if args.json else print, eval_every=args.eval_every,
-                    progress=True)              # on stderr: --json's stdout stays one object
+                    progress=True,              # on stderr: --json's stdout stays one object
+                    total=args.total)
     print(json.dumps(summary))
     return 0
 

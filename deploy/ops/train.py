@@ -354,6 +354,15 @@ def _drop_log_rows_after(path: Path, steps: int) -> None:
         atomic_write(path, "".join(keep).encode())
 
 
+def _last_curve_step(path: Path) -> int:
+    """The env steps of the last point of a learning curve; 0 when it has none."""
+    try:
+        rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    except (OSError, ValueError):
+        return 0
+    return max((int(r.get("env_steps", 0)) for r in rows if isinstance(r, dict)), default=0)
+
+
 def _loop(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[str], None],
           episode_steps: int, eval_every: int = 0, scene: str = "", progress: bool = False,
           progress_desc: str = "train") -> dict[str, object]:
@@ -379,6 +388,12 @@ def _rounds(cfg: Config, run_dir: Path, tr: Trainer, steps: int, log: Callable[[
     rounds = 0
     reward_mark = tr.memory.reward_mark()
     next_eval = (tr.env_steps // eval_every + 1) * eval_every if eval_every else 0
+    if eval_every and tr.step0:
+        # a resumed whole-length run (``total``) counts from the run's start: the curve
+        # already holds the points up to where it stopped (the learner's checkpointed count
+        # can lag the last point by the steps of one round), so none is taken twice
+        done = _last_curve_step(run_dir / "eval_curve.jsonl")
+        next_eval = max(next_eval, (done // eval_every + 1) * eval_every)
 
     eval_s = 0.0
 

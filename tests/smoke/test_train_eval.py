@@ -213,6 +213,18 @@ def test_train_eval_every_writes_a_learning_curve(tmp_path: Path):
         assert r["episodes"] == 2 and 0 <= r["spl"] <= r["success"] <= 1 and r["dts"] >= 0
     assert rows[0]["episode_source"] == "studio.json"          # the shipped episode set
     assert "eval at step" in res.stdout
+    # --total: --steps is the run's whole length; a resumed run trains what it lacks and
+    # keeps counting from the run's start (its curve stays on the 200-step grid)
+    res = dgmem("train", "--scene", "studio", "--steps", "800", "--total", "--run-dir", str(d),
+                "--eval-every", "200", "--set", "eval.curve_episodes=2",
+                "--set", "eval.max_steps=30", "--json", *FAST)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout.strip().splitlines()[-1])
+    assert s["env_steps"] == 800 and 0 < s["resumed_at_steps"] <= 400   # the learner's count
+    rows = [json.loads(x) for x in (d / "eval_curve.jsonl").read_text().splitlines()]
+    assert [r["env_steps"] for r in rows] == [200, 400, 600, 800]
+    logged = [json.loads(x)["env_steps"] for x in (d / "train_log.jsonl").read_text().splitlines()]
+    assert logged == sorted(logged) and logged[0] < 400 < logged[-1]   # one count, both calls
     assert_one_line_error(dgmem("train", "--scene", "studio", "--steps", "10", "--run-dir",
                                 str(tmp_path / "x"), "--eval-every", "-5"), "--eval-every")
     assert_one_line_error(dgmem("train", "--scene", "gridworld", "--steps", "10", "--run-dir",

@@ -13,11 +13,8 @@ shift 2
 steps=${STEPS:-1000000}
 run=${RUNS:-$ROOT/runs/curve}/$variant-s$seed
 mkdir -p "$(dirname "$run")"
-# the steps the run's checkpoint holds (what a resumed `dgmem train` starts from)
-done_steps=$("$ROOT/.venv/bin/python" -c "import sys, torch
-try: print(int(torch.load(sys.argv[1], weights_only=True)['counters']['env_steps']))
-except FileNotFoundError: print(0)" "$run/checkpoint.pt")
-[ "$done_steps" -ge "$steps" ] && exit 0
-exec "$DGMEM" train --scene studio --steps "$((steps - done_steps))" --run-dir "$run" \
+# --total: --steps is the run's whole length, so a resumed call trains what the checkpoint
+# still lacks and its log and evaluations keep counting from the run's start
+exec "$DGMEM" train --scene studio --steps "$steps" --total --run-dir "$run" \
   --eval-every 50000 --set train.seed="$seed" --set learner.total_steps="$steps" \
   --set eval.odometry=false --set eval.controller=policy --json "$@"
