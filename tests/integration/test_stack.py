@@ -14,7 +14,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from dgmem.common import wire
 from dgmem.common.config import load_config
+from dgmem.common.messages import Obs
 from dgmem.common.transport import client_config, free_port
 from tests.wait import wait_until
 
@@ -92,6 +94,15 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
         key = f"dgmem/t{port}/obs/intruder"
         for payload in (b"\x00garbage", b"\x93\x01\x02\x03", b"{}" * 10):
             s.put(key, payload)
+        # well-formed observations whose images the memory refuses (an outside sender's fuzz):
+        # none may reach the recording
+        for seq, image, width in ((0, b"\x00garbage", 16), (1, _png_bomb_header(), 16),
+                                  (2, _jpeg(16), 32)):
+            s.put(key, wire.encode(Obs(actor="intruder", seq=seq, t=1.0, image=image,
+                                       width=width, height=16, pose=[0.0, 0.0, 0.0, 0.0],
+                                       prev_action=-1, collided=False, action=0, logp=-1.1,
+                                       value=0.0, version=0, episode=0, subgoal=-1,
+                                       start=seq == 0)))
     # an actor is SIGKILLed; the supervisor restarts it
     victims = _pids(f"dgmem.services.actor .*--run-dir {run_dir} .*--id actor0")
     assert victims, "actor0 not found"
@@ -104,7 +115,7 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
     assert summary["policy_version"] >= 2
     assert summary["weights_applied"] >= 2          # actors applied new versions
     assert summary["restarts"] >= 1
-    assert summary["bad_messages"] >= 3
+    assert summary["bad_messages"] >= 6
     for name in ("summary.json", "graph.db", "checkpoint.pt", "policy.safetensors"):
         assert (run_dir / name).is_file(), name
     with sqlite3.connect(run_dir / "graph.db") as db:
@@ -115,12 +126,19 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
     assert (run_dir / "logs" / "actor0.log").read_text().count("--- start") >= 2
     # the recording reads back with the expected channels and counts, and replays
     from mcap.reader import make_reader
+
+    from dgmem.ops.replay import protobuf_class
     counts: dict[str, int] = {}
     schemas: dict[str, str] = {}
     with open(run_dir / "recording.mcap", "rb") as fh:
-        for schema, channel, _msg in make_reader(fh).iter_messages():
+        for schema, channel, msg in make_reader(fh).iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             schemas[channel.topic] = schema.name
+            if schema.name == "foxglove.CompressedImage":   # Foxglove's schema, its image
+                frame = protobuf_class(schema.name, schema.data).FromString(msg.data)
+                pixels = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
+                assert frame.format == "jpeg" and pixels is not None, channel.topic
+    assert not [t for t in counts if "intruder" in t]      # nothing the memory refused
     assert schemas["/dgmem/actor1/camera"] == "foxglove.CompressedImage"
     assert schemas["/dgmem/actor1/pose"] == "foxglove.PoseInFrame"
     assert counts["/dgmem/obs"] >= 2500 - 100          # every step, bar the last second's
@@ -134,6 +152,23 @@ def test_the_stack_trains_survives_a_crash_and_garbage(stack):
     # after the stack is gone, queries fail with one clear line and exit 1
     res = _dgmem("graph", "stats", "--timeout", "1", *sets)
     assert res.returncode == 1 and len(res.stderr.strip().splitlines()) == 1
+
+
+def _jpeg(side: int) -> bytes:
+    import cv2
+    import numpy as np
+    ok, enc = cv2.imencode(".jpg", np.full((side, side, 3), 90, np.uint8))
+    assert ok
+    return enc.tobytes()
+
+
+def _png_bomb_header() -> bytes:
+    """A PNG whose header claims 30000 x 30000 pixels: refused before anything decodes it."""
+    import struct
+    import zlib
+    ihdr = struct.pack(">IIBBBBB", 30000, 30000, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + ihdr
+            + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr)))
 
 
 def _committed_nodes(db: Path) -> int:
