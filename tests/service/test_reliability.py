@@ -178,11 +178,15 @@ def test_a_zenoh_subscriber_that_stops_draining_counts_every_reliable_message_it
             sub = rx.subscribe("dgmem/test/q", 100, max_bytes=64 << 10)
             probe = rx.subscribe("dgmem/test/done", 4)
             import time
-            time.sleep(0.3)                                # declarations propagate
             pub = tx.publisher("dgmem/test/q")             # reliable, congestion BLOCK
+            done = tx.publisher("dgmem/test/done")
+            deadline = time.monotonic() + 10               # both subscriptions reach them
+            while not (pub.matching_status.matching and done.matching_status.matching):
+                assert time.monotonic() < deadline, "the subscriptions never matched"
+                time.sleep(0.01)
             for i in range(1097):
                 pub.put(i.to_bytes(4, "big") + b"\0" * 1020)     # 1 KiB each
-            tx.publisher("dgmem/test/done").put(b"end")
+            done.put(b"end")
             deadline = time.monotonic() + 10
             while probe.try_recv() is None and time.monotonic() < deadline:
                 time.sleep(0.01)
