@@ -34,6 +34,8 @@ RUNS = int(os.environ.get("DGMEM_STOP_RUNS", "6"))
 WORKERS = 4
 STOP_DEADLINE_S = 10.0
 """The stacks' ``stack.stop_deadline_s`` here; the supervisor's SIGKILL comes 2 s later."""
+KILLED_WITHIN_S = 5.0
+"""No process of a stack outlives its SIGKILLed supervisor by more than this."""
 
 
 @pytest.fixture(scope="module")
@@ -141,14 +143,15 @@ def _one_stop(tmp: Path, i: int, how: str) -> str:
             if summary["stop_kills"] or summary["stop_overruns"]:
                 return f"missed stop deadlines: {summary['stop_kills']} killed"
             return "ok"
-        # the supervisor's death sends each child SIGTERM (PR_SET_PDEATHSIG): each must be gone
-        # by its own stop deadline (then it exits 75 itself), with 3 s for the kernel to reap
+        # the supervisor's death sends each child SIGTERM (PR_SET_PDEATHSIG): every process of
+        # the stack, the router included, is gone within KILLED_WITHIN_S (one stack on the
+        # machine: 2.3-2.7 s measured; three at once on two cores took 4.5-6.3 s)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
         try:
-            wait_until(lambda: not _pids(run_dir), STOP_DEADLINE_S + 3.0, "every child to exit")
+            wait_until(lambda: not _pids(run_dir), KILLED_WITHIN_S, "every child to exit")
         except AssertionError:
-            return f"alive {STOP_DEADLINE_S + 3.0:g} s after the supervisor died: " + \
+            return f"alive {KILLED_WITHIN_S:g} s after the supervisor died: " + \
                 "; ".join(_describe(p) for p in _pids(run_dir))
         return "ok"
     finally:
@@ -160,7 +163,9 @@ def _one_stop(tmp: Path, i: int, how: str) -> str:
 
 @pytest.mark.parametrize("how", ["terminal", "sigkill"])
 def test_a_stack_never_outlives_its_stop(how, tmp_path):
-    with ThreadPoolExecutor(3) as pool:
+    # stopped from the terminal, three stacks at a time (a stop under load); SIGKILLed, one at
+    # a time, as a machine runs its stack: the bound is then a user's, not the scheduler's
+    with ThreadPoolExecutor(3 if how == "terminal" else 1) as pool:
         got = list(pool.map(lambda i: _one_stop(tmp_path, i, how), range(RUNS)))
     assert got == ["ok"] * RUNS, Counter(got)
 
